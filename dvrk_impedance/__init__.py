@@ -1,0 +1,1 @@
+"""dVRK impedance control: description loader, control laws, controller node, bags."""

@@ -1,0 +1,190 @@
+"""MuJoCo model of a robot description, built with `mujoco.MjSpec` (no XML templating).
+
+Every tree joint becomes a MuJoCo joint (actuated ones get a motor named after the joint),
+every loop-closing joint a `connect` equality between two sites placed where the loop is
+closed at the home pose, and the end effector a site named "ee". Body inertias are explicit
+(the same numbers Pinocchio gets), collision geoms never collide with each other, only with the
+scene.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+# Robot geoms collide with the scene, never with each other (AMBF's "ignore inter-collision").
+ROBOT_CONTYPE, ROBOT_CONAFFINITY = 1, 0
+SCENE_CONTYPE, SCENE_CONAFFINITY = 1, 1
+EE_SITE = "ee"
+# Loop closures are hard: a soft closure would let the parallelogram sag under load.
+LOOP_SOLREF = (0.002, 1.0)
+LOOP_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
+    return q
+
+
+def _principal(inertia: np.ndarray):
+    """Principal moments (3,) and the quaternion of the principal axes."""
+    moments, axes = np.linalg.eigh(inertia)
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1
+    return np.maximum(moments, 0.0), _quat(axes)
+
+
+def _add_shape(body, shape, friction, name):
+    size = {
+        "box": np.asarray(shape.size) / 2.0,
+        "sphere": [shape.size[0], 0, 0],
+        "cylinder": [shape.size[0], shape.size[1] / 2.0, 0],
+        "capsule": [shape.size[0], shape.size[1] / 2.0, 0],
+        "cone": [shape.size[0], shape.size[1] / 2.0, 0],  # MuJoCo has no cone: a cylinder
+    }[shape.kind]
+    kind = {
+        "box": mujoco.mjtGeom.mjGEOM_BOX,
+        "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+        "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
+        "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+        "cone": mujoco.mjtGeom.mjGEOM_CYLINDER,
+    }[shape.kind]
+    return body.add_geom(
+        name=name,
+        type=kind,
+        size=size,
+        pos=shape.pose[:3, 3],
+        quat=_quat(shape.pose[:3, :3]),
+        contype=ROBOT_CONTYPE,
+        conaffinity=ROBOT_CONAFFINITY,
+        friction=[friction, 0.005, 0.0001],
+        rgba=[0.7, 0.7, 0.75, 1.0],
+    )
+
+
+def _mesh_box(body, path, friction, name):
+    """Collision box of a mesh's bounding box (meshes are visual detail here)."""
+    from dvrk_impedance.adf import read_stl
+
+    vertices = read_stl(path).reshape(-1, 3)
+    lo, hi = vertices.min(0), vertices.max(0)
+    return body.add_geom(
+        name=name,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=np.maximum((hi - lo) / 2.0, 1e-4),
+        pos=(hi + lo) / 2.0,
+        contype=ROBOT_CONTYPE,
+        conaffinity=ROBOT_CONAFFINITY,
+        friction=[friction, 0.005, 0.0001],
+        rgba=[0.7, 0.7, 0.75, 1.0],
+    )
+
+
+def build(robot, *, scene=None, timestep: float = 0.001) -> mujoco.MjSpec:
+    """MjSpec of `robot` (a description.Robot) plus optional scene objects (see add_scene)."""
+    d = robot.description
+    spec = mujoco.MjSpec()
+    spec.modelname = d.name
+    spec.compiler.degree = False
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.option.timestep = timestep
+    spec.option.gravity = d.gravity
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+    root = d.bodies[d.root]
+    bodies = {
+        d.root: spec.worldbody.add_body(
+            name=d.root, pos=root.location[:3, 3], quat=_quat(root.location[:3, :3])
+        )
+    }
+    for j in d.joints:
+        T = j.child_in_parent(0.0)
+        b = d.bodies[j.child]
+        body = bodies[j.parent].add_body(name=b.name, pos=T[:3, 3], quat=_quat(T[:3, :3]))
+        bodies[b.name] = body
+        if b.mass > 0:
+            moments, iquat = _principal(b.inertia)
+            body.explicitinertial = True
+            body.mass, body.ipos, body.iquat = b.mass, b.com, iquat
+            body.inertia = np.maximum(moments, 1e-12)
+        if j.movable:
+            limited = j.role == "actuated" and all(map(math.isfinite, j.limits))
+            body.add_joint(
+                name=j.name,
+                type=mujoco.mjtJoint.mjJNT_SLIDE
+                if j.type == "prismatic"
+                else mujoco.mjtJoint.mjJNT_HINGE,
+                axis=j.axis,
+                pos=j.child_pivot,
+                damping=j.damping,
+                armature=j.armature,
+                limited=mujoco.mjtLimited.mjLIMITED_TRUE
+                if limited
+                else mujoco.mjtLimited.mjLIMITED_FALSE,
+                range=list(j.limits) if limited else [0.0, 0.0],
+            )
+    for name, b in d.bodies.items():
+        for k, shape in enumerate(b.shapes):
+            _add_shape(bodies[name], shape, b.friction, f"{name}_shape{k}")
+        if not b.shapes and b.mesh is not None:
+            _mesh_box(bodies[name], b.mesh, b.friction, f"{name}_mesh")
+
+    ee = d.ee_offset
+    bodies[d.ee_body].add_site(
+        name=EE_SITE, pos=ee[:3, 3], quat=_quat(ee[:3, :3]), size=[0.005, 0, 0]
+    )
+    for k, (body1, point1, body2, point2) in enumerate(robot.loop_anchors):
+        s1 = bodies[body1].add_site(name=f"loop{k}_a", pos=point1, size=[0.003, 0, 0])
+        s2 = bodies[body2].add_site(name=f"loop{k}_b", pos=point2, size=[0.003, 0, 0])
+        spec.add_equality(
+            name=d.loops[k].name,
+            type=mujoco.mjtEq.mjEQ_CONNECT,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            name1=s1.name,
+            name2=s2.name,
+            solref=LOOP_SOLREF,
+            solimp=LOOP_SOLIMP,
+        )
+    for j in d.actuated:
+        spec.add_actuator(
+            name=j.name,
+            target=j.name,
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            gainprm=[1.0] + [0.0] * 9,
+        )
+    if scene:
+        add_scene(spec, scene)
+    return spec
+
+
+def add_scene(spec: mujoco.MjSpec, objects) -> None:
+    """Add scene objects: each a dict with `name`, `type` (box), `size` (3,) full extents [m],
+    `mass` [kg] (0: static), `position` (3,), `orientation` (r, p, y) [rad], `friction`."""
+    from dvrk_impedance.adf import rpy_matrix
+
+    for obj in objects:
+        pos = np.asarray(obj.get("position", (0, 0, 0)), dtype=float)
+        R = rpy_matrix(*obj.get("orientation", (0, 0, 0)))
+        mass = float(obj.get("mass", 0.0))
+        body = spec.worldbody.add_body(name=obj["name"], pos=pos, quat=_quat(R))
+        if mass > 0:
+            body.add_freejoint(name=f"{obj['name']}_free")
+        half = np.asarray(obj["size"], dtype=float) / 2.0
+        geom = body.add_geom(
+            name=f"{obj['name']}_geom",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=half,
+            contype=SCENE_CONTYPE,
+            conaffinity=SCENE_CONAFFINITY,
+            friction=[float(obj.get("friction", 0.5)), 0.005, 0.0001],
+            rgba=list(obj.get("rgba", (0.6, 0.4, 0.3, 1.0))),
+        )
+        if mass > 0:
+            geom.mass = mass
+            body.explicitinertial = True
+            body.mass = mass
+            x, y, z = 2 * half
+            body.inertia = mass / 12.0 * np.array([y * y + z * z, x * x + z * z, x * x + y * y])

@@ -1,0 +1,52 @@
+"""ament_python package: `colcon build` installs executables to lib/dvrk_impedance/;
+pip installs the same entry points as console scripts."""
+
+from pathlib import Path
+
+from setuptools import setup
+
+PACKAGE = "dvrk_impedance"
+HERE = Path(__file__).parent
+
+# (ros2 run name, console script name, entry point)
+EXECUTABLES = [
+    ("describe", "dvrk-describe", "dvrk_impedance.describe:main"),
+    ("record", "dvrk-record", "dvrk_impedance.record_node:main"),
+    ("replay", "dvrk-replay", "dvrk_impedance.replay_node:main"),
+    ("analyze", "dvrk-analyze", "dvrk_impedance.analyze:main"),
+]
+
+
+def config_files():
+    """data_files entries mirroring config/ under share/<package>/config."""
+    groups = {}
+    for path in sorted((HERE / "config").rglob("*")):
+        if path.is_file():
+            rel = path.relative_to(HERE)
+            groups.setdefault(str(Path("share", PACKAGE, rel.parent)), []).append(str(rel))
+    return sorted(groups.items())
+
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=["dvrk_impedance", "sim_bridge"],
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        *config_files(),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="dvrk_impedance developers",
+    maintainer_email="dev@dvrk-impedance.invalid",
+    description="Impedance control for the dVRK MTM and KUKA LBR, MuJoCo simulator, ADF loader",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            f"{name}={target}"
+            for ros_name, script, target in EXECUTABLES
+            for name in (ros_name, script)
+        ],
+    },
+)

@@ -1,0 +1,1 @@
+"""MuJoCo world and the simulator node speaking the dVRK CRTK topics."""
