@@ -62,7 +62,9 @@ def main():
         print(f"  {'four together':<20} {four:6.2f} us   ({verdict})")
         print(f"  {'compute (all terms)':<20} {compute:6.2f} us/call")
         sps = steps_per_second(robot)
-        print(f"  MuJoCo {sps:,.0f} steps/s  (target {TARGET_STEPS:,}, ratio {sps / TARGET_STEPS:.2f})")
+        print(
+            f"  MuJoCo {sps:,.0f} steps/s (target {TARGET_STEPS:,}, ratio {sps / TARGET_STEPS:.2f})"
+        )
 
 
 if __name__ == "__main__":

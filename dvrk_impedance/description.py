@@ -349,7 +349,9 @@ class Robot:
 
     def _init_direct(self):
         self._dm = self._build_direct()
-        self._dd = None if self._dm is None else (self.data if self._serial else self._dm.createData())
+        self._dd = (
+            None if self._dm is None else (self.data if self._serial else self._dm.createData())
+        )
         self._ee_direct = None if self._dm is None else self._dm.getFrameId("ee")
         self._lower = np.tril_indices(self.nv, -1)
         self._zero_a = np.zeros(self.nv)
@@ -407,7 +409,9 @@ class Robot:
     def gravity(self, q) -> np.ndarray:
         """(n,) joint torques [N m] that hold q static against gravity."""
         if self._dm is not None:
-            return pin.computeGeneralizedGravity(self._dm, self._dd, np.asarray(q, dtype=float)).copy()
+            return pin.computeGeneralizedGravity(
+                self._dm, self._dd, np.asarray(q, dtype=float)
+            ).copy()
         q_full, _, S, _ = self._coupled(q)
         return S.T @ pin.computeGeneralizedGravity(self.model, self.data, q_full)
 
