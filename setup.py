@@ -14,6 +14,9 @@ EXECUTABLES = [
     ("record", "dvrk-record", "dvrk_impedance.record_node:main"),
     ("replay", "dvrk-replay", "dvrk_impedance.replay_node:main"),
     ("analyze", "dvrk-analyze", "dvrk_impedance.analyze:main"),
+    ("sim", "dvrk-sim", "sim_bridge.sim_node:main"),
+    ("controller", "dvrk-controller", "dvrk_impedance.controller_node:main"),
+    ("gains", "dvrk-gains", "dvrk_impedance.gains:main"),
 ]
 
 

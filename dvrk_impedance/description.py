@@ -20,7 +20,7 @@ import pinocchio as pin
 from dvrk_impedance import adf
 from dvrk_impedance.adf import Description, DescriptionError
 
-__all__ = ["Robot", "load", "DescriptionError", "Terms", "robot_path"]
+__all__ = ["Robot", "load", "DescriptionError", "Terms", "robot_path", "default_arm"]
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 ROBOTS = {"mtm": "mtm.yaml", "kuka": "kuka_lbr.yaml", "kuka_lbr": "kuka_lbr.yaml"}
@@ -40,6 +40,16 @@ def config_dir() -> Path:
         import sys
 
         return Path(sys.prefix) / "share" / "dvrk_impedance" / "config"
+
+
+def default_arm(robot: str, loaded: Robot | None = None) -> str:
+    """Topic namespace: MTMR / KUKA for the shipped robots, else the ADF file's namespace."""
+    shipped = {"mtm": "MTMR", "kuka": "KUKA", "kuka_lbr": "KUKA"}
+    if str(robot) in shipped:
+        return shipped[str(robot)]
+    if loaded is None:
+        loaded = load(robot)
+    return loaded.description.namespace.strip("/").replace(" ", "") or loaded.name
 
 
 def robot_path(robot: str | Path) -> Path:

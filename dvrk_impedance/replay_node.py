@@ -1,0 +1,212 @@
+"""dvrk-replay BAG: publish a bag's messages (serialized CDR, untouched) with their timing.
+
+Message i is published at the absolute deadline ``wall0 + (log_time_i - start) / rate`` on a
+monotonic clock, so sleep overshoot never accumulates. Options: ``--rate``,
+``--start-offset``, ``--loop``, ``--topics``, ``--remap old:=new``, ``--clock`` (publish
+rosgraph_msgs/Clock carrying the bag's log time), ``--wait-subscribers`` / ``--delay``
+(let readers match first, as reliable samples sent before a match are not delivered).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+from typing import Any
+
+from .bags import BagError, RawMessage, read_bag
+from .record_node import message_class
+
+EXIT_BAD_INPUT = 2
+# s: sleep until this close to a deadline, then busy-wait, since a sleeping process wakes up
+# late on a loaded machine; under SCHED_FIFO (--realtime) wake-ups are prompt and it can be small
+SPIN_WAIT = 1e-3
+SPIN_WAIT_REALTIME = 5e-5
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dvrk-replay", description="Replay an MCAP bag with its original timing."
+    )
+    parser.add_argument("bag", help="bag file (.mcap) or rosbag2 directory")
+    parser.add_argument("--rate", type=float, default=1.0, help="time scale factor (1.0)")
+    parser.add_argument(
+        "--start-offset", type=float, default=0.0, help="skip the first S seconds of the bag"
+    )
+    parser.add_argument("--loop", action="store_true", help="replay until interrupted")
+    parser.add_argument("--topics", nargs="+", help="only these topics (bag names)")
+    parser.add_argument(
+        "--remap", action="append", default=[], metavar="OLD:=NEW", help="rename a topic"
+    )
+    parser.add_argument("--clock", action="store_true", help="publish /clock from log time")
+    parser.add_argument(
+        "--clock-rate", type=float, default=100.0, help="max /clock rate in bag time, Hz (100)"
+    )
+    parser.add_argument(
+        "--wait-subscribers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="wait until every publisher has N subscribers (up to --wait-timeout)",
+    )
+    parser.add_argument("--wait-timeout", type=float, default=10.0, help="s (10)")
+    parser.add_argument("--delay", type=float, default=0.0, help="s to wait before playing (0)")
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run under SCHED_FIFO (needs CAP_SYS_NICE) for sub-ms timing on a loaded machine",
+    )
+    return parser
+
+
+def _make_realtime() -> float:
+    """Switch this process to SCHED_FIFO; returns the busy-wait margin to use."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        return SPIN_WAIT_REALTIME
+    except (OSError, AttributeError) as exc:
+        print(f"dvrk-replay: warning: --realtime: SCHED_FIFO refused ({exc})", file=sys.stderr)
+        return SPIN_WAIT
+
+
+def _parse_remaps(items: list[str]) -> dict[str, str]:
+    remaps = {}
+    for item in items:
+        old, sep, new = item.partition(":=")
+        if not sep or not old or not new:
+            raise BagError(f"--remap {item!r}: expected OLD:=NEW")
+        remaps[old] = new
+    return remaps
+
+
+def _publisher_qos(profiles: list[dict[str, Any]]) -> Any:
+    """Reliable / transient-local only if the recorded publishers offered it, depth 1000."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    best_effort = any(p.get("reliability") == "best_effort" for p in profiles)
+    latched = bool(profiles) and all(p.get("durability") == "transient_local" for p in profiles)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1000,
+        reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def _sleep_until(deadline: float, stopped: Any, spin: float = SPIN_WAIT) -> bool:
+    """Wait for perf_counter() >= deadline; False if ``stopped()`` became true meanwhile."""
+    while True:
+        remaining = deadline - time.perf_counter()
+        if stopped():
+            return False
+        if remaining <= 0:
+            return True
+        if remaining > spin:
+            time.sleep(min(remaining - spin, 0.1))  # wake up for signals at least at 10 Hz
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        if args.rate <= 0:
+            raise BagError(f"--rate must be > 0, got {args.rate}")
+        remaps = _parse_remaps(args.remap)
+        bag = read_bag(args.bag, args.topics)
+        topics = list(bag.topics)
+        messages: list[RawMessage] = sorted(
+            (m for name in topics for m in bag.raw_messages(name)), key=lambda m: m.log_time
+        )
+        classes = {name: message_class(bag.topics[name].msg_type) for name in topics}
+    except BagError as exc:
+        print(f"dvrk-replay: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (ImportError, AttributeError, ValueError) as exc:
+        print(
+            f"dvrk-replay: error: {args.bag}: message type not installed ({exc})", file=sys.stderr
+        )
+        return EXIT_BAD_INPUT
+    if not messages:
+        print(f"dvrk-replay: error: {bag.path}: no messages to replay", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    start_ns = messages[0].log_time + int(args.start_offset * 1e9)
+    messages = [m for m in messages if m.log_time >= start_ns]
+    if not messages:
+        print(
+            f"dvrk-replay: error: {bag.path}: no messages after --start-offset {args.start_offset}",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+
+    stop = False
+
+    def request_stop(signum: int, _frame: Any) -> None:
+        nonlocal stop
+        stop = True
+
+    signal.signal(signal.SIGINT, request_stop)  # ours, not rclpy's: finish cleanly
+    signal.signal(signal.SIGTERM, request_stop)
+
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.signals import SignalHandlerOptions
+
+    spin = _make_realtime() if args.realtime else SPIN_WAIT  # before init: DDS threads inherit
+    rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("dvrk_replay", start_parameter_services=False)
+    counts = dict.fromkeys(topics, 0)
+    try:
+        publishers = {
+            name: node.create_publisher(
+                classes[name], remaps.get(name, name), _publisher_qos(bag.topics[name].qos)
+            )
+            for name in topics
+        }
+        clock_pub = None
+        if args.clock:
+            from rosgraph_msgs.msg import Clock
+
+            clock_pub = node.create_publisher(Clock, "/clock", 10)
+            clock_msg = Clock()
+        if args.wait_subscribers > 0:
+            waiting = [*publishers.values(), *([clock_pub] if clock_pub else [])]
+            give_up = time.monotonic() + args.wait_timeout
+            while not stop and time.monotonic() < give_up:
+                if all(p.get_subscription_count() >= args.wait_subscribers for p in waiting):
+                    break
+                time.sleep(0.01)
+        if args.delay > 0:
+            _sleep_until(time.perf_counter() + args.delay, lambda: stop)
+        clock_period_ns = int(1e9 / args.clock_rate) if args.clock_rate > 0 else 0
+        last_clock_ns = None
+        while not stop:
+            wall0 = time.perf_counter()
+            for msg in messages:
+                deadline = wall0 + (msg.log_time - start_ns) * 1e-9 / args.rate
+                if not _sleep_until(deadline, lambda: stop, spin):
+                    break
+                if clock_pub is not None and (
+                    last_clock_ns is None or msg.log_time - last_clock_ns >= clock_period_ns
+                ):
+                    clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(msg.log_time, 10**9)
+                    clock_pub.publish(clock_msg)
+                    last_clock_ns = msg.log_time
+                publishers[msg.topic].publish(msg.data)
+                counts[msg.topic] += 1
+            if not args.loop:
+                break
+            last_clock_ns = None
+        for publisher in publishers.values():  # let reliable readers get the tail
+            publisher.wait_for_all_acked(Duration(seconds=2))
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    for name, count in counts.items():
+        print(f"  {remaps.get(name, name)}: {count}")
+    print(f"published: {sum(counts.values())}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
