@@ -1,8 +1,9 @@
 # KUKA LBR iiwa 7 R800 in AMBF's description format (ADF), written from FACTS.md: link offsets
 # 0.340 / 0.400 / 0.400 / 0.126 m along the chain (joint pivots at 0.15 + 0.19, 0.21 + 0.19,
 # 0.21 + 0.19, 0.081 + 0.045 m), axes z, y, z, -y, z, y, z, all link frames aligned with the
-# base at q = 0 (arm straight up). Limits and torques from the data sheet; masses and inertias
-# are plausible values summing with the base to about 23.9 kg. `end effector` is the flange.
+# base at q = 0 (arm straight up, a singular pose); `home` bends the elbow with the flange
+# pointing down. Limits and torques from the data sheet; masses and inertias are plausible
+# values summing with the base to about 23.9 kg. `end effector` is the flange.
 # Extensions of ours: `max effort`, `armature`, `end effector`.
 bodies:
 - BODY base
@@ -120,6 +121,7 @@ JOINT A1:
   damping: 0.1
   armature: 0.4
   passive: false
+  home: 0.0
 JOINT A2:
   name: A2
   parent: BODY link1
@@ -135,6 +137,7 @@ JOINT A2:
   damping: 0.1
   armature: 0.4
   passive: false
+  home: 0.7
 JOINT A3:
   name: A3
   parent: BODY link2
@@ -150,6 +153,7 @@ JOINT A3:
   damping: 0.1
   armature: 0.2
   passive: false
+  home: 0.0
 JOINT A4:
   name: A4
   parent: BODY link3
@@ -165,6 +169,7 @@ JOINT A4:
   damping: 0.1
   armature: 0.2
   passive: false
+  home: -1.4
 JOINT A5:
   name: A5
   parent: BODY link4
@@ -180,6 +185,7 @@ JOINT A5:
   damping: 0.1
   armature: 0.1
   passive: false
+  home: 0.0
 JOINT A6:
   name: A6
   parent: BODY link5
@@ -195,6 +201,7 @@ JOINT A6:
   damping: 0.1
   armature: 0.05
   passive: false
+  home: 1.04
 JOINT A7:
   name: A7
   parent: BODY link6
@@ -210,3 +217,4 @@ JOINT A7:
   damping: 0.1
   armature: 0.05
   passive: false
+  home: 0.0
