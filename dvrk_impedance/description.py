@@ -363,7 +363,6 @@ class Robot:
             None if self._dm is None else (self.data if self._serial else self._dm.createData())
         )
         self._ee_direct = None if self._dm is None else self._dm.getFrameId("ee")
-        self._lower = np.tril_indices(self.nv, -1)
         self._zero_a = np.zeros(self.nv)
 
     def copy(self) -> Robot:
@@ -410,12 +409,6 @@ class Robot:
         bias[self._loop_ip] = -np.linalg.pinv(Jc[:, self._loop_ip]) @ jcdot_v
         return q_full, v_full, S, bias
 
-    def _symmetric(self, M) -> np.ndarray:
-        """crba fills the upper triangle only."""
-        M = M.copy()
-        M[self._lower] = M.T[self._lower]
-        return M
-
     def gravity(self, q) -> np.ndarray:
         """(n,) joint torques [N m] that hold q static against gravity."""
         if self._dm is not None:
@@ -428,10 +421,9 @@ class Robot:
     def mass_matrix(self, q) -> np.ndarray:
         """(n,n) joint-space inertia M(q), armature included."""
         if self._dm is not None:
-            return self._symmetric(pin.crba(self._dm, self._dd, np.asarray(q, dtype=float)))
+            return pin.crba(self._dm, self._dd, np.asarray(q, dtype=float)).copy()
         q_full, _, S, _ = self._coupled(q)
-        M = pin.crba(self.model, self.data, q_full)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(self.model, self.data, q_full)  # Pinocchio 4 fills both triangles
         return S.T @ M @ S
 
     def nonlinear_effects(self, q, v) -> np.ndarray:
@@ -441,7 +433,6 @@ class Robot:
             return pin.nonLinearEffects(self._dm, self._dd, q, v).copy()
         q_full, v_full, S, bias = self._coupled(q, v)
         M = pin.crba(self.model, self.data, q_full)
-        M = np.triu(M) + np.triu(M, 1).T
         h = pin.nonLinearEffects(self.model, self.data, q_full, v_full) + M @ bias
         return S.T @ h
 
@@ -494,8 +485,9 @@ class Robot:
         pin.forwardKinematics(model, data, q, v, self._zero_a)
         oMee = pin.updateFramePlacement(model, data, ee).homogeneous
         Jdot_v = pin.getFrameClassicalAcceleration(model, data, ee, LWA).vector.copy()
-        J = pin.computeFrameJacobian(model, data, q, ee, LWA)
-        M = self._symmetric(pin.crba(model, data, q))
+        pin.computeJointJacobians(model, data)  # from the kinematics just computed
+        J = pin.getFrameJacobian(model, data, ee, LWA)
+        M = pin.crba(model, data, q).copy()
         h = pin.nonLinearEffects(model, data, q, v).copy()
         g = pin.computeGeneralizedGravity(model, data, q).copy()
         return Terms(g=g, M=M, h=h, oMee=oMee, J=J, Jdot_v=Jdot_v)

@@ -19,3 +19,33 @@ def ros_domain(monkeypatch):
     domain = (os.getpid() * 7 + _next_domain[0]) % 100 + 1
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
     return domain
+
+
+@pytest.fixture
+def start_node(tmp_path, ros_domain):
+    """start_node(executable, *args, **ros_params) -> NodeProcess on this test's domain;
+    every one is stopped with SIGINT at the end and must have exited cleanly."""
+    from ros_testing import NodeProcess, ros_args
+
+    started = []
+
+    def start(name, *args, env=None, **params):
+        log = tmp_path / f"{name}-{len(started)}.log"
+        node = NodeProcess(name, [*args, *ros_args(**params)], ros_domain, log, env=env)
+        started.append(node)
+        return node
+
+    yield start
+    codes = [node.stop() for node in started]
+    for node, code in zip(started, codes, strict=True):
+        assert code == 0, f"{node.name} exited with {code}:\n{node.output()}"
+
+
+@pytest.fixture
+def peer(ros_domain):
+    """This test's own rclpy node on its ROS domain."""
+    from ros_testing import Peer
+
+    p = Peer(ros_domain)
+    yield p
+    p.close()

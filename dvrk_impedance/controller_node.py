@@ -1,0 +1,255 @@
+"""dvrk-controller: gravity compensation and Cartesian impedance for a dVRK-style arm.
+
+    dvrk-controller --ros-args -p robot:=mtm -p mode:=impedance
+    dvrk-controller --ros-args --params-file config/controllers/mtm_impedance.yaml
+
+Answers every /<arm>/measured_js with a /<arm>/servo_jf stamped like it (a simulator in
+lockstep matches on the stamp), and publishes /<arm>/setpoint_cp (the desired pose) and
+/<arm>/error, /<arm>/warning. Reads /<arm>/spatial/measured_cf (external wrench, when
+use_measured_wrench) and /<arm>/servo_cp (a new pose to hold). Parameters are the table of
+`dvrk_impedance.controller.PARAMETERS`; changes are validated atomically (a rejected change
+says why) and take effect at the next cycle, gains through a first-order filter. With no
+measured_js for `stale_timeout` of the node's clock (or `stale_wall_timeout` of wall time on
+simulated time) it stops commanding and says so on /<arm>/error.
+
+The same node runs against a real dVRK MTM over the same topics; set
+use_gravity_compensation:=false when the arm adds its own.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import pinocchio as pin
+import rclpy
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from dvrk_impedance.controller import PARAMETERS, Controller, default_parameters, robot_key
+from dvrk_impedance.description import DescriptionError, default_arm, load
+
+STALE_CHECK_PERIOD = 0.01  # [s, wall]
+
+
+def _parameter_type(value):
+    if isinstance(value, bool):
+        return Parameter.Type.BOOL
+    if isinstance(value, int):
+        return Parameter.Type.INTEGER
+    if isinstance(value, float):
+        return Parameter.Type.DOUBLE
+    if isinstance(value, str):
+        return Parameter.Type.STRING
+    return Parameter.Type.DOUBLE_ARRAY
+
+
+def pose_to_matrix(pose) -> np.ndarray:
+    """geometry_msgs/Pose -> (4,4)."""
+    o = pose.orientation
+    T = np.eye(4)
+    T[:3, :3] = pin.Quaternion(o.w, o.x, o.y, o.z).normalized().toRotationMatrix()
+    T[:3, 3] = (pose.position.x, pose.position.y, pose.position.z)
+    return T
+
+
+def matrix_to_pose(T: np.ndarray, pose) -> None:
+    """(4,4) -> geometry_msgs/Pose, in place."""
+    x, y, z, w = pin.Quaternion(T[:3, :3]).coeffs()
+    pose.position.x, pose.position.y, pose.position.z = (float(c) for c in T[:3, 3])
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (
+        float(x), float(y), float(z), float(w),
+    )  # fmt: skip
+
+
+class ControllerNode(Node):
+    def __init__(self):
+        super().__init__("dvrk_controller")
+        robot_param = self.declare_parameter(
+            "robot",
+            "mtm",
+            ParameterDescriptor(description=PARAMETERS[0].description, read_only=True),
+        ).value
+        defaults = default_parameters(robot_key(robot_param))
+        values = {"robot": robot_param}
+        for spec in PARAMETERS[1:]:
+            default = defaults[spec.name]
+            descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+            if isinstance(default, list) and not default:  # an empty list carries no type
+                param = self.declare_parameter(spec.name, Parameter.Type.DOUBLE_ARRAY, descriptor)
+            else:
+                param = self.declare_parameter(spec.name, default, descriptor)
+            values[spec.name] = self._value(param.value, default)
+        self.robot = load(robot_param)
+        self.arm = values["arm"] or default_arm(robot_param, self.robot)
+        self.controller = Controller(self.robot, values)
+        self.joint_names = self.robot.joint_names
+        self._index = None  # measured_js order -> ours
+        self._index_names = None
+        self._last_stamp_ns = None
+        self._last_state_clock = None
+        self._last_state_wall = None
+        self._stale = False
+        self._cycles = 0
+        self.add_on_set_parameters_callback(self._on_parameters)
+
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        ns = f"/{self.arm}"
+        self.servo_jf = self.create_publisher(JointState, f"{ns}/servo_jf", qos)
+        self.setpoint_cp = self.create_publisher(PoseStamped, f"{ns}/setpoint_cp", qos)
+        self.error_pub = self.create_publisher(String, f"{ns}/error", 10)
+        self.warning_pub = self.create_publisher(String, f"{ns}/warning", 10)
+        self.create_subscription(JointState, f"{ns}/measured_js", self._on_measured_js, qos)
+        self.create_subscription(
+            WrenchStamped, f"{ns}/spatial/measured_cf", self._on_measured_cf, qos
+        )
+        self.create_subscription(PoseStamped, f"{ns}/servo_cp", self._on_servo_cp, qos)
+        self.create_timer(
+            STALE_CHECK_PERIOD, self._check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+        self._command = JointState(name=list(self.joint_names))
+        self._setpoint = PoseStamped()
+        self._setpoint.header.frame_id = f"{self.arm}_base"
+        self.get_logger().info(
+            f"{self.robot.name} on /{self.arm}: mode {values['mode']}, "
+            f"trajectory {values['trajectory']}"
+        )
+
+    @staticmethod
+    def _value(value, default):
+        if value is None:
+            return []
+        if isinstance(default, list):
+            return [float(x) for x in value]
+        return value
+
+    def _report(self, publisher, text):
+        (self.get_logger().error if publisher is self.error_pub else self.get_logger().warning)(
+            text
+        )
+        publisher.publish(String(data=text))
+
+    def _on_parameters(self, params):
+        specs = {s.name: s for s in PARAMETERS}
+        changes = {
+            p.name: self._value(p.value, specs[p.name].default if p.name != "stiffness" else [])
+            for p in params
+            if p.name in specs
+        }
+        try:
+            self.controller.configure(changes)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if changes:
+            self.get_logger().info("set " + ", ".join(f"{k}={v}" for k, v in changes.items()))
+        return SetParametersResult(successful=True)
+
+    def _on_measured_cf(self, msg):
+        f, t = msg.wrench.force, msg.wrench.torque
+        self.controller.set_measured_wrench((f.x, f.y, f.z, t.x, t.y, t.z))
+
+    def _on_servo_cp(self, msg):
+        try:
+            self.controller.servo_cp(pose_to_matrix(msg.pose))
+        except ValueError as exc:
+            self._report(self.warning_pub, f"servo_cp rejected: {exc}")
+
+    def _order(self, names):
+        if not names:
+            return None
+        if self._index_names != list(names):
+            try:
+                self._index = np.array([list(names).index(n) for n in self.joint_names])
+            except ValueError:
+                missing = sorted(set(self.joint_names) - set(names))
+                raise ValueError(f"measured_js lacks joints {missing}") from None
+            self._index_names = list(names)
+        return self._index
+
+    def _on_measured_js(self, msg):
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        q, v = np.asarray(msg.position, dtype=float), np.asarray(msg.velocity, dtype=float)
+        try:
+            index = self._order(msg.name)
+            if index is not None:
+                q, v = q[index], v[index]
+            if q.shape != (self.robot.nv,) or v.shape != q.shape:
+                raise ValueError(
+                    f"expected {self.robot.nv} positions and velocities, got {q.shape}, {v.shape}"
+                )
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                raise ValueError("non-finite position or velocity")
+        except ValueError as exc:
+            self._report(self.warning_pub, f"measured_js ignored: {exc}")
+            return
+        if self._last_stamp_ns is not None and stamp_ns < self._last_stamp_ns:
+            # The arm's clock went back (simulator reset): restart from the measured pose.
+            self.controller.target = None
+            self.controller.target_generator = None
+        dt = self.controller.dt
+        if self._last_stamp_ns is not None and stamp_ns > self._last_stamp_ns:
+            dt = (stamp_ns - self._last_stamp_ns) * 1e-9
+        self._last_stamp_ns = stamp_ns
+        self._last_state_clock = self.get_clock().now()
+        self._last_state_wall = time.monotonic()
+        if self._stale:
+            self._stale = False
+            self.get_logger().info("measured_js is back: commanding again")
+        tau = self.controller.update(stamp_ns * 1e-9, q, v, dt=min(dt, 0.1))
+        command = self._command
+        command.header.stamp = msg.header.stamp
+        command.effort = tau.tolist()
+        self.servo_jf.publish(command)
+        setpoint = self._setpoint
+        setpoint.header.stamp = msg.header.stamp
+        matrix_to_pose(self.controller.target.oMd, setpoint.pose)
+        self.setpoint_cp.publish(setpoint)
+
+    def _check_stale(self):
+        if self._last_state_wall is None or self._stale:
+            return
+        params = self.controller.params
+        wall_age = time.monotonic() - self._last_state_wall
+        clock_age = (self.get_clock().now() - self._last_state_clock).nanoseconds * 1e-9
+        on_sim_time = self.get_parameter("use_sim_time").value
+        if (on_sim_time and wall_age > params["stale_wall_timeout"]) or (
+            clock_age > params["stale_timeout"]
+        ):
+            self._stale = True
+            age = wall_age if on_sim_time else clock_age
+            self._report(
+                self.error_pub,
+                f"no measured_js for {age * 1e3:.0f} ms: stopped commanding /{self.arm}/servo_jf",
+            )
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = ControllerNode()
+    except (DescriptionError, ValueError) as exc:
+        print(f"dvrk-controller: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

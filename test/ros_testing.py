@@ -1,0 +1,121 @@
+"""Processes and peers for the tests over real DDS.
+
+`NodeProcess` starts one of the package's executables in its own process group (the venv's
+Python re-executes itself once, so the child pid is not the node's) and stops it with SIGINT,
+waiting for a clean exit: a SIGKILLed node leaves /dev/shm/fastrtps_* behind. `Peer` is the
+test's own rclpy node, in its own context on the test's ROS domain.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+MODULES = {
+    "dvrk-sim": "sim_bridge.sim_node",
+    "dvrk-controller": "dvrk_impedance.controller_node",
+    "dvrk-record": "dvrk_impedance.record_node",
+    "dvrk-replay": "dvrk_impedance.replay_node",
+    "dvrk-gains": "dvrk_impedance.gains",
+    "dvrk-analyze": "dvrk_impedance.analyze",
+    "dvrk-run": "dvrk_impedance.run",
+}
+
+
+def console_script(name: str) -> list[str]:
+    """An executable's command line: the console script (bin/ or the ament lib/ layout),
+    else `python -m` its module."""
+    for candidate in (
+        Path(sys.prefix) / "bin" / name,
+        Path(sys.prefix) / "lib" / "dvrk_impedance" / name,
+        shutil.which(name),
+    ):
+        if candidate and Path(candidate).exists():
+            return [str(candidate)]
+    return [sys.executable, "-m", MODULES[name]]
+
+
+def ros_args(**params) -> list[str]:
+    args = ["--ros-args"]
+    for name, value in params.items():
+        if isinstance(value, bool):
+            value = str(value).lower()
+        elif isinstance(value, (list, tuple)):
+            value = "[" + ", ".join(repr(float(v)) for v in value) + "]"
+        args += ["-p", f"{name}:={value}"]
+    return args
+
+
+class NodeProcess:
+    """One executable in its own process group, its output in `log`."""
+
+    def __init__(self, name: str, args: list[str], domain: int, log: Path, env=None):
+        self.name, self.log = name, log
+        self.proc = subprocess.Popen(
+            [*console_script(name), *args],
+            env=dict(os.environ, ROS_DOMAIN_ID=str(domain), **(env or {})),
+            stdout=log.open("w"),
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 20.0) -> int:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+                raise AssertionError(
+                    f"{self.name} did not stop on {sig!r}: {self.output()}"
+                ) from None
+        return self.proc.returncode
+
+    def output(self, tail: int = 3000) -> str:
+        return self.log.read_text()[-tail:] if self.log.exists() else ""
+
+
+class Peer:
+    """The test's node on a ROS domain: subscriptions, publishers and spinning until done."""
+
+    def __init__(self, domain: int, name: str = "test_peer"):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, condition, timeout: float, what: str, processes=()):
+        """Spin until condition() holds; fail naming `what` (and any process that died)."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            for p in processes:
+                if not p.running():
+                    raise AssertionError(f"{p.name} exited while waiting for {what}:\n{p.output()}")
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def stamp_seconds(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+__all__ = ["NodeProcess", "Peer", "console_script", "ros_args", "stamp_seconds", "signal"]

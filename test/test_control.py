@@ -1,0 +1,687 @@
+"""Control laws against rigid-body simulation (no ROS).
+
+Robots: the shipped descriptions (config/robots/{mtm,kuka_lbr}.yaml) when present, else
+Pinocchio stand-ins with the same interface (a 6-DoF sample arm and a 7-DoF LBR-like chain).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from dvrk_impedance.control import (
+    CartesianImpedance,
+    CartesianTarget,
+    ComputedTorque,
+    EffortClamp,
+    GainFilter,
+    GravityCompensation,
+    JointPD,
+    JointTarget,
+    PDBaseline,
+    TorqueLimits,
+    TorqueRateLimiter,
+    modal_damping,
+    pose_error,
+    task_inertia,
+    validate_gain,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+# --------------------------------------------------------------------------------------------
+# Stand-in robots (same interface as dvrk_impedance.description.Robot)
+# --------------------------------------------------------------------------------------------
+
+
+class _Terms:
+    __slots__ = ("g", "M", "h", "oMee", "J", "Jdot_v")
+
+
+class StandInRobot:
+    """Pinocchio model + end-effector frame exposing the description's Robot interface."""
+
+    def __init__(self, model, frame):
+        self.model, self.data = model, model.createData()
+        self.ee_frame = model.getFrameId(frame)
+        self.nv = model.nv
+        self.joint_names = [model.names[i] for i in range(1, model.njoints)]
+        self.joint_limits = np.column_stack([model.lowerPositionLimit, model.upperPositionLimit])
+        self.effort_limits = np.array(model.effortLimit, dtype=float)
+        self._zero = np.zeros(model.nv)
+
+    def gravity(self, q):
+        return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+
+    def mass_matrix(self, q):
+        M = pin.crba(self.model, self.data, q)
+        return np.triu(M) + np.triu(M, 1).T
+
+    def nonlinear_effects(self, q, v):
+        return pin.nonLinearEffects(self.model, self.data, q, v).copy()
+
+    def forward_kinematics(self, q):
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, self.ee_frame).homogeneous
+
+    def jacobian(self, q):
+        return pin.computeFrameJacobian(self.model, self.data, q, self.ee_frame, LWA)
+
+    def ee_bias_acceleration(self, q, v):
+        pin.forwardKinematics(self.model, self.data, q, v, self._zero)
+        acc = pin.getFrameClassicalAcceleration(self.model, self.data, self.ee_frame, LWA)
+        return acc.vector.copy()
+
+    def compute(self, q, v):
+        m, d, f = self.model, self.data, self.ee_frame
+        t = _Terms()
+        pin.computeAllTerms(m, d, q, v)
+        t.M = np.triu(d.M) + np.triu(d.M, 1).T
+        t.h = d.nle.copy()
+        t.g = d.g.copy()
+        t.oMee = pin.updateFramePlacement(m, d, f).homogeneous  # before J: it uses oMf
+        t.J = pin.getFrameJacobian(m, d, f, LWA)
+        pin.forwardKinematics(m, d, q, v, self._zero)
+        t.Jdot_v = pin.getFrameClassicalAcceleration(m, d, f, LWA).vector.copy()
+        return t
+
+
+def _rod(mass, length, radius=0.05):
+    """Spatial inertia of a solid rod along +z from the joint, CoM at mid-length."""
+    ixx = mass * (3 * radius**2 + length**2) / 12
+    izz = mass * radius**2 / 2
+    return pin.Inertia(mass, np.array([0.0, 0.0, length / 2]), np.diag([ixx, ixx, izz]))
+
+
+def lbr_like_model():
+    """7-DoF KUKA LBR iiwa 14-like chain (z/y alternating axes, LBR link lengths)."""
+    model = pin.Model()
+    offsets = [0.1575, 0.2025, 0.2045, 0.2155, 0.1845, 0.2155, 0.081, 0.045]
+    masses = [4.0, 4.0, 3.0, 2.7, 1.7, 1.8, 0.3]
+    effort = [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
+    limit = np.radians([170, 120, 170, 120, 170, 120, 175])
+    parent = 0
+    for i in range(7):
+        joint = pin.JointModelRZ() if i % 2 == 0 else pin.JointModelRY()
+        placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, offsets[i]]))
+        parent = model.addJoint(
+            parent,
+            joint,
+            placement,
+            f"lbr_joint_{i + 1}",
+            np.array([effort[i]]),
+            np.array([2.0]),
+            np.array([-limit[i]]),
+            np.array([limit[i]]),
+        )
+        model.appendBodyToJoint(parent, _rod(masses[i], offsets[i + 1]), pin.SE3.Identity())
+    ee = pin.SE3(np.eye(3), np.array([0.0, 0.0, offsets[7]]))
+    model.addFrame(pin.Frame("ee", parent, ee, pin.FrameType.OP_FRAME))
+    model.armature = np.full(7, 0.05)
+    return model
+
+
+def sample_model():
+    """Pinocchio's 6-DoF sample manipulator (stand-in for the MTM, effort limits raised)."""
+    model = pin.buildSampleModelManipulator()
+    model.effortLimit = np.full(model.nv, 1000.0)
+    model.armature = np.full(model.nv, 0.01)
+    return model
+
+
+def _load_real(name):
+    if os.environ.get("DVRK_TEST_STANDIN"):  # force the stand-ins (e.g. to compare)
+        return None
+    path = ROOT / "config" / "robots" / {"mtm": "mtm.yaml", "kuka": "kuka_lbr.yaml"}[name]
+    if not path.exists():
+        return None
+    try:
+        from dvrk_impedance import description
+    except ImportError:
+        return None
+    return description.load(str(path))
+
+
+# Per arm (name, real description?): test pose q0 [rad], bent, away from singularities and
+# joint limits (the descriptions' home is the zero pose, for the LBR the stretched-out
+# singularity), and omega [rad/s], the closed-loop natural frequency the test gains aim at on
+# every axis. The MTM is a haptic device with ~2-3 N m motors: softer, so the test pushes
+# stay well inside its effort limits.
+SETUPS = {
+    ("kuka", True): ([0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0], 30.0),
+    ("kuka", False): ([0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0], 30.0),
+    ("mtm", True): ([0.1, 0.2, 0.1, 0.2, 0.3, 0.1, 0.2], 15.0),
+    ("mtm", False): ([0.1, -0.6, 1.2, 0.3, 0.8, 0.2], 30.0),
+}
+
+
+def load_robot(name):
+    """(robot, is_real): the shipped description if present, else the stand-in."""
+    real = _load_real(name)
+    if real is not None:
+        return real, True
+    if name == "kuka":
+        return StandInRobot(lbr_like_model(), "ee"), False
+    return StandInRobot(sample_model(), "effector_body"), False
+
+
+DEFLECTION = np.array([0.004, -0.003, 0.005, 0.02, -0.015, 0.01])  # [m, rad] test push / K
+
+
+@dataclass
+class Arm:
+    """A robot with test settings scaled to it: the MTM is light (sub-kg task inertia, tiny
+    wrist), the LBR is not, so fixed gains would be stiff for one and sluggish for the other.
+
+    K = Lambda_ii(q0) omega^2 (6,); push = K * DEFLECTION (6,) [N, N m]; D_null (n,) gives
+    the self-motion of a redundant arm a ~10/s decay (0 for 6 joints).
+    """
+
+    name: str
+    robot: object
+    real: bool
+    q0: np.ndarray
+    Lam_ii: np.ndarray
+    K: np.ndarray
+    push: np.ndarray
+    D_null: np.ndarray
+
+
+def make_arm(name):
+    robot, real = load_robot(name)
+    q0, omega = SETUPS[name, real]
+    q0 = np.array(q0)
+    M = robot.mass_matrix(q0)
+    J = robot.jacobian(q0)
+    Lam_ii = np.diag(task_inertia(M, J))
+    K = Lam_ii * omega**2
+    push = K * DEFLECTION
+    # Saturating joints would void every F / K check: keep the push within half the headroom.
+    headroom = np.asarray(robot.effort_limits) - np.abs(robot.gravity(q0))
+    assert np.all(np.abs(J.T @ push) < 0.5 * headroom), "test push too strong for this arm"
+    D_null = 10.0 * np.diag(M) if robot.nv > 6 else np.zeros(robot.nv)
+    return Arm(name, robot, real, q0, Lam_ii, K, push, D_null)
+
+
+@pytest.fixture(scope="module", params=["mtm", "kuka"])
+def arm(request):
+    return make_arm(request.param)
+
+
+@pytest.fixture(scope="module")
+def kuka():
+    return make_arm("kuka")
+
+
+# --------------------------------------------------------------------------------------------
+# Simulation
+# --------------------------------------------------------------------------------------------
+
+
+def simulate(robot, law, q0, target, *, T, dt=5e-4, F_push=None, measure=False, v0=None):
+    """Integrate M a = tau + J^T F_push - h (semi-implicit Euler, law at every step).
+
+    F_push: (6,) constant wrench on the tip (base frame). measure: pass it to the law as F_ext.
+    Returns (q, v, e_history (steps, 6)).
+    """
+    q = np.array(q0, dtype=float)
+    v = np.zeros(robot.nv) if v0 is None else np.array(v0, dtype=float)
+    steps = int(round(T / dt))
+    hist = np.empty((steps, 6))
+    F_ext = F_push if measure else None
+    for k in range(steps):
+        terms = robot.compute(q, v)
+        tau = law.torque(q, v, target, F_ext, dt=dt, terms=terms)
+        rhs = tau - terms.h
+        if F_push is not None:
+            rhs += terms.J.T @ F_push
+        v += dt * np.linalg.solve(terms.M, rhs)
+        q += dt * v
+        hist[k] = law.e
+    return q, v, hist
+
+
+def rk4(robot, law, q0, target, *, T, dt):
+    """Classic RK4 of the closed loop (the law is stateless here); returns q history."""
+    n = robot.nv
+
+    def f(x):
+        q, v = x[:n], x[n:]
+        terms = robot.compute(q, v)
+        tau = law.torque(q, v, target, dt=dt, terms=terms)
+        return np.concatenate([v, np.linalg.solve(terms.M, tau - terms.h)])
+
+    x = np.concatenate([q0, np.zeros(n)])
+    qs = [x[:n].copy()]
+    for _ in range(int(round(T / dt))):
+        k1 = f(x)
+        k2 = f(x + 0.5 * dt * k1)
+        k3 = f(x + 0.5 * dt * k2)
+        k4 = f(x + dt * k3)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        qs.append(x[:n].copy())
+    return np.array(qs)
+
+
+def hold_target(robot, q):
+    return CartesianTarget(robot.forward_kinematics(q).copy())
+
+
+# --------------------------------------------------------------------------------------------
+# Impedance behaviour
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("shaped", [False, True], ids=["Md=Lambda", "Md=given"])
+def test_static_deflection_is_F_over_K(arm, shaped):
+    """Under a constant push the tip settles at e = F / K (per axis, within 2%)."""
+    robot, q0 = arm.robot, arm.q0
+    # Shaped: M_d = 2 Lambda_ii, so the push must be measured (F_ext) to get the same F / K.
+    Md = arm.Lam_ii * 2.0 if shaped else None
+    law = CartesianImpedance(robot, arm.K, zeta=1.0, M_d=Md, D_null=arm.D_null)
+    _, v, hist = simulate(
+        robot, law, q0, hold_target(robot, q0), T=1.0, F_push=arm.push, measure=shaped
+    )
+    assert np.max(np.abs(v)) < 1e-3, "not settled"
+    np.testing.assert_allclose(hist[-1], arm.push / arm.K, rtol=0.02)
+
+
+def _overshoot(hist, axes):
+    """Largest overshoot past zero of e[axes] relative to the initial error (0.05 = 5%)."""
+    return max(max(0.0, -np.min(hist[:, i] / hist[0, i])) for i in axes)
+
+
+STEP = np.array([0.004, -0.003, 0.005])  # [m] initial offset of the target
+
+
+def test_step_response_critically_damped_shaped(arm):
+    """M_d given, zeta = 1: the loop is diagonal, a 3-axis few-mm step overshoots < 2%."""
+    robot, q0 = arm.robot, arm.q0
+    oMd = robot.forward_kinematics(q0).copy()
+    oMd[:3, 3] += STEP
+    law = CartesianImpedance(robot, arm.K, zeta=1.0, M_d=arm.Lam_ii, D_null=arm.D_null)
+    _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=1.0)
+    assert _overshoot(hist, range(3)) < 0.02
+    assert np.all(np.abs(hist[-1, :3]) < 0.01 * np.abs(STEP)), "did not converge"
+
+
+@pytest.mark.parametrize("design", ["diagonal", "modal"])
+def test_step_response_critically_damped_single_axis(arm, design):
+    """M_d = Lambda, zeta = 1: a 5 mm step along x, y or z overshoots < 2% on that axis."""
+    robot, q0 = arm.robot, arm.q0
+    law = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null, damping_design=design)
+    for i in range(3):
+        oMd = robot.forward_kinematics(q0).copy()
+        oMd[i, 3] += 0.005
+        _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=0.5, dt=1e-3)
+        assert _overshoot(hist, [i]) < 0.02, f"axis {i}"
+        assert abs(hist[-1, i]) < 0.02 * 0.005, f"axis {i} did not converge"
+
+
+def test_step_response_modal_multi_axis(arm):
+    """M_d = Lambda, 3-axis step: the modal design stays < 2% on the real arms.
+
+    The per-axis rule D_ii = 2 sqrt(Lambda_ii K_ii) ignores the coupling of Lambda (MTM y/z
+    inertia correlation ~-0.7) and overshoots this step by ~5% on the MTM description.
+    """
+    if not arm.real:
+        pytest.skip("the sample stand-in's Lambda couples translation and rotation strongly")
+    robot, q0 = arm.robot, arm.q0
+    oMd = robot.forward_kinematics(q0).copy()
+    oMd[:3, 3] += STEP
+    law = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null, damping_design="modal")
+    _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=1.0)
+    assert _overshoot(hist, range(3)) < 0.02
+    assert np.all(np.abs(hist[-1, :3]) < 0.01 * np.abs(STEP)), "did not converge"
+
+
+def test_modal_damping_decouples(arm):
+    """Modal D: in the modes of (Lambda, K) the damping is diagonal and equal to 2 zeta w."""
+    robot, q0 = arm.robot, arm.q0
+    Lam = task_inertia(robot.mass_matrix(q0), robot.jacobian(q0))
+    D = modal_damping(Lam, arm.K, 0.7)
+    w2, Q = _generalized_eigh(np.diag(arm.K), Lam)  # Q^T Lam Q = I, Q^T K Q = diag(w2)
+    np.testing.assert_allclose(Q.T @ D @ Q, np.diag(2 * 0.7 * np.sqrt(w2)), atol=1e-8)
+    np.testing.assert_allclose(D, D.T, atol=1e-10)
+    # The law uses the same D (modal design, M_d = Lambda).
+    law = CartesianImpedance(robot, arm.K, zeta=0.7, damping_design="modal")
+    law.torque(q0, np.zeros(robot.nv), hold_target(robot, q0))
+    np.testing.assert_allclose(law.D, D, rtol=1e-8, atol=1e-10)
+
+
+def _generalized_eigh(K, Lam):
+    L = np.linalg.cholesky(Lam)
+    Li = np.linalg.inv(L)
+    w2, U = np.linalg.eigh(Li @ K @ Li.T)
+    return w2, Li.T @ U
+
+
+def test_step_response_underdamped_overshoots(arm):
+    """The same step with zeta = 0.3 must overshoot: the overshoot check can fail."""
+    robot, q0 = arm.robot, arm.q0
+    oMd = robot.forward_kinematics(q0).copy()
+    oMd[:3, 3] += [0.0, 0.0, 0.005]
+    law = CartesianImpedance(robot, arm.K, zeta=0.3, D_null=arm.D_null)
+    _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=0.3)
+    assert _overshoot(hist, [2]) > 0.1
+
+
+def test_anisotropic_stiffness(arm):
+    """Stiff x/y, soft z: the same push moves z at least 10x more than x and y."""
+    robot, q0 = arm.robot, arm.q0
+    K = arm.K.copy()
+    k = np.mean(K[:3])
+    K[:3] = [4.0 * k, 4.0 * k, k / 4.0]
+    f = np.mean(np.abs(arm.push[:3]))
+    F = np.array([f, f, f, 0.0, 0.0, 0.0])
+    law = CartesianImpedance(robot, K, zeta=1.0, D_null=arm.D_null)
+    _, _, hist = simulate(robot, law, q0, hold_target(robot, q0), T=1.0, F_push=F)
+    e = np.abs(hist[-1, :3])
+    assert e[2] >= 10.0 * max(e[0], e[1])
+    np.testing.assert_allclose(hist[-1, :3], F[:3] / K[:3], rtol=0.02)
+
+
+def test_pd_baseline_does_not_comply(arm):
+    """The stiff PD baseline barely yields to the push the impedance law gives way to."""
+    robot, q0 = arm.robot, arm.q0
+    target = hold_target(robot, q0)
+    imp = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null)
+    Kp = 20.0 * arm.K
+    Kd = 2.0 * np.sqrt(arm.Lam_ii * Kp)
+    base = PDBaseline(robot, Kp, Kd, joint_damping=arm.D_null)
+    e_imp = simulate(robot, imp, q0, target, T=0.5, F_push=arm.push)[2][-1, :3]
+    e_pd = simulate(robot, base, q0, target, T=0.5, dt=2e-4, F_push=arm.push)[2][-1, :3]
+    assert np.linalg.norm(e_pd) < 0.1 * np.linalg.norm(e_imp)
+
+
+def test_orientation_error_is_log3():
+    """Orientation error is the base-frame rotation vector, not an Euler-angle difference."""
+    rng = np.random.default_rng(3)
+    axis = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
+    theta = 1.1  # big enough that Euler-angle differences would be visibly off
+    # Rodrigues by hand, independent of pin.exp3
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R_rel = np.eye(3) + math.sin(theta) * k + (1 - math.cos(theta)) * k @ k
+    R_d = pin.exp3(rng.normal(size=3))
+    oMd, oMee = np.eye(4), np.eye(4)
+    oMd[:3, :3] = R_d
+    oMd[:3, 3] = [0.1, 0.2, 0.3]
+    # Rotation about a base-frame axis: e_rot = axis * theta
+    oMee[:3, :3] = R_rel @ R_d
+    oMee[:3, 3] = [0.15, 0.2, 0.28]
+    e = pose_error(oMee, oMd)
+    np.testing.assert_allclose(e[:3], [0.05, 0.0, -0.02], atol=1e-12)
+    np.testing.assert_allclose(e[3:], axis * theta, atol=1e-12)
+    np.testing.assert_allclose(e[3:], R_d @ pin.log3(R_d.T @ oMee[:3, :3]), atol=1e-12)
+    # Rotation about a desired-frame (local) axis: e_rot = R_d axis theta
+    oMee[:3, :3] = R_d @ R_rel
+    np.testing.assert_allclose(pose_error(oMee, oMd)[3:], R_d @ axis * theta, atol=1e-12)
+    rpy = pin.rpy.matrixToRpy(oMee[:3, :3]) - pin.rpy.matrixToRpy(R_d)
+    assert np.linalg.norm(rpy - R_d @ axis * theta) > 0.05  # Euler differences would be wrong
+
+
+def test_orientation_stiffness_restores_rotation(arm):
+    """A pure tip torque deflects the orientation by m / K_rot, the position stays put."""
+    robot, q0 = arm.robot, arm.q0
+    F = arm.push.copy()
+    F[:3] = 0.0
+    law = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null)
+    _, _, hist = simulate(robot, law, q0, hold_target(robot, q0), T=1.0, F_push=F)
+    np.testing.assert_allclose(hist[-1, 3:], F[3:] / arm.K[3:], rtol=0.02)
+    assert np.max(np.abs(hist[-1, :3])) < 1e-6
+
+
+# --------------------------------------------------------------------------------------------
+# Nullspace (redundant LBR)
+# --------------------------------------------------------------------------------------------
+
+
+def test_nullspace_torque_produces_no_task_force(kuka):
+    """N^T tau_0 has no task-space effect: Lambda J M^-1 tau_ns = 0 and J M^-1 tau_ns = 0."""
+    robot = kuka.robot
+    q = kuka.q0 + np.array([0.2, -0.1, 0.3, 0.1, -0.2, 0.1, 0.2])
+    v = np.linspace(-0.2, 0.3, robot.nv)
+    target = hold_target(robot, q)
+    kw = dict(zeta=1.0, use_gravity_compensation=False)
+    plain = CartesianImpedance(robot, kuka.K, **kw)
+    posture = CartesianImpedance(robot, kuka.K, K_null=30.0, D_null=2.0, **kw)
+    posture.set_posture(q + 0.5)
+    tau_ns = posture.torque(q, v, target) - plain.torque(q, v, target)
+    assert np.linalg.norm(tau_ns) > 1.0  # the posture term is really there
+    M, J = robot.mass_matrix(q), robot.jacobian(q)
+    x_ddot = J @ np.linalg.solve(M, tau_ns)
+    F_task = task_inertia(M, J) @ x_ddot  # = J^T#^T tau_ns
+    assert np.max(np.abs(x_ddot)) < 1e-9 * np.linalg.norm(tau_ns)
+    assert np.max(np.abs(F_task)) < 1e-9 * np.linalg.norm(tau_ns)
+    # The naive kinematic projector I - J^T pinv(J^T) would leak into the task: guard the
+    # test's sensitivity by checking that it does.
+    tau0 = 30.0 * 0.5 - 2.0 * v
+    naive = tau0 - J.T @ np.linalg.pinv(J.T) @ tau0
+    assert np.max(np.abs(J @ np.linalg.solve(M, naive))) > 1e-3
+
+
+def test_nullspace_posture_moves_joints_not_tip(kuka):
+    """Pulled to another posture, the arm self-moves while the tip stays within 1 um."""
+    robot, q0 = kuka.robot, kuka.q0
+    target = hold_target(robot, q0)
+    M = robot.mass_matrix(q0)
+    Kn = 25.0 * np.diag(M)  # ~5 rad/s self-motion
+    law = CartesianImpedance(robot, kuka.K, zeta=1.0, K_null=Kn, D_null=kuka.D_null)
+    law.set_posture(q0 + np.array([0.4, 0.0, 0.4, 0.0, 0.0, 0.0, 0.0]))
+    qs = rk4(robot, law, q0, target, T=0.3, dt=2e-3)
+    p0 = target.oMd[:3, 3]
+    drift = max(np.linalg.norm(robot.forward_kinematics(q)[:3, 3] - p0) for q in qs)
+    assert np.max(np.abs(qs[-1] - q0)) > 0.05  # it did move in the nullspace
+    assert drift < 1e-6
+
+
+def test_task_inertia_bounded_at_singularity(kuka):
+    """Stretched-out LBR (singular): Lambda stays finite, eigenvalues capped; exact elsewhere."""
+    robot = kuka.robot
+    q = np.zeros(robot.nv)
+    M, J = robot.mass_matrix(q), robot.jacobian(q)
+    assert np.linalg.matrix_rank(J, tol=1e-9) < 6
+    Lam = task_inertia(M, J, max_inertia=50.0)
+    assert np.all(np.isfinite(Lam))
+    assert np.max(np.linalg.eigvalsh(Lam)) <= 50.0 * (1 + 1e-9)
+    q = kuka.q0
+    M, J = robot.mass_matrix(q), robot.jacobian(q)
+    exact = np.linalg.inv(J @ np.linalg.inv(M) @ J.T)
+    np.testing.assert_allclose(task_inertia(M, J), exact, rtol=1e-8, atol=1e-10)
+    law = CartesianImpedance(robot, kuka.K, max_task_inertia=50.0)
+    tau = law.torque(np.zeros(robot.nv), np.zeros(robot.nv), hold_target(robot, q))
+    assert np.all(np.isfinite(tau))
+
+
+# --------------------------------------------------------------------------------------------
+# Joint-space laws
+# --------------------------------------------------------------------------------------------
+
+
+def test_gravity_compensation_holds(arm):
+    robot, q0 = arm.robot, arm.q0
+    law = GravityCompensation(robot)
+    q = q0.copy()
+    v = np.zeros(robot.nv)
+    for _ in range(200):
+        terms = robot.compute(q, v)
+        v += 1e-3 * np.linalg.solve(terms.M, law.torque(q, terms=terms) - terms.h)
+        q += 1e-3 * v
+    np.testing.assert_allclose(q, q0, atol=1e-9)
+    np.testing.assert_allclose(law.torque(q0), robot.gravity(q0), atol=1e-12)
+
+
+def test_joint_pd_and_computed_torque_track(arm):
+    robot, q0 = arm.robot, arm.q0
+    q_d = q0 + 0.05
+    n = robot.nv
+    ct = ComputedTorque(robot, Kp=400.0, Kd=40.0)
+    tgt = JointTarget(q_d)
+    q, v = q0.copy(), np.zeros(n)
+    for _ in range(1000):
+        terms = robot.compute(q, v)
+        v += 1e-3 * np.linalg.solve(terms.M, ct.torque(q, v, tgt, terms=terms) - terms.h)
+        q += 1e-3 * v
+    np.testing.assert_allclose(q, q_d, atol=1e-4)
+    Kp = 0.2 * np.minimum(robot.effort_limits, 100.0)  # [N m/rad], well inside the limits
+    pd = JointPD(robot, Kp=Kp, Kd=1.0)
+    expected = Kp * (q_d - q0) + robot.gravity(q0)
+    np.testing.assert_allclose(pd.torque(q0, np.zeros(n), tgt), expected, rtol=1e-12)
+    pd_nog = JointPD(robot, Kp=Kp, Kd=1.0, use_gravity_compensation=False)
+    np.testing.assert_allclose(pd_nog.torque(q0, np.zeros(n), tgt), Kp * (q_d - q0))
+
+
+# --------------------------------------------------------------------------------------------
+# Gains and safety
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "bad, fragment",
+    [
+        ([100.0, 100.0, -1.0, 1.0, 1.0, 1.0], "-1.0"),
+        ([100.0, float("nan"), 100.0, 1.0, 1.0, 1.0], "nan"),
+        ([100.0, 100.0, 100.0, 1.0, 1.0], "shape (5,)"),
+        ("stiff", "stiff"),
+    ],
+    ids=["negative", "nan", "length", "type"],
+)
+def test_gain_validation_is_atomic(kuka, bad, fragment):
+    K0 = [500.0, 500.0, 500.0, 30.0, 30.0, 30.0]
+    law = CartesianImpedance(kuka.robot, K0, zeta=0.7, K_null=5.0)
+    before = {k: v.copy() for k, v in law.gains().items()}
+    with pytest.raises(ValueError) as err:
+        # Valid K_null and zeta first, invalid K: nothing may change.
+        law.set_gains(K_null=50.0, zeta=1.0, K=bad)
+    msg = str(err.value)
+    assert "gain K" in msg and fragment in msg and "6 finite values >= 0" in msg
+    after = law.gains()
+    assert before.keys() == after.keys()
+    for k in before:
+        np.testing.assert_array_equal(before[k], after[k])
+    with pytest.raises(ValueError, match="gain D_null"):
+        law.set_gains(K=[1.0] * 6, D_null=[1.0] * 3)
+    np.testing.assert_array_equal(law.gains()["K"], K0)
+    with pytest.raises(ValueError, match="gain M_d"):
+        law.set_gains(M_d=[1.0, 1.0, 0.0, 1.0, 1.0, 1.0])  # inertia must be > 0
+    with pytest.raises(ValueError, match="gain K"):
+        CartesianImpedance(kuka.robot, [1.0] * 7)
+    assert validate_gain("zeta", 0.5, 6, allow_scalar=True).tolist() == [0.5] * 6
+    with pytest.raises(ValueError, match="gain K"):
+        validate_gain("K", 500.0, 6)  # stiffness mixes units: no scalar broadcast
+
+
+def test_gain_filter_smooths_step():
+    f = GainFilter(np.full(6, 200.0), time_constant=0.05)
+    f.set_target(np.full(6, 800.0))
+    dt = 1e-3
+    values = np.array([f.update(dt)[0] for _ in range(1500)])
+    steps = np.diff(np.concatenate([[200.0], values]))
+    assert values[0] < 215.0  # no jump
+    assert np.all(steps >= 0) and np.max(steps) <= 600.0 * dt / 0.05 + 1e-9
+    t63 = np.argmax(values >= 200.0 + 0.632 * 600.0) * dt
+    assert 0.045 <= t63 <= 0.055  # first-order with the requested time constant
+    assert values[-1] == 800.0 and f.settled
+
+
+def test_stiffness_change_mid_run_is_smooth(kuka):
+    """200 -> 800 N/m while deflected: the torque ramps instead of jumping."""
+    robot, q0 = kuka.robot, kuka.q0
+    target = hold_target(robot, q0)
+    q = q0 + np.array([0.0, 0.02, 0.0, -0.02, 0.0, 0.0, 0.0])
+    v = np.zeros(robot.nv)
+    Ks = [200.0, 200.0, 200.0, 20.0, 20.0, 20.0]
+    smooth = CartesianImpedance(robot, Ks, zeta=1.0, gain_time_constant=0.1)
+    instant = CartesianImpedance(robot, Ks, zeta=1.0)
+    tau0 = smooth.torque(q, v, target)
+    K_new = [800.0, 800.0, 800.0, 20.0, 20.0, 20.0]
+    smooth.set_gains(K=K_new)
+    instant.set_gains(K=K_new)
+    jump_instant = np.linalg.norm(instant.torque(q, v, target) - tau0)
+    taus = [smooth.torque(q, v, target) for _ in range(2500)]
+    jumps = np.linalg.norm(np.diff([tau0, *taus], axis=0), axis=1)
+    assert np.max(jumps) < 0.02 * jump_instant
+    np.testing.assert_allclose(smooth.gains()["K"], K_new)
+    np.testing.assert_allclose(taus[-1], instant.torque(q, v, target), rtol=1e-6)
+
+
+def test_rate_limiter_bounds_torque_rate():
+    rng = np.random.default_rng(1)
+    rate = np.array([50.0, 100.0, 20.0])
+    lim = TorqueRateLimiter(rate, 3)
+    dt = 1e-3
+    out = []
+    for _ in range(300):
+        tau = rng.normal(scale=10.0, size=3)
+        lim(tau, dt)
+        lim.commit(tau)
+        out.append(tau.copy())
+    d = np.abs(np.diff(out, axis=0)) / dt
+    assert np.all(d <= rate * (1 + 1e-9))
+    assert np.any(d > 0.9 * rate)  # it was binding, not idle
+    with pytest.raises(ValueError, match="max_torque_rate"):
+        TorqueRateLimiter([1.0, -1.0, 1.0], 3)
+
+
+def test_clamp_respects_effort_limits(arm):
+    robot, q0 = arm.robot, arm.q0
+    clamp = EffortClamp([1.0, np.inf, 2.0])
+    np.testing.assert_array_equal(clamp(np.array([5.0, -1e9, -3.0])), [1.0, -1e9, -2.0])
+    oMd = robot.forward_kinematics(q0).copy()
+    oMd[:3, 3] += [0.5, 0.5, 0.5]  # huge error: the raw law would exceed the limits
+    K = arm.K * 1e4
+    law = CartesianImpedance(robot, K, zeta=1.0, max_torque_rate=1e5)
+    law.reset(np.zeros(robot.nv))
+    lim = np.asarray(robot.effort_limits, dtype=float)
+    prev = np.zeros(robot.nv)
+    for _ in range(50):
+        tau = law.torque(q0, np.zeros(robot.nv), CartesianTarget(oMd), dt=1e-3)
+        assert np.all(np.abs(tau) <= lim + 1e-12)
+        assert np.all(np.abs(tau - prev) <= 1e5 * 1e-3 + 1e-9)
+        prev = tau
+    assert np.any(np.abs(tau) >= lim - 1e-9)  # saturating, so the check is meaningful
+
+
+def test_non_finite_torque_raises(arm):
+    """NaN would pass a min/max clamp: the output stage refuses it instead."""
+    robot, q0 = arm.robot, arm.q0
+    law = CartesianImpedance(robot, arm.K)
+    v = np.zeros(robot.nv)
+    v[0] = np.nan
+    with pytest.raises(FloatingPointError, match="non-finite"):
+        law.torque(q0, v, hold_target(robot, q0))
+    with pytest.raises(FloatingPointError):
+        TorqueLimits([1.0, 1.0]).apply(np.array([np.nan, 0.0]), 1e-3)
+
+
+def test_torque_limits_order():
+    """Rate limit then clamp: both bounds hold even when the clamp cuts the step."""
+    lims = TorqueLimits([1.0, 1.0], max_torque_rate=100.0)
+    lims.reset(np.array([0.95, -0.95]))
+    out = lims.apply(np.array([5.0, 5.0]), 0.01)
+    np.testing.assert_allclose(out, [1.0, 0.05])
+
+
+def test_damping_modes(kuka):
+    """zeta gives D = 2 zeta sqrt(m K) with m = Lambda_ii or M_d; D can be given directly."""
+    robot, q = kuka.robot, kuka.q0
+    v = np.linspace(0.1, -0.1, robot.nv)
+    target = hold_target(robot, q)
+    K = kuka.K
+    Lam = task_inertia(robot.mass_matrix(q), robot.jacobian(q))
+    D = 2 * 0.8 * np.sqrt(np.diag(Lam) * K)
+    kw = dict(use_gravity_compensation=False, use_feedforward=False)
+    a = CartesianImpedance(robot, K, zeta=0.8, **kw).torque(q, v, target)
+    b = CartesianImpedance(robot, K, D=D, **kw).torque(q, v, target)
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b, -robot.jacobian(q).T @ (D * (robot.jacobian(q) @ v)))
+    with pytest.raises(ValueError, match="D and zeta"):
+        CartesianImpedance(robot, K, D=D, zeta=1.0)
