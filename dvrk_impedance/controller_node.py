@@ -103,15 +103,16 @@ class ControllerNode(Node):
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         ns = f"/{self.arm}"
-        self.servo_jf = self.create_publisher(JointState, f"{ns}/servo_jf", qos)
         self.setpoint_cp = self.create_publisher(PoseStamped, f"{ns}/setpoint_cp", qos)
         self.error_pub = self.create_publisher(String, f"{ns}/error", 10)
         self.warning_pub = self.create_publisher(String, f"{ns}/warning", 10)
+        # Listen before servo_jf exists: a lockstep simulator starts once it sees servo_jf.
         self.create_subscription(JointState, f"{ns}/measured_js", self._on_measured_js, qos)
         self.create_subscription(
             WrenchStamped, f"{ns}/spatial/measured_cf", self._on_measured_cf, qos
         )
         self.create_subscription(PoseStamped, f"{ns}/servo_cp", self._on_servo_cp, qos)
+        self.servo_jf = self.create_publisher(JointState, f"{ns}/servo_jf", qos)
         self.create_timer(
             STALE_CHECK_PERIOD, self._check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )

@@ -11,12 +11,18 @@ os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
 _next_domain = [0]
 
 
+def new_domain() -> int:
+    """A ROS_DOMAIN_ID (1..100) no other test of this run has used. Processes of a run that
+    ended must not share a domain with the next run: Fast DDS's shared-memory ports are
+    reused and stale samples reach the new readers."""
+    _next_domain[0] += 1
+    return (os.getpid() * 7 + _next_domain[0]) % 100 + 1
+
+
 @pytest.fixture
 def ros_domain(monkeypatch):
-    """A ROS_DOMAIN_ID no other test of this run uses (1..100), set for this test and the
-    processes it starts."""
-    _next_domain[0] += 1
-    domain = (os.getpid() * 7 + _next_domain[0]) % 100 + 1
+    """This test's ROS_DOMAIN_ID, set for it and the processes it starts."""
+    domain = new_domain()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
     return domain
 
@@ -29,9 +35,10 @@ def start_node(tmp_path, ros_domain):
 
     started = []
 
-    def start(name, *args, env=None, **params):
+    def start(name, *args, env=None, domain=None, **params):
         log = tmp_path / f"{name}-{len(started)}.log"
-        node = NodeProcess(name, [*args, *ros_args(**params)], ros_domain, log, env=env)
+        args = [*args, *ros_args(**params)]
+        node = NodeProcess(name, args, domain or ros_domain, log, env=env)
         started.append(node)
         return node
 
