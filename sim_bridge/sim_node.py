@@ -135,6 +135,8 @@ class Simulator:
         self.reset_requested = False
         self._said_waiting = False
         self._last_said: dict[str, float] = {}
+        self.published_js = 0  # measured_js published, servo_jf received (for the record)
+        self.received_jf = 0
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         ns = f"/{self.arm}"
@@ -174,6 +176,19 @@ class Simulator:
         self._String, self._Float64 = String, Float64
         self._quat = np.zeros(4)
 
+        self.recording = None
+        if p["record"]:
+            extra = p["record_topics"] or [f"{ns}/setpoint_cp:geometry_msgs/msg/PoseStamped"]
+            self.recording = Recording(node, p["record"], self._recorded_topics(), extra)
+            pubs = (
+                self.pub_clock,
+                self.pub_cp,
+                self.pub_cv,
+                self.pub_cf,
+                *self.pub_objects.values(),
+            )
+            self._listened = {id(x) for x in pubs}  # recording: every topic, listened to or not
+            self._objects_listened = bool(self.pub_objects)
         self.steps_done = 0  # control steps since start (not reset), for the rate
         self.instabilities = 0
         self.failure: Exception | None = None  # what ended the physics thread, if anything
@@ -182,6 +197,27 @@ class Simulator:
             f"physics_dt {w.physics_dt * 1e3:g} ms x {w.n_substeps} = control period "
             f"{w.control_period * 1e3:g} ms, scene objects {w.objects}"
         )
+
+    def _recorded_topics(self) -> dict:
+        """Topic -> (type, the publisher or None for a subscription) of our own traffic."""
+        ns = f"/{self.arm}"
+        topics = {
+            f"{ns}/measured_js": ("sensor_msgs/msg/JointState", self.pub_js),
+            f"{ns}/measured_cp": ("geometry_msgs/msg/PoseStamped", self.pub_cp),
+            f"{ns}/measured_cv": ("geometry_msgs/msg/TwistStamped", self.pub_cv),
+            f"{ns}/spatial/measured_cf": ("geometry_msgs/msg/WrenchStamped", self.pub_cf),
+            f"{ns}/servo_jf": ("sensor_msgs/msg/JointState", None),
+            f"{ns}/sim/applied_wrench": ("geometry_msgs/msg/WrenchStamped", None),
+            f"{ns}/error": ("std_msgs/msg/String", self.pub_error),
+            f"{ns}/warning": ("std_msgs/msg/String", self.pub_warning),
+        }
+        for name, pub in self.pub_objects.items():
+            topics[f"/sim/{name}/measured_cp"] = ("geometry_msgs/msg/PoseStamped", pub)
+        return topics
+
+    def _record(self, publisher_or_topic, msg) -> None:
+        if self.recording is not None:
+            self.recording.write(publisher_or_topic, msg, self.world.time_ns)
 
     # --- parameters ---------------------------------------------------------------------
 
@@ -200,6 +236,7 @@ class Simulator:
             "watchdog_timeout": 0.030,
             "lockstep_timeout": 1.0,
             "scene": "",
+            "record": "",
         }
         p = {name: node.declare_parameter(name, value).value for name, value in defaults.items()}
         # Dynamic typing: [0, 1] (integers) is as good as [0.0, 1.0]; empty means robot.home.
@@ -212,6 +249,8 @@ class Simulator:
                 f"parameter initial_joint_positions must be an array of numbers [rad], got {raw!r}"
             )
         p["initial_joint_positions"] = [float(x) for x in raw] if raw else []
+        extra = node.declare_parameter("record_topics", [""]).value
+        p["record_topics"] = [t for t in extra if t]
         positive = ("physics_dt", "control_period", "real_time_factor", "watchdog_timeout")
         for name in (*positive, "lockstep_timeout"):
             if not p[name] > 0:
@@ -235,7 +274,9 @@ class Simulator:
         """Log a warning and publish it on /<arm>/warning (once a second per key)."""
         if not self._throttled(key):
             self.log.warning(text)
-            self.pub_warning.publish(self._String(data=text))
+            message = self._String(data=text)
+            self.pub_warning.publish(message)
+            self._record(self.pub_warning, message)
 
     def error(self, text: str, key: str | None = None, *, log_level: str = "error") -> None:
         """Log (at `log_level`) and publish on /<arm>/error (once a second per key)."""
@@ -245,11 +286,15 @@ class Simulator:
                 self.log.warning(text)
             else:
                 self.log.error(text)
-            self.pub_error.publish(self._String(data=text))
+            message = self._String(data=text)
+            self.pub_error.publish(message)
+            self._record(self.pub_error, message)
 
     # --- callbacks ----------------------------------------------------------------------
 
     def _on_servo_jf(self, msg) -> None:
+        self.received_jf += 1
+        self._record(self.sub_jf.topic_name, msg)
         stamp = _stamp_ns(msg.header.stamp)
         w = self.world
         try:
@@ -281,6 +326,7 @@ class Simulator:
                 self.log.info("servo_jf resumed: watchdog cleared")
 
     def _on_wrench(self, msg) -> None:
+        self._record(self.sub_wrench.topic_name, msg)
         if msg.header.frame_id not in ("", self.frame_id):
             self.warn(
                 f"applied_wrench rejected: frame '{msg.header.frame_id}' is not the base frame "
@@ -330,26 +376,32 @@ class Simulator:
             self._stamp(self.msg_cp, sec, nanosec)
             self._fill_pose(self.msg_cp.pose, T)
             self.pub_cp.publish(self.msg_cp)
+            self._record(self.pub_cp, self.msg_cp)
         if id(self.pub_cv) in listened:
             self._stamp(self.msg_cv, sec, nanosec)
             lin, ang = self.msg_cv.twist.linear, self.msg_cv.twist.angular
             lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = twist.tolist()
             self.pub_cv.publish(self.msg_cv)
+            self._record(self.pub_cv, self.msg_cv)
         if id(self.pub_cf) in listened:
             self._stamp(self.msg_cf, sec, nanosec)
             f, t = self.msg_cf.wrench.force, self.msg_cf.wrench.torque
             f.x, f.y, f.z, t.x, t.y, t.z = wrench.tolist()
             self.pub_cf.publish(self.msg_cf)
+            self._record(self.pub_cf, self.msg_cf)
         for name, T_obj in objects.items():
             if id(self.pub_objects[name]) in listened:
                 self._stamp(self.msg_objects[name], sec, nanosec)
                 self._fill_pose(self.msg_objects[name].pose, T_obj)
                 self.pub_objects[name].publish(self.msg_objects[name])
+                self._record(self.pub_objects[name], self.msg_objects[name])
         # Always, and last: in lockstep it is what the controller answers, after the rest.
         js = self.msg_js
         self._stamp(js, sec, nanosec)
         js.position, js.velocity, js.effort = _doubles(q), _doubles(v), _doubles(effort)
         self.pub_js.publish(js)
+        self._record(self.pub_js, js)
+        self.published_js += 1
         return t_ns
 
     @staticmethod
@@ -358,6 +410,8 @@ class Simulator:
 
     def _listeners(self) -> set[int]:
         """ids of the state publishers that have subscribers (re-read every LISTENERS_PERIOD)."""
+        if self.recording is not None:
+            return self._listened
         now = time.perf_counter()
         if now - self._listeners_at >= LISTENERS_PERIOD:
             pubs = [self.pub_clock, self.pub_cp, self.pub_cv, self.pub_cf]
@@ -438,6 +492,15 @@ class Simulator:
                 self.advance(self.zero)
             rate.tick()
 
+    def close(self) -> None:
+        """Finish the recording; log what was published and received."""
+        counts = f"measured_js published {self.published_js}, servo_jf received {self.received_jf}"
+        if self.recording is not None:
+            recorded = self.recording.close()
+            self.log.info(f"recorded {self.recording.path}: {counts}; bag counts {recorded}")
+        else:
+            self.log.info(counts)
+
     def _say_waiting(self, stamp: int) -> None:
         if not self._said_waiting:
             self._said_waiting = True
@@ -487,6 +550,68 @@ class Simulator:
                 start, k = now, 0
             self.advance()
             rate.tick()
+
+
+class Recording:
+    """The simulator's own traffic, written in-process to an MCAP bag (rosbag2 layout): every
+    state it published and every command it received, so a lockstep run's record is complete
+    whatever the load. Log times are simulated time; `record_topics` entries ("topic" or
+    "topic:pkg/msg/Type") are recorded raw as they arrive."""
+
+    def __init__(self, node, path: str, own: dict, extra: list[str]):
+        from dvrk_impedance.bags import BagWriter
+        from dvrk_impedance.cdr import serialize
+
+        # Our serializer, not rclpy's: its bytes are the wire's (rclpy pads differently).
+        self._serialize = serialize
+        self.node, self.path = node, path
+        self.writer = BagWriter(path)
+        self.topic_of = {}  # id(publisher) -> topic
+        self.type_of = {}
+        for topic, (msg_type, pub) in own.items():
+            self.writer.add_topic(topic, msg_type)
+            self.type_of[topic] = msg_type
+            if pub is not None:
+                self.topic_of[id(pub)] = topic
+        self.now_ns = 0
+        self.pending = {}
+        for entry in extra:
+            topic, _, msg_type = entry.partition(":")
+            self.pending[topic] = msg_type or None
+        self._subscribe_pending()
+        if self.pending:
+            node.create_timer(0.2, self._subscribe_pending)
+
+    def _subscribe_pending(self) -> None:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from dvrk_impedance.record_node import message_class
+
+        known = dict(self.node.get_topic_names_and_types())
+        for topic, msg_type in list(self.pending.items()):
+            msg_type = msg_type or (known.get(topic) or [None])[0]
+            if msg_type is None:
+                continue
+            del self.pending[topic]
+            self.writer.add_topic(topic, msg_type)
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+            self.node.create_subscription(
+                message_class(msg_type),
+                topic,
+                lambda data, topic=topic: self.writer.write(topic, data, self.now_ns),
+                qos,
+                raw=True,
+            )
+
+    def write(self, publisher_or_topic, msg, t_ns: int) -> None:
+        self.now_ns = t_ns
+        topic = self.topic_of.get(id(publisher_or_topic), publisher_or_topic)
+        self.writer.write(topic, self._serialize(msg, self.type_of[topic]), t_ns)
+
+    def close(self) -> dict:
+        counts = dict(self.writer.message_counts)
+        self.writer.close()
+        return counts
 
 
 class RateMeter:
@@ -575,6 +700,7 @@ def main(args: list[str] | None = None) -> int:
             pass
         finally:
             executor.shutdown(timeout_sec=1.0)
+            sim.close()
         if sim.failure is not None:
             return 1
     finally:

@@ -1,0 +1,78 @@
+"""Our CDR bytes are the DDS wire bytes: published by rclpy, taken raw, compared."""
+
+import random
+
+import pytest
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from rosbags.typesys import Stores, get_typestore
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from dvrk_impedance import cdr
+
+rng = random.Random(3)
+
+
+def joint_state():
+    m = JointState(
+        name=[f"joint_{i}" for i in range(rng.randint(0, 7))],
+        position=[rng.random() for _ in range(rng.randint(0, 7))],
+        velocity=[rng.random() for _ in range(rng.randint(0, 2))],
+        effort=[rng.random() for _ in range(rng.randint(0, 7))],
+    )
+    m.header.frame_id = "MTMR_base"[: rng.randint(0, 9)]
+    m.header.stamp.sec, m.header.stamp.nanosec = rng.randint(0, 99), rng.randint(0, 999_999_999)
+    return m
+
+
+def pose_stamped():
+    m = PoseStamped()
+    m.header.frame_id = "KUKA_base"[: rng.randint(0, 9)]
+    m.pose.position.x, m.pose.orientation.w = rng.random(), rng.random()
+    return m
+
+
+def twist_stamped():
+    m = TwistStamped()
+    m.twist.linear.y, m.twist.angular.z = rng.random(), rng.random()
+    return m
+
+
+def wrench_stamped():
+    m = WrenchStamped()
+    m.header.frame_id = "b"
+    m.wrench.force.z, m.wrench.torque.x = rng.random(), rng.random()
+    return m
+
+
+def string():
+    return String(data="warning " * rng.randint(0, 3))
+
+
+def clock():
+    m = Clock()
+    m.clock.sec, m.clock.nanosec = rng.randint(0, 99), rng.randint(0, 999_999_999)
+    return m
+
+
+MAKERS = [joint_state, pose_stamped, twist_stamped, wrench_stamped, string, clock]
+
+
+@pytest.mark.parametrize("make", MAKERS, ids=[m.__name__ for m in MAKERS])
+def test_serialize_equals_the_dds_wire_bytes(peer, make):
+    msg_class = type(make())
+    received = []
+    topic = f"/cdr_{make.__name__}"
+    peer.node.create_subscription(msg_class, topic, received.append, 100, raw=True)
+    publisher = peer.node.create_publisher(msg_class, topic, 100)
+    peer.spin_until(lambda: publisher.get_subscription_count() > 0, 10, "the raw subscription")
+    sent = [make() for _ in range(20)]
+    for msg in sent:
+        publisher.publish(msg)
+    peer.spin_until(lambda: len(received) == len(sent), 10, "the messages")
+    for msg, wire in zip(sent, received, strict=True):
+        assert cdr.serialize(msg) == wire
+    # And strict readers take them.
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    typestore.deserialize_cdr(cdr.serialize(sent[0]), cdr.message_type(sent[0]))
