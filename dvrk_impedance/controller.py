@@ -75,6 +75,11 @@ PARAMETERS = (
         True,
         "add g(q); false when the arm adds its own (a dVRK with use_gravity_compensation)",
     ),
+    ParameterSpec(
+        "use_feedforward",
+        True,
+        "impedance: cancel target acceleration and task Coriolis; false: the paper's plain law",
+    ),
     ParameterSpec("max_torque_rate", 1000.0, "torque-rate limit per joint [N m/s]; 0: none"),
     ParameterSpec("gain_time_constant", 0.05, "first-order filter on gain changes [s]", True),
     ParameterSpec(
@@ -257,7 +262,12 @@ class Controller:
                 self.robot, Kp_ct, Kd_ct, use_gravity_compensation=gc, **common
             ),
             "impedance": control.CartesianImpedance(
-                self.robot, gains.pop("K"), **gains, use_gravity_compensation=gc, **common
+                self.robot,
+                gains.pop("K"),
+                **gains,
+                use_gravity_compensation=gc,
+                use_feedforward=bool(v["use_feedforward"]),
+                **common,
             ),
             "pd_baseline": control.PDBaseline(
                 self.robot,
@@ -283,7 +293,12 @@ class Controller:
         values = self._check({**self.params, **changes})
         rebuild = initial or any(
             values[k] != self.params.get(k)
-            for k in ("max_torque_rate", "gain_time_constant", "use_gravity_compensation")
+            for k in (
+                "max_torque_rate",
+                "gain_time_constant",
+                "use_gravity_compensation",
+                "use_feedforward",
+            )
         )
         if rebuild:
             laws = self._build_laws(values)  # validates every law's gains

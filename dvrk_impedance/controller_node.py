@@ -243,7 +243,13 @@ def main(args=None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        executor.spin()
+        while rclpy.ok():
+            try:
+                executor.spin_once()
+            except RuntimeError as exc:
+                # A sample the middleware could not hand over (seen with stale shared-memory
+                # segments): one message lost, not the arm's controller.
+                node._report(node.error_pub, f"dropped a message rclpy could not take: {exc}")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -38,13 +38,12 @@ def _principal(inertia: np.ndarray):
 
 
 def _add_shape(body, shape, friction, name):
-    size = {
-        "box": np.asarray(shape.size) / 2.0,
-        "sphere": [shape.size[0], 0, 0],
-        "cylinder": [shape.size[0], shape.size[1] / 2.0, 0],
-        "capsule": [shape.size[0], shape.size[1] / 2.0, 0],
-        "cone": [shape.size[0], shape.size[1] / 2.0, 0],  # MuJoCo has no cone: a cylinder
-    }[shape.kind]
+    if shape.kind == "box":
+        size = np.asarray(shape.size) / 2.0
+    elif shape.kind == "sphere":
+        size = [shape.size[0], 0, 0]
+    else:  # radius, half length (MuJoCo has no cone: a cylinder stands in)
+        size = [shape.size[0], shape.size[1] / 2.0, 0]
     kind = {
         "box": mujoco.mjtGeom.mjGEOM_BOX,
         "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
@@ -186,5 +185,7 @@ def add_scene(spec: mujoco.MjSpec, objects) -> None:
             geom.mass = mass
             body.explicitinertial = True
             body.mass = mass
+            # Explicit centre: unset, MjSpec compiles it to the body position (an offset COM).
+            body.ipos, body.iquat = [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]
             x, y, z = 2 * half
             body.inertia = mass / 12.0 * np.array([y * y + z * z, x * x + z * z, x * x + y * y])

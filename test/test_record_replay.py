@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import new_domain
 
 rclpy = pytest.importorskip("rclpy")
 from geometry_msgs.msg import PoseStamped  # noqa: E402
@@ -40,11 +41,6 @@ RECORD = console_script("dvrk-record", "dvrk_impedance.record_node")
 REPLAY = console_script("dvrk-replay", "dvrk_impedance.replay_node")
 NS = f"/t{os.getpid()}"  # topic prefix unique to this test run
 JOINTS = [f"joint_{i}" for i in range(7)]
-
-
-def domain_for(offset: int) -> int:
-    """A ROS_DOMAIN_ID in 1..100, distinct per test within one run."""
-    return (os.getpid() + 31 * offset) % 100 + 1
 
 
 def shm_ports(domain: int) -> list[str]:
@@ -108,9 +104,8 @@ class Proc:
 
 
 @pytest.fixture
-def domain(request):
-    offsets = {"test_record_named_topics_and_namespace": 0, "test_replay_timing": 1}
-    domain_id = domain_for(offsets.get(request.node.name, 2))
+def domain():
+    domain_id = new_domain()
     yield domain_id
     deadline = time.monotonic() + 3.0  # Fast DDS removes its segments as participants close
     while shm_ports(domain_id) and time.monotonic() < deadline:

@@ -7,7 +7,6 @@ Lockstep makes the runs exact: the sim steps only once the answer to its latest 
 
 from __future__ import annotations
 
-import itertools
 import math
 import os
 import re
@@ -20,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import new_domain
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -35,7 +35,6 @@ from dvrk_impedance.description import load  # noqa: E402
 
 KUKA_BENT = "[0.0, 0.6, 0.0, -1.6, 0.0, 0.95, 0.0]"  # gravity acts (home is upright)
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-_domains = itertools.count()
 
 
 def sim_command() -> list[str]:
@@ -57,7 +56,7 @@ def robots():
 
 @pytest.fixture
 def domain():
-    return (os.getpid() + next(_domains)) % 100 + 1
+    return new_domain()
 
 
 class Sim:

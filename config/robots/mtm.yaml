@@ -79,8 +79,8 @@ BODY wrist_platform_link:
   inertia: {ix: 0.0008, iy: 0.0008, iz: 0.0003}
   inertial offset: {position: {x: 0.0, y: 0.0, z: -0.05}, orientation: {r: 0.0, p: 0.0, y: 0.0}}
   shape: cylinder
-  geometry: {radius: 0.02, height: 0.1, axis: z}
-  shape offset: {position: {x: 0.0, y: 0.0, z: -0.05}, orientation: {r: 0.0, p: 0.0, y: 0.0}}
+  geometry: {radius: 0.01, height: 0.1, axis: y}
+  shape offset: {position: {x: 0.0, y: 0.05, z: 0.0}, orientation: {r: 0.0, p: 0.0, y: 0.0}}
   friction: {static: 0.5, rolling: 0.01}
   restitution: 0.0
 BODY wrist_pitch_link:
@@ -88,8 +88,8 @@ BODY wrist_pitch_link:
   mass: 0.066
   inertia: {ix: 4.0e-05, iy: 4.0e-05, iz: 2.0e-05}
   inertial offset: {position: {x: 0.019, y: 0.0, z: 0.0}, orientation: {r: 0.0, p: 0.0, y: 0.0}}
-  shape: box
-  geometry: {x: 0.03, y: 0.03, z: 0.03}
+  shape: sphere
+  geometry: {radius: 0.006}
   shape offset: {position: {x: 0.0, y: 0.0, z: 0.0}, orientation: {r: 0.0, p: 0.0, y: 0.0}}
   friction: {static: 0.5, rolling: 0.01}
   restitution: 0.0
@@ -98,8 +98,8 @@ BODY wrist_yaw_link:
   mass: 0.05
   inertia: {ix: 3.0e-05, iy: 3.0e-05, iz: 1.5e-05}
   inertial offset: {position: {x: 0.036, y: 0.0, z: 0.0}, orientation: {r: 0.0, p: 0.0, y: 0.0}}
-  shape: box
-  geometry: {x: 0.025, y: 0.025, z: 0.025}
+  shape: sphere
+  geometry: {radius: 0.006}
   shape offset: {position: {x: 0.0, y: 0.0, z: 0.0}, orientation: {r: 0.0, p: 0.0, y: 0.0}}
   friction: {static: 0.5, rolling: 0.01}
   restitution: 0.0
@@ -109,7 +109,7 @@ BODY wrist_roll_link:
   inertia: {ix: 1.0e-05, iy: 1.0e-05, iz: 5.0e-06}
   inertial offset: {position: {x: 0.0, y: 0.0, z: 0.0}, orientation: {r: 0.0, p: 0.0, y: 0.0}}
   shape: capsule
-  geometry: {radius: 0.008, height: 0.04, axis: z}
+  geometry: {radius: 0.012, height: 0.06, axis: z}
   shape offset: {position: {x: 0.0, y: 0.0, z: 0.0}, orientation: {r: 0.0, p: 0.0, y: 0.0}}
   friction: {static: 0.5, rolling: 0.01}
   restitution: 0.0
