@@ -247,8 +247,10 @@ def main(args=None) -> int:
             try:
                 executor.spin_once()
             except RuntimeError as exc:
-                # A sample the middleware could not hand over (seen with stale shared-memory
-                # segments): one message lost, not the arm's controller.
+                # rclpy fails to take a sample while SIGINT shuts the context down: a clean
+                # exit then; otherwise one message is lost, not the arm's controller.
+                if not rclpy.ok():
+                    break
                 node._report(node.error_pub, f"dropped a message rclpy could not take: {exc}")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
