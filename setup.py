@@ -17,6 +17,7 @@ EXECUTABLES = [
     ("sim", "dvrk-sim", "sim_bridge.sim_node:main"),
     ("controller", "dvrk-controller", "dvrk_impedance.controller_node:main"),
     ("gains", "dvrk-gains", "dvrk_impedance.gains:main"),
+    ("run", "dvrk-run", "dvrk_impedance.run:main"),
 ]
 
 

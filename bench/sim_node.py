@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -28,21 +27,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from dvrk_impedance.run import executable  # noqa: E402
+
 PHYSICS_TARGET = 40_000.0  # [steps/s] MTM
 LOCKSTEP_TARGET = 2.0  # [simulated s / wall s]
 REALTIME_TARGET = 995.0  # [Hz]
-
-
-def sim_command() -> list[str]:
-    """The dvrk-sim console script (ament layout or bin/), else the module."""
-    for candidate in (
-        shutil.which("dvrk-sim"),
-        Path(sys.prefix) / "lib" / "dvrk_impedance" / "dvrk-sim",
-        Path(sys.prefix) / "bin" / "dvrk-sim",
-    ):
-        if candidate and Path(candidate).exists():
-            return [str(candidate)]
-    return [sys.executable, "-m", "sim_bridge.sim_node"]
 
 
 def stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
@@ -170,7 +159,7 @@ def run_with_responder(mode: str, duration: float, domain: int) -> tuple[dict, s
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
     sim = subprocess.Popen(
-        [*sim_command(), "--ros-args", "-p", "robot:=mtm", "-p", f"mode:={mode}"],
+        [*executable("dvrk-sim"), "--ros-args", "-p", "robot:=mtm", "-p", f"mode:={mode}"],
         env=env,
         stdout=log,
         stderr=subprocess.STDOUT,

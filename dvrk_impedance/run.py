@@ -31,7 +31,15 @@ from dvrk_impedance import scenarios
 from dvrk_impedance.controller import SPECS
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
-MODULES = {"dvrk-sim": "sim_bridge.sim_node", "dvrk-controller": "dvrk_impedance.controller_node"}
+MODULES = {
+    "dvrk-sim": "sim_bridge.sim_node",
+    "dvrk-controller": "dvrk_impedance.controller_node",
+    "dvrk-record": "dvrk_impedance.record_node",
+    "dvrk-replay": "dvrk_impedance.replay_node",
+    "dvrk-gains": "dvrk_impedance.gains",
+    "dvrk-analyze": "dvrk_impedance.analyze",
+    "dvrk-run": "dvrk_impedance.run",
+}
 
 
 def executable(name: str) -> list[str]:

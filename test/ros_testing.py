@@ -9,38 +9,20 @@ test's own rclpy node, in its own context on the test's ROS domain.
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-MODULES = {
-    "dvrk-sim": "sim_bridge.sim_node",
-    "dvrk-controller": "dvrk_impedance.controller_node",
-    "dvrk-record": "dvrk_impedance.record_node",
-    "dvrk-replay": "dvrk_impedance.replay_node",
-    "dvrk-gains": "dvrk_impedance.gains",
-    "dvrk-analyze": "dvrk_impedance.analyze",
-    "dvrk-run": "dvrk_impedance.run",
-}
-
 
 def console_script(name: str) -> list[str]:
-    """An executable's command line: the console script (bin/ or the ament lib/ layout),
-    else `python -m` its module."""
-    for candidate in (
-        Path(sys.prefix) / "bin" / name,
-        Path(sys.prefix) / "lib" / "dvrk_impedance" / name,
-        shutil.which(name),
-    ):
-        if candidate and Path(candidate).exists():
-            return [str(candidate)]
-    return [sys.executable, "-m", MODULES[name]]
+    """An executable's command line, found the way dvrk-run finds its nodes."""
+    from dvrk_impedance.run import executable
+
+    return executable(name)
 
 
 def ros_args(**params) -> list[str]:

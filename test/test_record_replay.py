@@ -7,7 +7,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -26,19 +25,10 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from dvrk_impedance.bags import BagWriter, read_bag  # noqa: E402
+from dvrk_impedance.run import executable  # noqa: E402
 
-
-def console_script(name: str, module: str) -> list[str]:
-    """The installed entry point (bin/, or lib/dvrk_impedance/ as colcon / setup.cfg put it),
-    else the same main() through ``python -m``."""
-    for folder in (Path(sys.executable).parent, Path(sys.prefix) / "lib" / "dvrk_impedance"):
-        if (folder / name).exists():
-            return [str(folder / name)]
-    return [sys.executable, "-m", module]
-
-
-RECORD = console_script("dvrk-record", "dvrk_impedance.record_node")
-REPLAY = console_script("dvrk-replay", "dvrk_impedance.replay_node")
+RECORD = executable("dvrk-record")
+REPLAY = executable("dvrk-replay")
 NS = f"/t{os.getpid()}"  # topic prefix unique to this test run
 JOINTS = [f"joint_{i}" for i in range(7)]
 

@@ -10,10 +10,8 @@ from __future__ import annotations
 import math
 import os
 import re
-import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -32,21 +30,10 @@ from std_msgs.msg import Float64, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from dvrk_impedance.description import load  # noqa: E402
+from dvrk_impedance.run import executable  # noqa: E402
 
 KUKA_BENT = "[0.0, 0.6, 0.0, -1.6, 0.0, 0.95, 0.0]"  # gravity acts (home is upright)
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def sim_command() -> list[str]:
-    """The dvrk-sim console script (ament layout or bin/), else the module."""
-    for candidate in (
-        shutil.which("dvrk-sim"),
-        Path(sys.prefix) / "lib" / "dvrk_impedance" / "dvrk-sim",
-        Path(sys.prefix) / "bin" / "dvrk-sim",
-    ):
-        if candidate and Path(candidate).exists():
-            return [str(candidate)]
-    return [sys.executable, "-m", "sim_bridge.sim_node"]
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +50,7 @@ class Sim:
     """A dvrk-sim process; `stop()` sends a signal to its group and waits for a clean exit."""
 
     def __init__(self, domain: int, log: Path, **params):
-        args = [*sim_command(), "--ros-args"]
+        args = [*executable("dvrk-sim"), "--ros-args"]
         for name, value in params.items():
             args += ["-p", f"{name}:={value}"]
         self.log = log
