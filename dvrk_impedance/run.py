@@ -27,7 +27,8 @@ from pathlib import Path
 
 import yaml
 
-from dvrk_impedance import scenarios
+from dvrk_impedance import analysis, scenarios
+from dvrk_impedance.bags import read_bag
 from dvrk_impedance.controller import SPECS
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
@@ -251,6 +252,9 @@ def run_scenario(
     result["bags"] = [str(b) for b in bags]
     result["wall_time_s"] = time.monotonic() - t_start
     result["figure"] = str(scenarios.figure(scenario, traces, work / f"{scenario.name}.png"))
+    if len(bags) == 1:  # a single run gets the full set of analysis plots too
+        bag = read_bag(bags[0])
+        result["plots"] = analysis.plot(bag, work / scenario.runs[0].label, scenario.runs[0].arm)
     (work / "result.json").write_text(json.dumps(result, indent=2))
     return result
 
@@ -271,6 +275,8 @@ def verdict(result: dict) -> str:
     for row in result["runs"]:
         lines.append("  " + ", ".join(f"{k} {_number(v)}" for k, v in row.items()))
     lines.append(f"  figure: {result['figure']}")
+    if result.get("plots"):
+        lines.append(f"  plots: {', '.join(result['plots'])}")
     return "\n".join(lines)
 
 
