@@ -140,13 +140,16 @@ class Conductor:
     def _clock(self, msg):
         self.t = msg.clock.sec + msg.clock.nanosec * 1e-9
 
+    def push(self, event: dict) -> None:
+        """Schedule a push: stamped with its time, the simulator applies it on that step."""
+        msg = self._WrenchStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(round(event["at"] * 1e9), 10**9)
+        f = [float(x) for x in event["push"]] + [0.0] * 3
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = f[:3]
+        msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = f[3:6]
+        self.push_pub.publish(msg)
+
     def fire(self, event: dict) -> None:
-        if "push" in event:
-            msg = self._WrenchStamped()
-            f = [float(x) for x in event["push"]] + [0.0] * 3
-            msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = f[:3]
-            msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = f[3:6]
-            self.push_pub.publish(msg)
         if "set" in event:
             from rclpy.parameter import Parameter
 
@@ -159,9 +162,14 @@ class Conductor:
 
     def conduct(self, processes, timeout: float) -> None:
         """Spin until the run's duration of simulated time, firing events as it passes."""
-        events = list(self.run.events)
+        events = [e for e in self.run.events if "set" in e]
+        pushes = [e for e in self.run.events if "push" in e]
         deadline = time.monotonic() + timeout
         while self.t < self.run.duration:
+            if pushes and self.push_pub.get_subscription_count():
+                for event in pushes:
+                    self.push(event)
+                pushes = []
             if time.monotonic() > deadline:
                 raise TimeoutError(f"run {self.run.label}: simulated time stuck at {self.t:.3f} s")
             for p in processes:

@@ -208,9 +208,13 @@ def trace(bag_path, arm: str) -> Trace:
     tau = _at(jf.stamp, jf.effort, t)
     push = np.zeros((len(t), 3))
     if bag.topics.get(f"{ns}/sim/applied_wrench") and bag.topics[f"{ns}/sim/applied_wrench"].count:
-        w = bag.topic(f"{ns}/sim/applied_wrench")  # log time: the simulated time it arrived
-        k = np.searchsorted(w.t, t, side="right") - 1
-        push = np.where((k >= 0)[:, None], w.force[np.maximum(k, 0)], 0.0)
+        w = bag.topic(f"{ns}/sim/applied_wrench")
+        # Applied at its stamp when stamped ahead (scheduled), else when it arrived (log time).
+        applied = np.maximum(w.stamp, w.t)
+        order = np.argsort(applied, kind="stable")
+        applied, force = applied[order], w.force[order]
+        k = np.searchsorted(applied, t, side="right") - 1
+        push = np.where((k >= 0)[:, None], force[np.maximum(k, 0)], 0.0)
     cf = bag.topic(f"{ns}/spatial/measured_cf")
     contact = _at(cf.stamp, cf.force, t, fill=0.0)
     cv = bag.topic(f"{ns}/measured_cv")

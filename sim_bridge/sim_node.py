@@ -7,7 +7,9 @@ Publishes every control period, stamped with simulation time: /<arm>/measured_js
 applied torque), /<arm>/measured_cp, /<arm>/measured_cv, /<arm>/spatial/measured_cf (frame
 `<arm>_base`), /clock and /sim/<object>/measured_cp. Subscribes /<arm>/servo_jf (efforts by
 joint name, or in measured_js order when names are empty) and /<arm>/sim/applied_wrench (base
-frame, at the tool tip, until replaced; zero clears). Service /<arm>/sim/reset (Trigger).
+frame, at the tool tip, until replaced; zero clears; a header stamp ahead of the simulated
+time schedules it for that time, so a scenario's pushes land on the exact step). Service
+/<arm>/sim/reset (Trigger).
 Reports on /<arm>/warning, /<arm>/error (std_msgs/String) and /<arm>/sim/rate (Float64, control
 steps per wall second).
 
@@ -133,6 +135,7 @@ class Simulator:
         self.awaiting_ns: int | None = None  # lockstep: stamp of the state waiting for its answer
         self.answered = False
         self.reset_requested = False
+        self.scheduled: list[tuple[int, np.ndarray]] = []  # (simulated time [ns], wrench)
         self._said_waiting = False
         self._last_said: dict[str, float] = {}
         self.published_js = 0  # measured_js published, servo_jf received (for the record)
@@ -335,9 +338,15 @@ class Simulator:
             )
             return
         f, t = msg.wrench.force, msg.wrench.torque
+        at = _stamp_ns(msg.header.stamp)
         try:
             with self.lock:
-                self.world.set_applied_wrench([f.x, f.y, f.z, t.x, t.y, t.z])
+                wrench = self.world.check_wrench([f.x, f.y, f.z, t.x, t.y, t.z])
+                if at > self.world.time_ns:  # stamped ahead: applied at that simulated time
+                    self.scheduled.append((at, wrench))
+                    self.scheduled.sort(key=lambda item: item[0])
+                else:
+                    self.world.set_applied_wrench(wrench)
         except CommandError as exc:
             self.warn(f"applied_wrench rejected: {exc}; the last one stays", f"wrench:{exc.kind}")
 
@@ -351,6 +360,7 @@ class Simulator:
 
     def _reset_locked(self) -> None:
         self.world.reset()
+        self.scheduled.clear()
         self.command = self.zero
         self.armed = self.tripped = False
         self.reset_requested = True
@@ -431,6 +441,8 @@ class Simulator:
         w = self.world
         with self.lock:
             now = w.time_ns
+            while self.scheduled and self.scheduled[0][0] <= now:
+                w.set_applied_wrench(self.scheduled.pop(0)[1])
             if self.armed and not self.tripped and now - self.last_command_ns >= self.watchdog_ns:
                 self.tripped = True
                 self.command = self.zero
