@@ -251,7 +251,10 @@ def main(args=None) -> int:
                 # exit then; otherwise one message is lost, not the arm's controller.
                 if not rclpy.ok():
                     break
-                node._report(node.error_pub, f"dropped a message rclpy could not take: {exc}")
+                try:
+                    node._report(node.error_pub, f"dropped a message rclpy could not take: {exc}")
+                except Exception:  # noqa: BLE001 - the context went down meanwhile
+                    break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
