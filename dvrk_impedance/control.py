@@ -425,12 +425,8 @@ class GravityCompensation(_Law):
         return self.limits.apply(np.array(g, dtype=float), self.dt if dt is None else dt)
 
 
-class JointPD(_Law):
-    """tau = Kp (q_d - q) + Kd (v_d - v) + g(q).
-
-    Kp: (n,) [N m/rad], Kd: (n,) [N m s/rad] (scalars broadcast). Gravity term dropped when
-    use_gravity_compensation is False (the arm controller adds its own).
-    """
+class _JointLaw(_Law):
+    """Joint-space gains Kp, Kd (n,) (scalars broadcast), shared by JointPD and ComputedTorque."""
 
     def __init__(
         self,
@@ -457,6 +453,14 @@ class JointPD(_Law):
                 new[name] = validate_gain(name, value, self.n, allow_scalar=True)
         self._commit(new)
 
+
+class JointPD(_JointLaw):
+    """tau = Kp (q_d - q) + Kd (v_d - v) + g(q).
+
+    Kp: (n,) [N m/rad], Kd: (n,) [N m s/rad] (scalars broadcast). Gravity term dropped when
+    use_gravity_compensation is False (the arm controller adds its own).
+    """
+
     def torque(self, q, v, target, *, dt=None, terms=None):
         """q, v: (n,) [rad, rad/s]; target: JointTarget. Returns tau (n,) [N m]."""
         dt = self.dt if dt is None else dt
@@ -468,32 +472,13 @@ class JointPD(_Law):
         return self.limits.apply(tau, dt)
 
 
-class ComputedTorque(_Law):
+class ComputedTorque(_JointLaw):
     """tau = M(q) (a_d + Kp e + Kd e_dot) + h(q, v), e = q_d - q, e_dot = v_d - v.
 
     Inverse dynamics linearises the arm to n decoupled double integrators; Kp [1/s^2] and
     Kd [1/s] are per-joint (critical damping: Kd = 2 sqrt(Kp)). Without gravity compensation
     (arm adds its own) h - g is used instead of h.
     """
-
-    def __init__(
-        self,
-        robot,
-        Kp,
-        Kd,
-        *,
-        use_gravity_compensation=True,
-        dt=1e-3,
-        max_torque_rate=None,
-        gain_time_constant=0.0,
-    ):
-        super().__init__(
-            robot, dt=dt, max_torque_rate=max_torque_rate, gain_time_constant=gain_time_constant
-        )
-        self.use_gravity_compensation = bool(use_gravity_compensation)
-        self.set_gains(Kp=Kp, Kd=Kd)
-
-    set_gains = JointPD.set_gains
 
     def torque(self, q, v, target, *, dt=None, terms=None):
         """q, v: (n,) [rad, rad/s]; target: JointTarget. Returns tau (n,) [N m]."""

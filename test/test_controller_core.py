@@ -1,0 +1,50 @@
+"""The controller's pure core: parameter changes are all-or-nothing, and documented."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dvrk_impedance.controller import PARAMETERS, Controller
+from dvrk_impedance.description import load
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def mtm():
+    return load("mtm")
+
+
+def test_rejected_change_changes_nothing(mtm):
+    c = Controller(mtm, {"mode": "impedance"})
+    before = dict(c.params)
+    for bad in (
+        {"stiffness": [100.0, 100.0, -1.0, 0.2, 0.2, 0.2]},
+        {"stiffness": [100.0] * 5},
+        {"damping_ratio": float("nan")},
+        {"mode": "telepathy"},
+        {"stiffness": [300.0] * 3 + [0.2] * 3, "trajectory_loops": 0},  # one bad spoils all
+        {"robot": "kuka"},  # read-only
+        {"no_such": 1.0},
+    ):
+        with pytest.raises(ValueError):
+            c.configure(bad)
+        assert c.params == before
+    assert np.allclose(c.laws["impedance"].gains()["K"], before["stiffness"])
+
+
+def test_mode_switch_is_rate_limited(mtm):
+    c = Controller(mtm, {"mode": "gravity", "max_torque_rate": 10.0})
+    q, v = mtm.home + 0.1, np.zeros(7)
+    for k in range(5):
+        tau0 = c.update(k * 1e-3, q, v)
+    c.configure({"mode": "joint_pd"})
+    tau1 = c.update(5e-3, q + 0.2, v)  # a large joint error asks for a large torque step
+    assert np.max(np.abs(tau1 - tau0)) <= 10.0 * 1e-3 + 1e-12
+
+
+def test_every_parameter_is_documented_in_the_readme():
+    readme = (ROOT / "README.md").read_text()
+    missing = [p.name for p in PARAMETERS if f"`{p.name}`" not in readme]
+    assert not missing, missing
