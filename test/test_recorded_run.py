@@ -49,14 +49,25 @@ def test_lockstep_run_is_recorded_whole_and_opens_everywhere(start_node, peer, t
     }
     assert counts["/MTMR/measured_js"] == published and counts["/MTMR/servo_jf"] == received
 
-    positions = [
-        list(m.ros_msg.position) for m in read_ros2_messages(str(bag_path), ["/MTMR/measured_js"])
-    ]
-    np.testing.assert_array_equal(np.array(positions), js.position)
+    # Both readers decode every message of every topic, to the values our reader gives.
+    by_mcap, by_rosbags = {}, {}
+    for m in read_ros2_messages(str(bag_path)):
+        by_mcap.setdefault(m.channel.topic, []).append(m.ros_msg)
     with AnyReader([bag_path]) as any_reader:
-        connections = [c for c in any_reader.connections if c.topic == "/MTMR/servo_jf"]
-        efforts = [
-            any_reader.deserialize(raw, c.msgtype).effort
-            for c, _, raw in any_reader.messages(connections)
+        for c, _, raw in any_reader.messages():
+            by_rosbags.setdefault(c.topic, []).append(any_reader.deserialize(raw, c.msgtype))
+    recorded = {name: info.count for name, info in bag.topics.items() if info.count}
+    assert {k: len(v) for k, v in by_mcap.items()} == recorded
+    assert {k: len(v) for k, v in by_rosbags.items()} == recorded
+    cp = bag.topic("/MTMR/measured_cp")
+    for decoded in (by_mcap, by_rosbags):
+        js_positions = [list(m.position) for m in decoded["/MTMR/measured_js"]]
+        np.testing.assert_array_equal(js_positions, js.position)
+        np.testing.assert_array_equal(
+            [list(m.effort) for m in decoded["/MTMR/servo_jf"]], jf.effort
+        )
+        tips = [
+            [m.pose.position.x, m.pose.position.y, m.pose.position.z]
+            for m in decoded["/MTMR/measured_cp"]
         ]
-    np.testing.assert_array_equal(np.array(efforts), jf.effort)
+        np.testing.assert_array_equal(tips, cp.position)
