@@ -48,3 +48,19 @@ def test_every_parameter_is_documented_in_the_readme():
     readme = (ROOT / "README.md").read_text()
     missing = [p.name for p in PARAMETERS if f"`{p.name}`" not in readme]
     assert not missing, missing
+
+
+def test_servo_cp_moves_the_target_and_bad_poses_are_refused(mtm):
+    c = Controller(mtm, {"mode": "impedance"})
+    q, v = mtm.home, np.zeros(7)
+    c.update(0.0, q, v)
+    oMd = c.target.oMd.copy()
+    oMd[1, 3] += 0.01  # 1 cm along y
+    c.servo_cp(oMd)
+    c.update(1e-3, q, v)
+    assert np.allclose(c.target.oMd, oMd)
+    # The law pulls toward it: the task force along y is K * 1 cm.
+    assert np.isclose(c.laws["impedance"].F[1], c.params["stiffness"][1] * 0.01, rtol=1e-6)
+    with pytest.raises(ValueError, match="servo_cp"):
+        c.servo_cp(np.full((4, 4), np.nan))
+    assert np.allclose(c.target.oMd, oMd)
