@@ -98,7 +98,6 @@ class ControllerNode(Node):
         self._last_state_clock = None
         self._last_state_wall = None
         self._stale = False
-        self._cycles = 0
         self.add_on_set_parameters_callback(self._on_parameters)
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -141,9 +140,7 @@ class ControllerNode(Node):
     def _on_parameters(self, params):
         specs = {s.name: s for s in PARAMETERS}
         changes = {
-            p.name: self._value(p.value, specs[p.name].default if p.name != "stiffness" else [])
-            for p in params
-            if p.name in specs
+            p.name: self._value(p.value, specs[p.name].default) for p in params if p.name in specs
         }
         try:
             self.controller.configure(changes)
