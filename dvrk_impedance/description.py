@@ -444,12 +444,6 @@ class Robot:
         pin.forwardKinematics(self.model, self.data, self.full_configuration(q))
         return pin.updateFramePlacement(self.model, self.data, self.ee_frame).homogeneous
 
-    def frame_pose(self, q, body: str) -> np.ndarray:
-        """(4,4) pose of a body's frame in the base frame."""
-        pin.forwardKinematics(self.model, self.data, self.full_configuration(q))
-        frame = self.model.getFrameId(body)
-        return pin.updateFramePlacement(self.model, self.data, frame).homogeneous
-
     def jacobian(self, q) -> np.ndarray:
         """(6,n) [linear; angular] end-effector Jacobian, base-frame axes."""
         if self._dm is not None:

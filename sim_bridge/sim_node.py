@@ -45,7 +45,6 @@ from mujoco import mju_mat2Quat
 from sim_bridge.world import CommandError, World
 
 MODES = ("realtime", "lockstep")
-DEFAULT_ARMS = {"mtm": "MTMR", "kuka": "KUKA", "kuka_lbr": "KUKA"}
 THROTTLE = 1.0  # [s, wall] per kind of warning/error: a 1 kHz stream of one mistake says it once
 RATE_PUBLISH_PERIOD = 1.0  # [s, wall]
 RATE_LOG_PERIOD = 5.0  # [s, wall]
@@ -68,13 +67,6 @@ def load_scene(path: str) -> list[dict]:
     if not isinstance(objects, list) or not all(isinstance(o, dict) for o in objects):
         raise ValueError(f"{path}: 'objects' must be a list of object dicts")
     return objects
-
-
-def default_arm(robot_param: str, robot) -> str:
-    """MTMR / KUKA for the shipped robots, else the ADF file's namespace (or robot name)."""
-    if robot_param in DEFAULT_ARMS:
-        return DEFAULT_ARMS[robot_param]
-    return robot.description.namespace.strip("/") or robot.name
 
 
 def _stamp_ns(stamp) -> int:
@@ -104,7 +96,7 @@ class Simulator:
         from std_msgs.msg import Float64, String
         from std_srvs.srv import Trigger
 
-        from dvrk_impedance.description import load
+        from dvrk_impedance.description import default_arm, load
 
         self.node, self.stop = node, stop
         self.log = node.get_logger()

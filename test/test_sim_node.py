@@ -221,7 +221,8 @@ def positions(states):
 
 
 def test_arm_names_and_scene_file(robots, tmp_path):
-    from sim_bridge.sim_node import default_arm, load_scene
+    from dvrk_impedance.description import default_arm
+    from sim_bridge.sim_node import load_scene
 
     assert default_arm("mtm", robots["mtm"]) == "MTMR"
     assert default_arm("kuka", robots["kuka"]) == "KUKA"
