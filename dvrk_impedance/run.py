@@ -28,6 +28,7 @@ from pathlib import Path
 import yaml
 
 from dvrk_impedance import analysis, scenarios
+from dvrk_impedance.analyze import format_report
 from dvrk_impedance.bags import read_bag
 from dvrk_impedance.controller import SPECS
 
@@ -260,8 +261,12 @@ def run_scenario(
     result["bags"] = [str(b) for b in bags]
     result["wall_time_s"] = time.monotonic() - t_start
     result["figure"] = str(scenarios.figure(scenario, traces, work / f"{scenario.name}.png"))
-    if len(bags) == 1:  # a single run gets the full set of analysis plots too
+    if len(bags) == 1:  # a single run gets the bag's summary and analysis plots too
         bag = read_bag(bags[0])
+        # The bag's summary (topics, counts, rates): the scenario's check, not dvrk-analyze's
+        # generic step metrics, is what judges its events.
+        report = format_report(analysis.analyze(bag, scenario.runs[0].arm))
+        result["summary"] = report.split("\narm ")[0].rstrip()
         result["plots"] = analysis.plot(bag, work / scenario.runs[0].label, scenario.runs[0].arm)
     (work / "result.json").write_text(json.dumps(result, indent=2))
     return result
@@ -276,7 +281,10 @@ def _number(value):
 
 
 def verdict(result: dict) -> str:
-    lines = [f"{'PASS' if result['passed'] else 'FAIL'}  {result['scenario']}: {result['title']}"]
+    lines = [result["summary"], ""] if result.get("summary") else []
+    lines.append(
+        f"{'PASS' if result['passed'] else 'FAIL'}  {result['scenario']}: {result['title']}"
+    )
     lines.append(
         "  criteria: " + ", ".join(f"{k} {_number(v)}" for k, v in result["criteria"].items())
     )
