@@ -105,11 +105,11 @@ class Process:
 
 
 class Conductor:
-    """This process's node on the run's domain: follows /clock, fires the events."""
+    """This process's node on the run's domain: follows /clock, fires the gain changes (the
+    pushes are the simulator's, laid out in its wrench_schedule)."""
 
     def __init__(self, domain: int, run: scenarios.Run):
         import rclpy
-        from geometry_msgs.msg import WrenchStamped
         from rcl_interfaces.srv import SetParameters
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -129,26 +129,13 @@ class Conductor:
             self._clock,
             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
         )
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.push_pub = self.node.create_publisher(
-            WrenchStamped, f"/{run.arm}/sim/applied_wrench", reliable
-        )
         self.set_client = self.node.create_client(SetParameters, "/dvrk_controller/set_parameters")
-        self._WrenchStamped, self._SetParameters = WrenchStamped, SetParameters
+        self._SetParameters = SetParameters
         self.pending = []
         self.refused = []
 
     def _clock(self, msg):
         self.t = msg.clock.sec + msg.clock.nanosec * 1e-9
-
-    def push(self, event: dict) -> None:
-        """Schedule a push: stamped with its time, the simulator applies it on that step."""
-        msg = self._WrenchStamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(round(event["at"] * 1e9), 10**9)
-        f = [float(x) for x in event["push"]] + [0.0] * 3
-        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = f[:3]
-        msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = f[3:6]
-        self.push_pub.publish(msg)
 
     def fire(self, event: dict) -> None:
         if "set" in event:
@@ -163,14 +150,9 @@ class Conductor:
 
     def conduct(self, processes, timeout: float) -> None:
         """Spin until the run's duration of simulated time, firing events as it passes."""
-        events = [e for e in self.run.events if "set" in e]
-        pushes = [e for e in self.run.events if "push" in e]
+        events = [e for e in self.run.events if "set" in e]  # pushes: the sim's wrench_schedule
         deadline = time.monotonic() + timeout
         while self.t < self.run.duration:
-            if pushes and self.push_pub.get_subscription_count():
-                for event in pushes:
-                    self.push(event)
-                pushes = []
             if time.monotonic() > deadline:
                 raise TimeoutError(f"run {self.run.label}: simulated time stuck at {self.t:.3f} s")
             for p in processes:
@@ -233,6 +215,10 @@ def run_scenario(
         ]
         if run.scene:
             sim_args += ["-p", f"scene:={run.scene}"]
+        pushes = [e for e in run.events if "push" in e]
+        if pushes:  # laid out before the start: they land on their exact step
+            schedule = [x for e in pushes for x in [e["at"], *(list(e["push"]) + [0.0] * 6)[:6]]]
+            sim_args += ["-p", f"wrench_schedule:={[float(x) for x in schedule]}"]
         if run.initial_joint_positions:
             sim_args += [
                 "-p",

@@ -8,8 +8,8 @@ applied torque), /<arm>/measured_cp, /<arm>/measured_cv, /<arm>/spatial/measured
 `<arm>_base`), /clock and /sim/<object>/measured_cp. Subscribes /<arm>/servo_jf (efforts by
 joint name, or in measured_js order when names are empty) and /<arm>/sim/applied_wrench (base
 frame, at the tool tip, until replaced; zero clears; a header stamp ahead of the simulated
-time schedules it for that time, so a scenario's pushes land on the exact step). Service
-/<arm>/sim/reset (Trigger).
+time schedules it for that time; the `wrench_schedule` parameter, 7 numbers a push: t [s] and
+the wrench, lays pushes out before the run starts). Service /<arm>/sim/reset (Trigger).
 Reports on /<arm>/warning, /<arm>/error (std_msgs/String) and /<arm>/sim/rate (Float64, control
 steps per wall second).
 
@@ -127,7 +127,10 @@ class Simulator:
         self.awaiting_ns: int | None = None  # lockstep: stamp of the state waiting for its answer
         self.answered = False
         self.reset_requested = False
-        self.scheduled: list[tuple[int, np.ndarray]] = []  # (simulated time [ns], wrench)
+        # Pushes due at a simulated time [ns]: from the wrench_schedule parameter (part of the
+        # initial state, re-armed by reset) and from applied_wrench messages stamped ahead.
+        self.initial_schedule = sorted(p["wrench_schedule"], key=lambda item: item[0])
+        self.scheduled: list[tuple[int, np.ndarray]] = list(self.initial_schedule)
         self._said_waiting = False
         self._last_said: dict[str, float] = {}
         self.published_js = 0  # measured_js published, servo_jf received (for the record)
@@ -168,7 +171,7 @@ class Simulator:
         for msg in self.msg_objects.values():
             msg.header.frame_id = self.frame_id
         self.msg_clock = Clock()
-        self._String, self._Float64 = String, Float64
+        self._String, self._Float64, self._WrenchStamped = String, Float64, WrenchStamped
         self._quat = np.zeros(4)
 
         self.recording = None
@@ -246,6 +249,19 @@ class Simulator:
         p["initial_joint_positions"] = [float(x) for x in raw] if raw else []
         extra = node.declare_parameter("record_topics", [""]).value
         p["record_topics"] = [t for t in extra if t]
+        schedule = node.declare_parameter("wrench_schedule", None, dynamic).value or []
+        if len(schedule) % 7 or not all(
+            isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x)
+            for x in schedule
+        ):
+            raise ValueError(
+                "parameter wrench_schedule must be finite numbers, 7 per push "
+                f"(t [s], fx, fy, fz [N], tx, ty, tz [N m]), got {list(schedule)!r}"
+            )
+        p["wrench_schedule"] = [
+            (round(schedule[k] * 1e9), np.array(schedule[k + 1 : k + 7], dtype=float))
+            for k in range(0, len(schedule), 7)
+        ]
         positive = ("physics_dt", "control_period", "real_time_factor", "watchdog_timeout")
         for name in (*positive, "lockstep_timeout"):
             if not p[name] > 0:
@@ -342,6 +358,17 @@ class Simulator:
         except CommandError as exc:
             self.warn(f"applied_wrench rejected: {exc}; the last one stays", f"wrench:{exc.kind}")
 
+    def _record_push(self, at: int, wrench: np.ndarray) -> None:
+        """A push of the schedule parameter, into the record as if it had been sent."""
+        if self.recording is None:
+            return
+        msg = self._WrenchStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(at, 1_000_000_000)
+        msg.header.frame_id = self.frame_id
+        f, t = msg.wrench.force, msg.wrench.torque
+        f.x, f.y, f.z, t.x, t.y, t.z = (float(x) for x in wrench)
+        self._record(self.sub_wrench.topic_name, msg)
+
     def _on_reset(self, _request, response):
         with self.lock:
             self._reset_locked()
@@ -352,7 +379,7 @@ class Simulator:
 
     def _reset_locked(self) -> None:
         self.world.reset()
-        self.scheduled.clear()
+        self.scheduled = list(self.initial_schedule)
         self.command = self.zero
         self.armed = self.tripped = False
         self.reset_requested = True
@@ -434,7 +461,10 @@ class Simulator:
         with self.lock:
             now = w.time_ns
             while self.scheduled and self.scheduled[0][0] <= now:
-                w.set_applied_wrench(self.scheduled.pop(0)[1])
+                at, wrench = self.scheduled.pop(0)
+                w.set_applied_wrench(wrench)
+                if any(at == a and wrench is x for a, x in self.initial_schedule):
+                    self._record_push(at, wrench)
             if self.armed and not self.tripped and now - self.last_command_ns >= self.watchdog_ns:
                 self.tripped = True
                 self.command = self.zero

@@ -243,6 +243,7 @@ def test_arm_names_and_scene_file(robots, tmp_path):
     [
         ({"mode": "fast"}, "parameter mode must be one of"),
         ({"initial_joint_positions": "[0.0, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0]"}, "shoulder_pitch"),
+        ({"wrench_schedule": "[0.5, 1.0, 0.0]"}, "7 per push"),
     ],
 )
 def test_bad_parameters_exit_2_naming_the_problem(start_sim, params, words):
