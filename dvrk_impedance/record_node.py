@@ -178,7 +178,7 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _set_fifo(enabled: bool) -> bool:
+def set_fifo(enabled: bool, program: str = "dvrk-record") -> bool:
     """SCHED_FIFO (priority 10) for the calling thread, or back to SCHED_OTHER."""
     try:
         if enabled:
@@ -187,7 +187,7 @@ def _set_fifo(enabled: bool) -> bool:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         return True
     except (OSError, AttributeError) as exc:
-        print(f"dvrk-record: warning: --realtime: {exc}", file=sys.stderr)
+        print(f"{program}: warning: --realtime: {exc}", file=sys.stderr)
         return False
 
 
@@ -231,11 +231,11 @@ def main(argv: list[str] | None = None) -> int:
 
     # --realtime: threads created from here on (the middleware's receive threads, stamping
     # received_timestamp) inherit SCHED_FIFO; this thread drops back once the node exists
-    realtime = args.realtime and _set_fifo(True)
+    realtime = args.realtime and set_fifo(True)
     rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("dvrk_record", start_parameter_services=False)
     if realtime:
-        _set_fifo(False)
+        set_fifo(False)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     recorder = Recorder(node, writer, topics, namespaces, depth=args.qos_depth)

@@ -10,14 +10,13 @@ rosgraph_msgs/Clock carrying the bag's log time), ``--wait-subscribers`` / ``--d
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 import time
 from typing import Any
 
 from .bags import BagError, RawMessage, read_bag
-from .record_node import message_class
+from .record_node import message_class, set_fifo
 
 EXIT_BAD_INPUT = 2
 # s: sleep until this close to a deadline, then busy-wait, since a sleeping process wakes up
@@ -63,12 +62,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _make_realtime() -> float:
     """Switch this process to SCHED_FIFO; returns the busy-wait margin to use."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-        return SPIN_WAIT_REALTIME
-    except (OSError, AttributeError) as exc:
-        print(f"dvrk-replay: warning: --realtime: SCHED_FIFO refused ({exc})", file=sys.stderr)
-        return SPIN_WAIT
+    return SPIN_WAIT_REALTIME if set_fifo(True, "dvrk-replay") else SPIN_WAIT
 
 
 def _parse_remaps(items: list[str]) -> dict[str, str]:
