@@ -356,12 +356,6 @@ class Controller:
         reports the contact force the robot exerts; the law wants the one it receives."""
         self._F_ext = -np.asarray(wrench, dtype=float)
 
-    @property
-    def trajectory_done(self) -> bool:
-        if self.target_generator is None or self.t0 is None:
-            return False
-        return self._elapsed >= self.params["trajectory_delay"] + self.target_generator.duration
-
     # --- one cycle ------------------------------------------------------------------------
 
     def update(self, t: float, q, v, *, dt: float | None = None) -> np.ndarray:
@@ -378,8 +372,7 @@ class Controller:
             self.t0 = t
         if self.t0 is None:
             self.t0 = t
-        self._elapsed = t - self.t0
-        self.target = self.target_generator(self._elapsed - self.params["trajectory_delay"])
+        self.target = self.target_generator(t - self.t0 - self.params["trajectory_delay"])
         if mode == "gravity":
             tau = law.torque(q, v, dt=dt, terms=terms)
         elif mode in ("joint_pd", "computed_torque"):
