@@ -76,6 +76,11 @@ PARAMETERS = (
         "add g(q); false when the arm adds its own (a dVRK with use_gravity_compensation)",
     ),
     ParameterSpec(
+        "damping_design",
+        "diagonal",
+        "with M_d = Lambda: diagonal (2 zeta sqrt(Lambda_ii K_ii)) or modal (every mode damped)",
+    ),
+    ParameterSpec(
         "use_feedforward",
         True,
         "impedance: cancel target acceleration and task Coriolis; false: the paper's plain law",
@@ -186,6 +191,11 @@ class Controller:
         v = dict(values)
         if v["mode"] not in MODES:
             raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {v['mode']!r}")
+        designs = control.CartesianImpedance.DAMPING_DESIGNS
+        if v["damping_design"] not in designs:
+            raise ValueError(
+                f"damping_design: expected one of {', '.join(designs)}, got {v['damping_design']!r}"
+            )
         if v["trajectory"] not in TRAJECTORIES:
             raise ValueError(
                 f"trajectory: expected one of {', '.join(TRAJECTORIES)}, got {v['trajectory']!r}"
@@ -267,6 +277,7 @@ class Controller:
                 **gains,
                 use_gravity_compensation=gc,
                 use_feedforward=bool(v["use_feedforward"]),
+                damping_design=v["damping_design"],
                 **common,
             ),
             "pd_baseline": control.PDBaseline(
@@ -298,6 +309,7 @@ class Controller:
                 "gain_time_constant",
                 "use_gravity_compensation",
                 "use_feedforward",
+                "damping_design",
             )
         )
         if rebuild:

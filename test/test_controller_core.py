@@ -24,6 +24,7 @@ def test_rejected_change_changes_nothing(mtm):
         {"stiffness": [100.0] * 5},
         {"damping_ratio": float("nan")},
         {"mode": "telepathy"},
+        {"damping_design": "critical"},
         {"stiffness": [300.0] * 3 + [0.2] * 3, "trajectory_loops": 0},  # one bad spoils all
         {"robot": "kuka"},  # read-only
         {"no_such": 1.0},
@@ -64,3 +65,13 @@ def test_servo_cp_moves_the_target_and_bad_poses_are_refused(mtm):
     with pytest.raises(ValueError, match="servo_cp"):
         c.servo_cp(np.full((4, 4), np.nan))
     assert np.allclose(c.target.oMd, oMd)
+
+
+def test_modal_damping_design_is_a_live_choice(mtm):
+    c = Controller(mtm, {"mode": "impedance"})
+    assert c.laws["impedance"].damping_design == "diagonal"
+    c.configure({"damping_design": "modal"})
+    law = c.laws["impedance"]
+    assert law.damping_design == "modal"
+    c.update(0.0, mtm.home, np.zeros(7))
+    assert law.D.shape == (6, 6)  # a full damping matrix, one per mode of Lambda
