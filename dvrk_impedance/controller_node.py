@@ -161,16 +161,20 @@ class ControllerNode(Node):
             self._report(self.warning_pub, f"servo_cp rejected: {exc}")
 
     def _order(self, names):
-        if not names:
-            return None
-        if self._index_names != list(names):
+        """Index from measured_js order to ours; None when already ours (the usual case)."""
+        if names == self._index_names:  # once per cycle: no copies on the hot path
+            return self._index
+        names = list(names)
+        if not names or names == self.joint_names:
+            index = None
+        else:
             try:
-                self._index = np.array([list(names).index(n) for n in self.joint_names])
+                index = np.array([names.index(n) for n in self.joint_names])
             except ValueError:
                 missing = sorted(set(self.joint_names) - set(names))
                 raise ValueError(f"measured_js lacks joints {missing}") from None
-            self._index_names = list(names)
-        return self._index
+        self._index, self._index_names = index, names
+        return index
 
     def _on_measured_js(self, msg):
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
