@@ -3,21 +3,21 @@ pip installs the same entry points as console scripts."""
 
 from pathlib import Path
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "dvrk_impedance"
 HERE = Path(__file__).parent
 
 # (ros2 run name, console script name, entry point)
 EXECUTABLES = [
-    ("describe", "dvrk-describe", "dvrk_impedance.describe:main"),
-    ("record", "dvrk-record", "dvrk_impedance.record_node:main"),
-    ("replay", "dvrk-replay", "dvrk_impedance.replay_node:main"),
-    ("analyze", "dvrk-analyze", "dvrk_impedance.analyze:main"),
+    ("describe", "dvrk-describe", "dvrk_impedance.model.summary:main"),
+    ("record", "dvrk-record", "dvrk_impedance.ros.record:main"),
+    ("replay", "dvrk-replay", "dvrk_impedance.ros.replay:main"),
+    ("analyze", "dvrk-analyze", "dvrk_impedance.experiments.analyze:main"),
     ("sim", "dvrk-sim", "sim_bridge.sim_node:main"),
-    ("controller", "dvrk-controller", "dvrk_impedance.controller_node:main"),
-    ("gains", "dvrk-gains", "dvrk_impedance.gains:main"),
-    ("run", "dvrk-run", "dvrk_impedance.run:main"),
+    ("controller", "dvrk-controller", "dvrk_impedance.ros.controller_node:main"),
+    ("gains", "dvrk-gains", "dvrk_impedance.ros.gains:main"),
+    ("run", "dvrk-run", "dvrk_impedance.experiments.runner:main"),
 ]
 
 
@@ -34,7 +34,7 @@ def config_files():
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=["dvrk_impedance", "sim_bridge"],
+    packages=find_packages(include=["dvrk_impedance*", "sim_bridge*"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -131,7 +131,7 @@ def bench_dds(seconds: float, workdir: Path) -> bool:
         if (folder / "dvrk-record").exists()
     ]
     record_cmd = (
-        [str(scripts[0])] if scripts else [sys.executable, "-m", "dvrk_impedance.record_node"]
+        [str(scripts[0])] if scripts else [sys.executable, "-m", "dvrk_impedance.ros.record"]
     )
     env = dict(os.environ, ROS_DOMAIN_ID=str(os.getpid() % 100 + 1))
     ns = f"/bench{os.getpid()}"

@@ -25,7 +25,7 @@ import pinocchio as pin
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from dvrk_impedance.control import (  # noqa: E402
+from dvrk_impedance.control.laws import (  # noqa: E402
     CartesianImpedance,
     CartesianTarget,
     ComputedTorque,
@@ -50,7 +50,7 @@ def load(name):
     """(robot, label): the shipped description, else the test stand-in."""
     path = ROOT / "config" / "robots" / ROBOT_FILES[name]
     if path.exists():
-        from dvrk_impedance import description
+        from dvrk_impedance.model import robot as description
 
         return description.load(str(path)), name
     spec = importlib.util.spec_from_file_location("test_control", ROOT / "test/test_control.py")

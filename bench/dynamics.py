@@ -12,7 +12,7 @@ import time
 import mujoco
 import numpy as np
 
-from dvrk_impedance.description import load
+from dvrk_impedance.model.robot import load
 
 TARGET_FOUR_US = 10.0
 TARGET_STEPS = 40_000

@@ -27,7 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from dvrk_impedance.run import executable  # noqa: E402
+from dvrk_impedance.experiments.runner import executable  # noqa: E402
 
 PHYSICS_TARGET = 40_000.0  # [steps/s] MTM
 LOCKSTEP_TARGET = 2.0  # [simulated s / wall s]
@@ -52,7 +52,7 @@ def stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
 
 
 def bench_physics(seconds: float = 2.0) -> dict[str, float]:
-    from dvrk_impedance.description import load
+    from dvrk_impedance.model.robot import load
     from sim_bridge.world import World
 
     pinned = hasattr(os, "sched_setaffinity")
@@ -99,7 +99,7 @@ def respond(arm: str, robot_name: str, policy: str, duration: float, warmup: flo
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    from dvrk_impedance.description import load
+    from dvrk_impedance.model.robot import load
 
     robot = load(robot_name)
     zero = np.zeros(len(robot.joint_names))

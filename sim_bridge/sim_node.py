@@ -96,7 +96,7 @@ class Simulator:
         from std_msgs.msg import Float64, String
         from std_srvs.srv import Trigger
 
-        from dvrk_impedance.description import default_arm, load
+        from dvrk_impedance.model.robot import default_arm, load
 
         self.node, self.stop = node, stop
         self.log = node.get_logger()
@@ -594,7 +594,7 @@ class Recording:
 
     def __init__(self, node, path: str, own: dict, extra: list[str]):
         from dvrk_impedance.bags import BagWriter
-        from dvrk_impedance.cdr import serialize
+        from dvrk_impedance.bags.cdr import serialize
 
         # Our serializer, not rclpy's: its bytes are the wire's (rclpy pads differently).
         self._serialize = serialize
@@ -619,7 +619,7 @@ class Recording:
     def _subscribe_pending(self) -> None:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from dvrk_impedance.record_node import message_class
+        from dvrk_impedance.ros.record import message_class
 
         known = dict(self.node.get_topic_names_and_types())
         for topic, msg_type in list(self.pending.items()):
@@ -690,7 +690,7 @@ def main(args: list[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from dvrk_impedance.description import DescriptionError
+    from dvrk_impedance.model.robot import DescriptionError
 
     stop = threading.Event()
 

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from dvrk_impedance import mjcf
+from dvrk_impedance.model import mujoco_model as mjcf
 
 __all__ = ["World", "CommandError"]
 
@@ -52,7 +52,7 @@ def _finite_vector(value, size: int, what: str) -> np.ndarray:
 
 
 class World:
-    """A robot (dvrk_impedance.description.Robot) and its scene in MuJoCo.
+    """A robot (dvrk_impedance.model.robot.Robot) and its scene in MuJoCo.
 
     scene: list of object dicts for `mjcf.add_scene` (name, type box, size (3,) [m], mass [kg],
     position (3,) [m], orientation (r, p, y) [rad], friction); physics_dt: MuJoCo time step [s];

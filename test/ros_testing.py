@@ -20,7 +20,7 @@ from rclpy.executors import SingleThreadedExecutor
 
 def console_script(name: str) -> list[str]:
     """An executable's command line, found the way dvrk-run finds its nodes."""
-    from dvrk_impedance.run import executable
+    from dvrk_impedance.experiments.runner import executable
 
     return executable(name)
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import yaml
 
-from dvrk_impedance import adf
-from dvrk_impedance.description import DescriptionError, load
+from dvrk_impedance.model import adf
+from dvrk_impedance.model.robot import DescriptionError, load
 
 
 def four_bar(crank=0.1, rod=0.3):

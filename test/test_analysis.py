@@ -1,4 +1,4 @@
-"""dvrk_impedance.analysis and the dvrk-analyze CLI on synthetic bags with known answers."""
+"""experiments.metrics and the dvrk-analyze CLI on synthetic bags with known answers."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from dvrk_impedance import analysis
 from dvrk_impedance.bags import BagWriter, read_bag
+from dvrk_impedance.experiments import metrics as analysis
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -24,7 +24,9 @@ _SCRIPTS = [
     for folder in (Path(sys.executable).parent, Path(sys.prefix) / "lib" / "dvrk_impedance")
     if (folder / "dvrk-analyze").exists()
 ]
-ANALYZE = [str(_SCRIPTS[0])] if _SCRIPTS else [sys.executable, "-m", "dvrk_impedance.analyze"]
+ANALYZE = (
+    [str(_SCRIPTS[0])] if _SCRIPTS else [sys.executable, "-m", "dvrk_impedance.experiments.analyze"]
+)
 
 # The synthetic run: 1 kHz, 3 s, simulation stamps from 100 s; log time = stamp + 1e9 s.
 RATE = 1000

@@ -477,7 +477,10 @@ def test_writer_rejects_bad_input(tmp_path):
 
 
 def test_module_imports_without_rclpy():
-    code = "import sys, dvrk_impedance.bags, dvrk_impedance.analysis; print('rclpy' in sys.modules)"
+    code = (
+        "import sys, dvrk_impedance.bags, dvrk_impedance.experiments.metrics;"
+        " print('rclpy' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
     env = dict(os.environ, PYTHONPROFILEIMPORTTIME="1")

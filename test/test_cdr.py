@@ -9,7 +9,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from dvrk_impedance import cdr
+from dvrk_impedance.bags import cdr
 
 rng = random.Random(3)
 

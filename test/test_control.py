@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dvrk_impedance.control import (
+from dvrk_impedance.control.laws import (
     CartesianImpedance,
     CartesianTarget,
     ComputedTorque,
@@ -38,7 +38,7 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 # --------------------------------------------------------------------------------------------
-# Stand-in robots (same interface as dvrk_impedance.description.Robot)
+# Stand-in robots (same interface as dvrk_impedance.model.robot.Robot)
 # --------------------------------------------------------------------------------------------
 
 
@@ -144,7 +144,7 @@ def _load_real(name):
     if not path.exists():
         return None
     try:
-        from dvrk_impedance import description
+        from dvrk_impedance.model import robot as description
     except ImportError:
         return None
     return description.load(str(path))

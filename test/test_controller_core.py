@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dvrk_impedance.controller import PARAMETERS, Controller
-from dvrk_impedance.description import load
+from dvrk_impedance.control.core import PARAMETERS, Controller
+from dvrk_impedance.model.robot import load
 
 ROOT = Path(__file__).resolve().parents[1]
 

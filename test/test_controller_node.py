@@ -17,7 +17,7 @@ from ros_testing import Peer, console_script, stamp_seconds
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from dvrk_impedance.description import load
+from dvrk_impedance.model.robot import load
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 SIM_TIME = {"use_sim_time": True}

@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from dvrk_impedance.description import load
+from dvrk_impedance.model.robot import load
 
 AMBF = Path(__file__).resolve().parents[2] / "shared/ambf_models/descriptions/multi-bodies/robots"
 PI = np.pi
@@ -201,7 +201,7 @@ def test_real_ambf_files_load_into_both_engines_and_hold(name):
 
 
 def test_mjcf_export_round_trips(tmp_path, mtm):
-    from dvrk_impedance.describe import main
+    from dvrk_impedance.model.summary import main
 
     out = tmp_path / "mtm.xml"
     assert main(["mtm", "--mjcf", str(out)]) == 0

@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from dvrk_impedance.bags import BagWriter, read_bag  # noqa: E402
-from dvrk_impedance.run import executable  # noqa: E402
+from dvrk_impedance.experiments.runner import executable  # noqa: E402
 
 RECORD = executable("dvrk-record")
 REPLAY = executable("dvrk-replay")

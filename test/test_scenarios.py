@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import new_domain
 
-from dvrk_impedance import scenarios
-from dvrk_impedance.run import executable, run_scenario
+from dvrk_impedance.experiments import scenarios
+from dvrk_impedance.experiments.runner import executable, run_scenario
 
 NAMES = [p.stem for p in scenarios.scenario_paths()]
 

@@ -29,8 +29,8 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from dvrk_impedance.description import load  # noqa: E402
-from dvrk_impedance.run import executable  # noqa: E402
+from dvrk_impedance.experiments.runner import executable  # noqa: E402
+from dvrk_impedance.model.robot import load  # noqa: E402
 
 KUKA_BENT = "[0.0, 0.6, 0.0, -1.6, 0.0, 0.95, 0.0]"  # gravity acts (home is upright)
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -221,7 +221,7 @@ def positions(states):
 
 
 def test_arm_names_and_scene_file(robots, tmp_path):
-    from dvrk_impedance.description import default_arm
+    from dvrk_impedance.model.robot import default_arm
     from sim_bridge.sim_node import load_scene
 
     assert default_arm("mtm", robots["mtm"]) == "MTMR"

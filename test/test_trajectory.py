@@ -8,8 +8,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dvrk_impedance.control import CartesianTarget
-from dvrk_impedance.trajectory import Circle, Hold, Line, SmoothProfile
+from dvrk_impedance.control.laws import CartesianTarget
+from dvrk_impedance.control.trajectory import Circle, Hold, Line, SmoothProfile
 
 
 def start_pose():

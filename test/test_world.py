@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from dvrk_impedance.description import load
+from dvrk_impedance.model.robot import load
 from sim_bridge.world import CommandError, World
 
 DT = 0.001

@@ -66,7 +66,7 @@ def _add_shape(body, shape, friction, name):
 
 def _mesh_box(body, path, friction, name):
     """Collision box of a mesh's bounding box (meshes are visual detail here)."""
-    from dvrk_impedance.adf import read_stl
+    from dvrk_impedance.model.adf import read_stl
 
     vertices = read_stl(path).reshape(-1, 3)
     lo, hi = vertices.min(0), vertices.max(0)
@@ -162,7 +162,7 @@ def build(robot, *, scene=None, timestep: float = 0.001) -> mujoco.MjSpec:
 def add_scene(spec: mujoco.MjSpec, objects) -> None:
     """Add scene objects: each a dict with `name`, `type` (box), `size` (3,) full extents [m],
     `mass` [kg] (0: static), `position` (3,), `orientation` (r, p, y) [rad], `friction`."""
-    from dvrk_impedance.adf import rpy_matrix
+    from dvrk_impedance.model.adf import rpy_matrix
 
     for obj in objects:
         pos = np.asarray(obj.get("position", (0, 0, 0)), dtype=float)

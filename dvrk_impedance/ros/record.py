@@ -22,7 +22,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from .bags import BagError, BagWriter
+from dvrk_impedance.bags import BagError, BagWriter
 
 EXIT_BAD_INPUT = 2
 

@@ -15,8 +15,8 @@ import sys
 import time
 from typing import Any
 
-from .bags import BagError, RawMessage, read_bag
-from .record_node import message_class, set_fifo
+from dvrk_impedance.bags import BagError, RawMessage, read_bag
+from dvrk_impedance.ros.record import message_class, set_fifo
 
 EXIT_BAD_INPUT = 2
 # s: sleep until this close to a deadline, then busy-wait, since a sleeping process wakes up

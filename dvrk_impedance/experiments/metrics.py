@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .bags import FAST_TYPES, Bag, BagError
+from dvrk_impedance.bags import FAST_TYPES, Bag, BagError
 
 AXES = ("x", "y", "z")
 POSE = "geometry_msgs/msg/PoseStamped"

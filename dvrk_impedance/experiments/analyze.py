@@ -12,8 +12,8 @@ import math
 import sys
 from typing import Any
 
-from . import analysis
-from .bags import BagError, read_bag
+from dvrk_impedance.bags import BagError, read_bag
+from dvrk_impedance.experiments import metrics as analysis
 
 EXIT_BAD_INPUT = 2
 

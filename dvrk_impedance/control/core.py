@@ -2,7 +2,7 @@
 
 `PARAMETERS` is the one table of the controller's parameters (name, default, description,
 read-only): the node declares them from it, validation and the README come from it too.
-`Controller` holds the laws of `dvrk_impedance.control`, the Cartesian target and the safety
+`Controller` holds the laws of `dvrk_impedance.control.laws`, the Cartesian target and the safety
 stage; `configure()` applies a set of parameter changes atomically (all or none) and
 `update()` runs one control cycle.
 """
@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dvrk_impedance import control, trajectory
-from dvrk_impedance.control import CartesianTarget, JointTarget
+from dvrk_impedance.control import laws as control
+from dvrk_impedance.control import trajectory
+from dvrk_impedance.control.laws import CartesianTarget, JointTarget
 
 MODES = ("gravity", "joint_pd", "computed_torque", "impedance", "pd_baseline")
 TRAJECTORIES = ("hold", "line", "circle")
@@ -157,7 +158,7 @@ def _number(name, value, *, minimum=0.0, strict=False, integer=False):
 class Controller:
     """One arm's control: the active law, the target and the limits.
 
-    robot: dvrk_impedance.description.Robot; params: values for (a subset of) PARAMETERS;
+    robot: dvrk_impedance.model.robot.Robot; params: values for (a subset of) PARAMETERS;
     dt: nominal control period [s] (the node passes the measured one each cycle).
     """
 

@@ -16,7 +16,7 @@ Conventions (Pinocchio style short names):
   vector of ``R R_d^T`` [rad] (base frame, see :func:`pose_error`).
 - ``F_ext``: (6,) wrench applied *by the environment on the robot* at the tip, base frame.
 
-The robot model is duck typed (``dvrk_impedance.description``): ``nv``, ``effort_limits``,
+The robot model is duck typed (``dvrk_impedance.model.robot``): ``nv``, ``effort_limits``,
 ``gravity(q)``, ``compute(q, v) -> terms`` with ``terms.g, M, h, oMee, J, Jdot_v``.
 Every law accepts ``terms=`` so one ``robot.compute`` per cycle can be shared with a simulator
 or a logger.

@@ -7,7 +7,7 @@ Answers every /<arm>/measured_js with a /<arm>/servo_jf stamped like it (a simul
 lockstep matches on the stamp), and publishes /<arm>/setpoint_cp (the desired pose) and
 /<arm>/error, /<arm>/warning. Reads /<arm>/spatial/measured_cf (external wrench, when
 use_measured_wrench) and /<arm>/servo_cp (a new pose to hold). Parameters are the table of
-`dvrk_impedance.controller.PARAMETERS`; changes are validated atomically (a rejected change
+`dvrk_impedance.control.core.PARAMETERS`; changes are validated atomically (a rejected change
 says why) and take effect at the next cycle, gains through a first-order filter. With no
 measured_js for `stale_timeout` of the node's clock (or `stale_wall_timeout` of wall time on
 simulated time) it stops commanding and says so on /<arm>/error.
@@ -34,8 +34,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from dvrk_impedance.controller import PARAMETERS, Controller, default_parameters, robot_key
-from dvrk_impedance.description import DescriptionError, default_arm, load
+from dvrk_impedance.control.core import PARAMETERS, Controller, default_parameters, robot_key
+from dvrk_impedance.model.robot import DescriptionError, default_arm, load
 
 STALE_CHECK_PERIOD = 0.01  # [s, wall]
 

@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from dvrk_impedance.bags import read_bag
-from dvrk_impedance.description import config_dir, default_arm, load
+from dvrk_impedance.model.robot import config_dir, default_arm, load
 
 CHECKS = ("hold", "tracking", "disturbance", "stiffness", "selective", "gain_sweep", "obstacle")
 

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from dvrk_impedance.control import CartesianTarget
+from dvrk_impedance.control.laws import CartesianTarget
 
 __all__ = ["Circle", "Hold", "Line", "SmoothProfile"]
 

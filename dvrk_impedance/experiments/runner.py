@@ -4,8 +4,9 @@ For each run of the scenario: the simulator and the controller start as separate
 a ROS domain of their own, in lockstep, the simulator recording the run to bags/; this process
 fires the scenario's timed events (pushes on /<arm>/sim/applied_wrench, gain changes through
 the controller's SetParameters service) on simulated time, then stops both. The bags are
-analysed (`dvrk_impedance.scenarios`), the verdict printed with its numbers, and a figure
-written. `--all` runs every shipped scenario and writes RESULTS.md with the table and figures.
+analysed (`dvrk_impedance.experiments.scenarios`), the verdict printed with its numbers,
+and a figure written. `--all` runs every shipped scenario and writes RESULTS.md with the table
+and figures.
 
     dvrk-run disturbance_mtm            # a shipped scenario by name
     dvrk-run my_scenario.yaml --out out
@@ -27,20 +28,21 @@ from pathlib import Path
 
 import yaml
 
-from dvrk_impedance import analysis, scenarios
-from dvrk_impedance.analyze import format_report
 from dvrk_impedance.bags import read_bag
-from dvrk_impedance.controller import SPECS
+from dvrk_impedance.control.core import SPECS
+from dvrk_impedance.experiments import metrics as analysis
+from dvrk_impedance.experiments import scenarios
+from dvrk_impedance.experiments.analyze import format_report
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
 MODULES = {
     "dvrk-sim": "sim_bridge.sim_node",
-    "dvrk-controller": "dvrk_impedance.controller_node",
-    "dvrk-record": "dvrk_impedance.record_node",
-    "dvrk-replay": "dvrk_impedance.replay_node",
-    "dvrk-gains": "dvrk_impedance.gains",
-    "dvrk-analyze": "dvrk_impedance.analyze",
-    "dvrk-run": "dvrk_impedance.run",
+    "dvrk-controller": "dvrk_impedance.ros.controller_node",
+    "dvrk-record": "dvrk_impedance.ros.record",
+    "dvrk-replay": "dvrk_impedance.ros.replay",
+    "dvrk-gains": "dvrk_impedance.ros.gains",
+    "dvrk-analyze": "dvrk_impedance.experiments.analyze",
+    "dvrk-run": "dvrk_impedance.experiments.runner",
 }
 
 

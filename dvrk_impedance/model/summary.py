@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from dvrk_impedance.description import DescriptionError, load
+from dvrk_impedance.model.robot import DescriptionError, load
 
 
 def describe(robot) -> str:

@@ -1,0 +1,1 @@
+"""Control: laws, limits and filters, task-space terms, trajectories, the controller core."""

@@ -1,0 +1,1 @@
+"""Experiments: scenarios and their checks, run metrics and plots, the runner (dvrk-run)."""
