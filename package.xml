@@ -18,6 +18,10 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <!-- built from interfaces/ of this repository (colcon: add interfaces/ to the base paths) -->
+  <exec_depend>crtk_msgs</exec_depend>
+  <exec_depend>ambf_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>pinocchio</exec_depend>

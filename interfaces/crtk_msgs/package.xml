@@ -1,0 +1,23 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>crtk_msgs</name>
+  <version>1.0.0</version>
+  <description>CRTK (Collaborative Robotics Toolkit) messages and services the dVRK arms use: operating state, state commands, Cartesian impedance gains, kinematics queries. Type names and fields as in the ROS 2 crtk_msgs package.</description>
+  <maintainer email="dev@dvrk-impedance.invalid">dvrk_impedance developers</maintainer>
+  <license>MIT</license>
+
+  <buildtool_depend>ament_cmake</buildtool_depend>
+  <buildtool_depend>rosidl_default_generators</buildtool_depend>
+
+  <depend>std_msgs</depend>
+  <depend>geometry_msgs</depend>
+
+  <exec_depend>rosidl_default_runtime</exec_depend>
+
+  <member_of_group>rosidl_interface_packages</member_of_group>
+
+  <export>
+    <build_type>ament_cmake</build_type>
+  </export>
+</package>

@@ -1,0 +1,2 @@
+# The transforms of /tf and /tf_static.
+geometry_msgs/TransformStamped[] transforms
