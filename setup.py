@@ -13,6 +13,7 @@ EXECUTABLES = [
     ("describe", "dvrk-describe", "dvrk_impedance.model.summary:main"),
     ("record", "dvrk-record", "dvrk_impedance.ros.record:main"),
     ("replay", "dvrk-replay", "dvrk_impedance.ros.replay:main"),
+    ("reindex", "dvrk-reindex", "dvrk_impedance.bags.reindex:main"),
     ("analyze", "dvrk-analyze", "dvrk_impedance.experiments.analyze:main"),
     ("sim", "dvrk-sim", "sim_bridge.sim_node:main"),
     ("controller", "dvrk-controller", "dvrk_impedance.ros.controller_node:main"),

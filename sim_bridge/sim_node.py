@@ -42,6 +42,7 @@ import numpy as np
 import yaml
 from mujoco import mju_mat2Quat
 
+from dvrk_impedance.errors import EXIT_BAD_INPUT
 from sim_bridge.world import CommandError, World
 
 MODES = ("realtime", "lockstep")
@@ -51,7 +52,6 @@ RATE_LOG_PERIOD = 5.0  # [s, wall]
 LISTENERS_PERIOD = 0.1  # [s, wall]
 FIRST_ANSWER_RETRY = 0.05  # [s, wall] lockstep: re-publish the first state until answered
 MAX_LAG_PERIODS = 100  # realtime: further behind than this, drop the backlog instead of bursting
-EXIT_BAD_INPUT = 2
 
 
 def load_scene(path: str) -> list[dict]:
@@ -619,7 +619,7 @@ class Recording:
     def _subscribe_pending(self) -> None:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from dvrk_impedance.ros.record import message_class
+        from dvrk_impedance.ros.common import message_class
 
         known = dict(self.node.get_topic_names_and_types())
         for topic, msg_type in list(self.pending.items()):

@@ -105,7 +105,7 @@ def js_values(i):
 
 
 def write_sample_bag(path: Path, chunk_size: int = 4096) -> None:
-    with BagWriter(path, chunk_size=chunk_size, chunk_interval=None) as bag:
+    with BagWriter(path, chunk_size=chunk_size, chunk_span=None) as bag:
         bag.add_topic("/MTMR/measured_js", "sensor_msgs/msg/JointState")
         bag.add_topic(
             "/MTMR/measured_cp",
@@ -370,7 +370,7 @@ SIGKILL_WRITER = textwrap.dedent(
                 + struct.pack("<II", 1, 2) + b"j\\x00\\x00\\x00" + struct.pack("<I", 1)
                 + struct.pack("<d", float(i)) + struct.pack("<II", 0, 0))
     # no flush(): chunks are completed by size alone, as in a long recording
-    with BagWriter(sys.argv[1], chunk_size=4096, chunk_interval=None) as bag:
+    with BagWriter(sys.argv[1], chunk_size=4096, chunk_span=None) as bag:
         bag.add_topic("/js", "sensor_msgs/msg/JointState")
         i = 0
         while True:
@@ -409,6 +409,80 @@ def test_sigkilled_writer_leaves_readable_chunks(tmp_path):
     assert written - 60 <= js.count <= written + 250 * 20, js.count
     np.testing.assert_array_equal(js.position[:, 0], np.arange(js.count))
     assert js.names == ["j"]
+
+
+def test_chunks_close_by_log_time_span(tmp_path):
+    """With chunks far larger than the data, the 0.2 s log-time span alone closes them."""
+    path = tmp_path / "span.mcap"
+    template = joint_state_cdr(0, *js_values(1))
+    with BagWriter(path, chunk_size=64 << 20) as bag:
+        bag.add_topic("/js", "sensor_msgs/msg/JointState")
+        for i in range(2000):  # 2 s of log time at 1 kHz, written in a few ms of wall time
+            bag.write("/js", template, T0 + i * 10**6)
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    starts = [c.message_start_time for c in chunks]
+    ends = [c.message_end_time for c in chunks]
+    # each chunk closes with the first message 0.2 s after the previous chunk's last one
+    assert len(chunks) == 10, [(s - T0, e - T0) for s, e in zip(starts, ends, strict=True)]
+    gaps = np.diff(ends[:-1]) * 1e-9
+    np.testing.assert_allclose(gaps, 0.2, atol=1e-9)
+    assert all(e - s < 0.2e9 + 1 for s, e in zip(starts, ends, strict=True))
+
+
+SPAN_WRITER = textwrap.dedent(
+    """
+    import os, struct, sys, time
+    from dvrk_impedance.bags import BagWriter
+    def cdr(i):  # JointState: stamp i ms, one joint "j", position [i]
+        return (b"\\x00\\x01\\x00\\x00" + struct.pack("<iII", 0, i * 1000000, 1)
+                + b"\\x00\\x00\\x00\\x00" + struct.pack("<II", 1, 2) + b"j\\x00\\x00\\x00"
+                + struct.pack("<I", 1) + struct.pack("<d", float(i)) + struct.pack("<II", 0, 0))
+    side = os.open(sys.argv[2], os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+    with BagWriter(sys.argv[1]) as bag:  # the recorder's defaults: 256 KiB, 0.2 s
+        bag.add_topic("/js", "sensor_msgs/msg/JointState")
+        i = 0
+        while True:
+            t = time.time_ns()  # log time = wall clock, as dvrk-record's receive time
+            bag.write("/js", cdr(i), t)
+            os.write(side, b"%d %d\\n" % (i, t))  # written: straight to the OS, survives the kill
+            i += 1
+            time.sleep(0.001)
+    """
+)
+
+
+def test_sigkill_loses_at_most_a_quarter_second(tmp_path):
+    """A recording killed mid-run keeps all but the last < 0.25 s of what it had written."""
+    path, side = tmp_path / "killed.mcap", tmp_path / "written.txt"
+    proc = subprocess.Popen([sys.executable, "-c", SPAN_WRITER, str(path), str(side)])
+    try:
+        deadline = time.monotonic() + 60
+        first = None
+        while time.monotonic() < deadline:  # kill 1.7 s of log time into the run
+            lines = side.read_text().splitlines() if side.exists() else []
+            if lines and first is None:
+                first = int(lines[0].split()[1])
+            if first is not None and len(lines) > 1 and int(lines[-2].split()[1]) - first > 1.7e9:
+                break
+            assert proc.poll() is None, "writer died early"
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    written = [tuple(map(int, line.split())) for line in side.read_text().splitlines()[:-1]]
+    bag = read_bag(path)
+    assert bag.truncated
+    js = bag.topic("/js")
+    # a prefix of what was written, in order, times exact
+    np.testing.assert_array_equal(js.position[:, 0], np.arange(js.count))
+    np.testing.assert_array_equal(js.t_ns, [t for _i, t in written[: js.count]])
+    lost = (written[-1][1] - js.t_ns[-1]) * 1e-9
+    assert 0 <= lost < 0.25, f"lost the last {lost:.3f} s ({len(written) - js.count} messages)"
 
 
 # ------------------------------------------------------------------------------------------

@@ -289,3 +289,55 @@ def test_replay_rate_offset_filter_remap_clock(tmp_path, domain):
     assert min(worst) < TOLERANCE, (
         f"max timing error per attempt, ms: {np.round(np.array(worst) * 1e3, 3)}"
     )
+
+
+def test_replay_of_a_cut_bag_warns_and_plays_what_was_recovered(tmp_path, domain):
+    """A crash-cut bag is replayed, its complete chunks, with a warning naming dvrk-reindex."""
+    full = tmp_path / "full.mcap"
+    with BagWriter(full, chunk_size=2048) as bag:
+        bag.add_topic(f"{NS}/cut/measured_js", "sensor_msgs/msg/JointState")
+        for i in range(300):
+            bag.write(f"{NS}/cut/measured_js", serialize_message(joint_state(i)), 10**9 + i * 10**5)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full.read_bytes()[: full.stat().st_size // 2])
+    recovered = read_bag(cut).message_count
+    assert 0 < recovered < 300
+    results = {}
+    for path in (cut, full):
+        with Proc([*REPLAY, str(path)], domain) as rp:
+            assert rp.wait(timeout=60) == 0, rp.stderr
+        results[path.name] = rp
+    assert f"published: {recovered}" in results["cut.mcap"].stdout
+    warning = results["cut.mcap"].stderr
+    assert "dvrk-replay: warning:" in warning and str(cut) in warning
+    assert "truncated" in warning and f"dvrk-reindex {cut}" in warning
+    assert "published: 300" in results["full.mcap"].stdout
+    assert "warning" not in results["full.mcap"].stderr
+
+
+def test_sigkilled_recorder_keeps_all_but_the_last_quarter_second(tmp_path, domain):
+    """dvrk-record killed mid-run: the bag holds every message published up to < 0.25 s before
+    the kill (the publisher's own clock and count are the reference)."""
+    topic, out = f"{NS}/kill/measured_js", tmp_path / "killed.mcap"
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    sent_at: list[int] = []  # wall time of each publish, ns; index = header stamp
+    with ros_node(domain, "test_publisher") as node:
+        pub = node.create_publisher(JointState, topic, qos)
+        with Proc([*RECORD, topic, "-o", str(out), "--discovery-period", "0.1"], domain) as rec:
+            wait_until(lambda: pub.get_subscription_count(), 20, "the recorder to subscribe")
+            start = time.monotonic()
+            while time.monotonic() - start < 1.7:  # ~2 ms apart: past several chunk spans
+                pub.publish(joint_state(len(sent_at)))
+                sent_at.append(time.time_ns())
+                time.sleep(0.002)
+            rec.popen.send_signal(signal.SIGKILL)
+            killed_at = time.time_ns()
+            assert rec.wait(timeout=10) == -signal.SIGKILL
+    bag = read_bag(out)
+    assert bag.truncated and not bag.complete
+    js = bag.topic(topic)
+    assert js.count > 0
+    # a prefix of what was published, in order
+    np.testing.assert_array_equal(js.position[:, 0], np.arange(js.count))
+    lost = (killed_at - sent_at[js.count - 1]) * 1e-9
+    assert lost < 0.25, f"the last {lost:.3f} s before the kill are missing"

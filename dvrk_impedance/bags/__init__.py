@@ -1,4 +1,39 @@
-"""rosbag2-compatible MCAP bags: writing, reading, wire-exact CDR, message schemas."""
+"""rosbag2-compatible MCAP bags: writing, reading, wire-exact CDR, message schemas, repair.
 
-from dvrk_impedance.bags.reader import *  # noqa: F403
-from dvrk_impedance.bags.reader import __all__  # noqa: F401
+schemas (message definitions, QoS YAML, BagError) <- writer (BagWriter) and reader (read_bag,
+Bag, TopicData) <- reindex (dvrk-reindex); cdr holds every CDR layout, both directions.
+"""
+
+from dvrk_impedance.bags.cdr import FAST_TYPES
+from dvrk_impedance.bags.reader import (
+    Bag,
+    RawMessage,
+    TopicData,
+    TopicInfo,
+    iter_raw_messages,
+    read_bag,
+)
+from dvrk_impedance.bags.schemas import (
+    DEFAULT_QOS,
+    BagError,
+    message_definition,
+    parse_qos_profiles,
+    qos_profiles_yaml,
+)
+from dvrk_impedance.bags.writer import BagWriter
+
+__all__ = [
+    "BagError",
+    "BagWriter",
+    "Bag",
+    "TopicData",
+    "TopicInfo",
+    "RawMessage",
+    "DEFAULT_QOS",
+    "FAST_TYPES",
+    "message_definition",
+    "qos_profiles_yaml",
+    "parse_qos_profiles",
+    "iter_raw_messages",
+    "read_bag",
+]

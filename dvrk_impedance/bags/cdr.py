@@ -5,13 +5,20 @@ still gets aligned, trailing bytes are left uninitialised), which strict readers
 rosbags reject. These few layouts are what rmw_fastrtps puts on the wire (XCDR1, little
 endian, alignment relative to the payload after the 4-byte encapsulation header, a sequence
 of zero elements unaligned). Pure Python, no rclpy; a type not listed here raises KeyError.
+
+Decoding (:func:`decode_fixed`): the float64 payload of the fixed-shape types in
+:data:`FAST_TYPES` is read as strided numpy views over many messages at once; any other type
+goes through mcap_ros2's dynamic decoder (:func:`decode_generic`).
 """
 
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
-import numpy as np
+from dvrk_impedance.bags.schemas import BagError
 
 ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
 
@@ -45,14 +52,13 @@ class _Buffer:
     def doubles(self, values) -> None:
         """Fixed-size run of float64 (a struct of doubles or a fixed array)."""
         self.align(8)
-        self.raw(np.asarray(values, dtype="<f8").tobytes())
+        self.raw(struct.pack(f"<{len(values)}d", *values))
 
     def double_sequence(self, values) -> None:
-        data = np.asarray(values, dtype="<f8").tobytes()
-        self.uint32(len(data) // 8)
-        if data:
+        self.uint32(len(values))
+        if len(values):
             self.align(8)
-            self.raw(data)
+            self.raw(struct.pack(f"<{len(values)}d", *values))
 
     def header(self, header) -> None:
         self.align(4)
@@ -122,3 +128,160 @@ def serialize(msg, msg_type: str | None = None) -> bytes:
     buffer = _Buffer()
     WRITERS[msg_type or message_type(msg)](buffer, msg)
     return buffer.bytes()
+
+
+# --------------------------------------------------------------------------------------------
+# CDR decoding into arrays
+# --------------------------------------------------------------------------------------------
+# Offsets below are absolute in the message buffer; CDR alignment is relative to byte 4 (after
+# the encapsulation header), hence the "- 4" / "+ 4" in the align helpers.
+
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: sec, nanosec
+
+
+def _align(pos: int, size: int) -> int:
+    rel = pos - 4
+    return 4 + ((rel + size - 1) & ~(size - 1))
+
+
+def _read_string(buf: bytes, pos: int) -> tuple[str, int]:
+    pos = _align(pos, 4)
+    (length,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    text = buf[pos : pos + length - 1].decode() if length else ""
+    return text, pos + length
+
+
+def _header(buf: bytes) -> tuple[float, str, int]:
+    """std_msgs/Header at the start of ``buf`` -> (stamp s, frame_id, next offset)."""
+    sec, nanosec = _STAMP.unpack_from(buf, 4)
+    frame_id, pos = _read_string(buf, 12)
+    return sec + nanosec * 1e-9, frame_id, pos
+
+
+@dataclass
+class _Layout:
+    """Where the float64 payload of a fixed-shape message sits: (field, offset, count)."""
+
+    length: int
+    spans: list[tuple[str, int, int]]
+    names: list[str] = field(default_factory=list)
+    frame_id: str = ""
+
+
+def _joint_state_layout(buf: bytes) -> _Layout:
+    _stamp, frame_id, pos = _header(buf)
+    pos = _align(pos, 4)
+    (count,) = _U32.unpack_from(buf, pos)
+    pos += 4
+    names = []
+    for _ in range(count):
+        name, pos = _read_string(buf, pos)
+        names.append(name)
+    spans = []
+    for key in ("position", "velocity", "effort"):
+        pos = _align(pos, 4)
+        (n,) = _U32.unpack_from(buf, pos)
+        pos += 4
+        if n:
+            pos = _align(pos, 8)
+        spans.append((key, pos, n))
+        pos += 8 * n
+    return _Layout(pos, spans, names, frame_id)
+
+
+def _stamped_layout(keys: Sequence[tuple[str, int]]) -> Any:
+    """Layout function for Header + consecutive float64 groups (PoseStamped, WrenchStamped...)."""
+
+    def layout(buf: bytes) -> _Layout:
+        _stamp, frame_id, pos = _header(buf)
+        spans = []
+        pos = _align(pos, 8)
+        for key, n in keys:
+            spans.append((key, pos, n))
+            pos += 8 * n
+        return _Layout(pos, spans, frame_id=frame_id)
+
+    return layout
+
+
+LAYOUTS = {
+    "sensor_msgs/msg/JointState": _joint_state_layout,
+    "geometry_msgs/msg/PoseStamped": _stamped_layout([("position", 3), ("orientation", 4)]),
+    "geometry_msgs/msg/WrenchStamped": _stamped_layout([("force", 3), ("torque", 3)]),
+    "geometry_msgs/msg/TwistStamped": _stamped_layout([("linear", 3), ("angular", 3)]),
+    "geometry_msgs/msg/AccelStamped": _stamped_layout([("linear", 3), ("angular", 3)]),
+    "geometry_msgs/msg/PointStamped": _stamped_layout([("point", 3)]),
+    "geometry_msgs/msg/Vector3Stamped": _stamped_layout([("vector", 3)]),
+}
+
+
+FAST_TYPES = frozenset(LAYOUTS)  # types decoded by the vectorised CDR parser
+
+
+def decode_fixed(msg_type: str, datas: list[bytes]) -> dict[str, Any]:
+    """Decode little-endian CDR messages of a known type into arrays.
+
+    Fast path: when all messages have the same byte length and the same non-numeric bytes
+    (frame_id, joint names, sequence lengths) as the first one, the float64 payloads sit at
+    the same offsets in every message and are read as strided numpy views in one go.
+    Otherwise each message is parsed on its own (ragged arrays are NaN-padded).
+    """
+    import numpy as np  # lazy, here and below: `import dvrk_impedance.bags` stays fast
+
+    layout_of = LAYOUTS[msg_type]
+    n_msgs = len(datas)
+    first = layout_of(datas[0])
+    out: dict[str, Any] = {"names": first.names, "frame_id": first.frame_id}
+    length = len(datas[0])
+    same_length = all(len(d) == length for d in datas)
+    if same_length and first.length == length:
+        rows = np.frombuffer(b"".join(datas), dtype=np.uint8).reshape(n_msgs, length)
+        structural = np.ones(length, dtype=bool)
+        structural[4:12] = False  # header stamp
+        for _key, offset, count in first.spans:
+            structural[offset : offset + 8 * count] = False
+        if np.all(rows[:, structural] == rows[0, structural]):
+            sec = rows[:, 4:8].copy().view("<i4")[:, 0].astype(np.float64)
+            nanosec = rows[:, 8:12].copy().view("<u4")[:, 0].astype(np.float64)
+            out["stamp"] = sec + nanosec * 1e-9
+            for key, offset, count in first.spans:
+                block = rows[:, offset : offset + 8 * count].copy()
+                out[key] = block.view("<f8").reshape(n_msgs, count)
+            return out
+    # general path: ragged or varying layouts
+    stamps = np.empty(n_msgs)
+    values: dict[str, list[tuple[float, ...]]] = {key: [] for key, _o, _c in first.spans}
+    for i, buf in enumerate(datas):
+        layout = layout_of(buf)
+        stamps[i] = _header(buf)[0]
+        for key, offset, count in layout.spans:
+            values[key].append(struct.unpack_from(f"<{count}d", buf, offset))
+    out["stamp"] = stamps
+    for key, rows_list in values.items():
+        width = max((len(r) for r in rows_list), default=0)
+        arr = np.full((n_msgs, width), np.nan)
+        for i, row in enumerate(rows_list):
+            arr[i, : len(row)] = row
+        out[key] = arr
+    return out
+
+
+def decode_generic(schema: Any, datas: list[bytes]) -> dict[str, Any]:
+    """Any type, through mcap_ros2's dynamic decoder: a list of message objects (+ stamps)."""
+    import numpy as np
+    from mcap_ros2.decoder import DecoderFactory
+
+    decoder = DecoderFactory().decoder_for("cdr", schema)
+    if decoder is None:
+        raise BagError(f"schema {schema.name}: no CDR decoder")
+    messages = [decoder(d) for d in datas]
+    out: dict[str, Any] = {"messages": messages}
+    if schema.name == "rosgraph_msgs/msg/Clock":
+        out["clock"] = np.array([m.clock.sec + m.clock.nanosec * 1e-9 for m in messages])
+    elif messages and hasattr(messages[0], "header"):
+        out["stamp"] = np.array(
+            [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in messages]
+        )
+    return out

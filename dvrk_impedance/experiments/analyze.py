@@ -13,9 +13,8 @@ import sys
 from typing import Any
 
 from dvrk_impedance.bags import BagError, read_bag
+from dvrk_impedance.errors import EXIT_BAD_INPUT
 from dvrk_impedance.experiments import metrics as analysis
-
-EXIT_BAD_INPUT = 2
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -30,11 +30,11 @@ import yaml
 
 from dvrk_impedance.bags import read_bag
 from dvrk_impedance.control.core import SPECS
+from dvrk_impedance.errors import EXIT_BAD_INPUT, EXIT_FAILED
 from dvrk_impedance.experiments import metrics as analysis
 from dvrk_impedance.experiments import scenarios
 from dvrk_impedance.experiments.analyze import format_report
 
-EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
 MODULES = {
     "dvrk-sim": "sim_bridge.sim_node",
     "dvrk-controller": "dvrk_impedance.ros.controller_node",

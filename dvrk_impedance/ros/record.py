@@ -7,14 +7,14 @@ Topics are subscribed once a publisher makes their type known (the graph is re-c
 ``--discovery-period`` s), with ``raw=True`` so the bytes go to :class:`~.bags.BagWriter`
 untouched. log_time is the middleware's receive time, publish_time the sender's source time.
 SIGINT / SIGTERM drain what is queued, finalise the file (summary + footer) and print the path
-and per-topic counts. All file logic lives in :mod:`dvrk_impedance.bags`.
+and per-topic counts. A SIGKILL leaves every chunk written so far readable: chunks close every
+``--chunk-span`` s of log time (0.2), so the loss is under that; ``dvrk-reindex`` then repairs the
+file for readers that need the summary. All file logic lives in :mod:`dvrk_impedance.bags`.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import os
 import signal
 import sys
 import time
@@ -23,14 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from dvrk_impedance.bags import BagError, BagWriter
-
-EXIT_BAD_INPUT = 2
-
-
-def message_class(msg_type: str) -> Any:
-    """'pkg/msg/Type' -> the generated Python class (ImportError / AttributeError if absent)."""
-    package, kind, name = msg_type.split("/")
-    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+from dvrk_impedance.errors import EXIT_BAD_INPUT
+from dvrk_impedance.ros.common import message_class, set_fifo
 
 
 def qos_to_dict(profile: Any) -> dict[str, Any]:
@@ -164,10 +158,10 @@ def _parser() -> argparse.ArgumentParser:
         "--chunk-size", type=int, default=256 * 1024, help="uncompressed bytes per chunk"
     )
     parser.add_argument(
-        "--chunk-interval",
+        "--chunk-span",
         type=float,
-        default=1.0,
-        help="write a chunk at least this often, s (bounds loss on a crash)",
+        default=0.2,
+        help="write a chunk once it spans this much log time, s (0.2): what a crash can lose",
     )
     parser.add_argument(
         "--realtime",
@@ -176,19 +170,6 @@ def _parser() -> argparse.ArgumentParser:
         "sub-ms on a loaded machine; the executor thread keeps normal priority",
     )
     return parser
-
-
-def set_fifo(enabled: bool, program: str = "dvrk-record") -> bool:
-    """SCHED_FIFO (priority 10) for the calling thread, or back to SCHED_OTHER."""
-    try:
-        if enabled:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-        else:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        return True
-    except (OSError, AttributeError) as exc:
-        print(f"{program}: warning: --realtime: {exc}", file=sys.stderr)
-        return False
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -207,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         writer = BagWriter(
             path,
             chunk_size=args.chunk_size,
-            chunk_interval=args.chunk_interval,
+            chunk_span=args.chunk_span,
             overwrite=args.overwrite,
         )
     except BagError as exc:
@@ -231,11 +212,11 @@ def main(argv: list[str] | None = None) -> int:
 
     # --realtime: threads created from here on (the middleware's receive threads, stamping
     # received_timestamp) inherit SCHED_FIFO; this thread drops back once the node exists
-    realtime = args.realtime and set_fifo(True)
+    realtime = args.realtime and set_fifo(True, "dvrk-record")
     rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("dvrk_record", start_parameter_services=False)
     if realtime:
-        set_fifo(False)
+        set_fifo(False, "dvrk-record")
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     recorder = Recorder(node, writer, topics, namespaces, depth=args.qos_depth)

@@ -5,6 +5,9 @@ monotonic clock, so sleep overshoot never accumulates. Options: ``--rate``,
 ``--start-offset``, ``--loop``, ``--topics``, ``--remap old:=new``, ``--clock`` (publish
 rosgraph_msgs/Clock carrying the bag's log time), ``--wait-subscribers`` / ``--delay``
 (let readers match first, as reliable samples sent before a match are not delivered).
+
+A truncated bag (a recording killed before it closed: no summary, no footer) is replayed, all
+its complete chunks, with a warning on stderr that names it and suggests ``dvrk-reindex``.
 """
 
 from __future__ import annotations
@@ -16,9 +19,9 @@ import time
 from typing import Any
 
 from dvrk_impedance.bags import BagError, RawMessage, read_bag
-from dvrk_impedance.ros.record import message_class, set_fifo
+from dvrk_impedance.errors import EXIT_BAD_INPUT
+from dvrk_impedance.ros.common import message_class, set_fifo
 
-EXIT_BAD_INPUT = 2
 # s: sleep until this close to a deadline, then busy-wait, since a sleeping process wakes up
 # late on a loaded machine; under SCHED_FIFO (--realtime) wake-ups are prompt and it can be small
 SPIN_WAIT = 1e-3
@@ -124,6 +127,14 @@ def main(argv: list[str] | None = None) -> int:
     if not messages:
         print(f"dvrk-replay: error: {bag.path}: no messages to replay", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if bag.truncated:
+        print(
+            f"dvrk-replay: warning: {bag.path} is truncated (no summary / footer: the recording "
+            f"did not close); replaying the {bag.message_count} messages of its complete chunks. "
+            f"`dvrk-reindex {bag.path}` repairs it for other readers.",
+            file=sys.stderr,
+            flush=True,
+        )
     start_ns = messages[0].log_time + int(args.start_offset * 1e9)
     messages = [m for m in messages if m.log_time >= start_ns]
     if not messages:

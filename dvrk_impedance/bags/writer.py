@@ -1,0 +1,343 @@
+"""BagWriter: ROS 2 bags in MCAP, laid out as rosbag2's MCAP storage plugin writes them.
+
+- profile ``ros2``; one schema per message type (:func:`~.schemas.message_definition`), one
+  channel per topic, message encoding ``cdr``, metadata ``offered_qos_profiles``;
+- zstd-compressed chunks; at close a ``rosbag2`` metadata record (``serialized_metadata``: the
+  rosbag2 ``metadata.yaml`` content, version 9) and the usual summary and footer.
+
+Crash safety: every byte the MCAP writer emits goes straight to the OS (no user-space
+buffering) and the writer only emits whole chunks, so a process killed with SIGKILL leaves a
+file whose completed chunks :func:`~.reader.read_bag` reads (and ``dvrk-reindex`` repairs for
+other readers). A chunk is closed when it reaches ``chunk_size`` bytes or spans ``chunk_span``
+seconds of log time, whichever comes first, which bounds what a kill loses.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dvrk_impedance.bags.schemas import (
+    BagError,
+    message_definition,
+    normalise_qos,
+    qos_profiles_yaml,
+    split_type,
+)
+
+LIBRARY = "dvrk_impedance.bags"
+
+
+class _WriteThroughFile:
+    """Binary output for mcap.Writer that hands every write straight to the OS.
+
+    mcap.Writer already assembles each record group (a whole chunk, then its message indexes)
+    in memory, so writing them with os.write means what is on disk is always whole records up
+    to the last completed chunk: nothing sits in a user-space buffer when the process is killed.
+    """
+
+    def __init__(self, path: Path, overwrite: bool, fsync: bool):
+        flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
+        self._fd = os.open(path, flags, 0o644)
+        self._pos = 0
+        self._fsync = fsync
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            written = os.write(self._fd, view)
+            view = view[written:]
+        self._pos += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self._pos
+
+    def flush(self) -> None:
+        if self._fsync:
+            os.fsync(self._fd)
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
+@dataclass
+class _TopicState:
+    channel_id: int
+    msg_type: str
+    qos: list[dict[str, Any]]
+    count: int = 0
+
+
+class BagWriter:
+    """Writes a ROS 2 MCAP bag (see module docstring for the layout).
+
+    Usage::
+
+        with BagWriter("run.mcap") as bag:
+            bag.add_topic("/MTMR/measured_js", "sensor_msgs/msg/JointState")
+            bag.write("/MTMR/measured_js", cdr_bytes, log_time_ns)
+
+    :param path: output ``.mcap`` file; its directory must exist.
+    :param chunk_size: uncompressed bytes per chunk before it is compressed and written.
+    :param chunk_span: s of log time: a chunk is also written, whatever its size, by the first
+        message logged this long after the last message already written, so a SIGKILL loses
+        less than ``chunk_span`` of log time (0.2 s). ``None``: chunks by size only.
+    :param overwrite: replace an existing file instead of raising :class:`BagError`.
+    :param fsync: fsync after every chunk (survives power loss, not only process death).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        chunk_size: int = 256 * 1024,
+        chunk_span: float | None = 0.2,
+        overwrite: bool = False,
+        fsync: bool = False,
+    ):
+        self.path = Path(path)
+        if chunk_size <= 0:
+            raise BagError(f"{self.path}: chunk_size must be > 0, got {chunk_size}")
+        if chunk_span is not None and not chunk_span > 0:
+            raise BagError(f"{self.path}: chunk_span must be > 0 s or None, got {chunk_span}")
+        if self.path.is_dir():
+            raise BagError(f"{self.path}: is a directory, expected a .mcap file path")
+        if not self.path.parent.is_dir():
+            raise BagError(f"{self.path}: directory {self.path.parent} does not exist")
+        if self.path.exists() and not overwrite:
+            raise BagError(f"{self.path}: file exists (pass overwrite=True to replace it)")
+        # lazy: mcap.writer pulls in importlib.metadata, the bulk of this package's import time
+        from mcap.writer import CompressionType, Writer
+
+        try:
+            self._file = _WriteThroughFile(self.path, overwrite, fsync)
+        except OSError as exc:
+            raise BagError(f"{self.path}: cannot open for writing ({exc.strerror})") from None
+        self._mcap = Writer(
+            self._file,
+            chunk_size=chunk_size,
+            compression=CompressionType.ZSTD,
+            enable_crcs=True,
+        )
+        self._mcap.start(profile="ros2", library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self._topics: dict[str, _TopicState] = {}
+        # int ns; the chunk in progress is written by the first message logged at _chunk_due
+        self._chunk_span_ns = None if chunk_span is None else int(chunk_span * 1e9)
+        self._chunk_due: int | None = None
+        self._start_ns: int | None = None
+        self._end_ns: int | None = None
+        self._closed = False
+
+    # -- context manager ---------------------------------------------------------------------
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    # -- topics ------------------------------------------------------------------------------
+    @property
+    def topics(self) -> dict[str, str]:
+        """Topic name -> message type, in order of registration."""
+        return {name: state.msg_type for name, state in self._topics.items()}
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        """Topic name -> messages written so far."""
+        return {name: state.count for name, state in self._topics.items()}
+
+    @property
+    def message_count(self) -> int:
+        return sum(state.count for state in self._topics.values())
+
+    def add_topic(
+        self,
+        topic: str,
+        msg_type: str,
+        qos: Sequence[Mapping[str, Any]] | Mapping[str, Any] | None = None,
+        *,
+        definition: str | None = None,
+    ) -> int:
+        """Register a topic; returns its channel id. Re-adding with the same type is a no-op.
+
+        :param topic: absolute topic name, e.g. ``/MTMR/measured_js``.
+        :param msg_type: ``pkg/msg/Type``; its .msg files must be installed unless
+            ``definition`` (the full rosbag2 schema text) is given.
+        :param qos: offered QoS profile(s) (dicts with rosbag2 keys); default :data:`DEFAULT_QOS`.
+        """
+        self._check_open()
+        if not topic.startswith("/") or any(c.isspace() for c in topic):
+            raise BagError(f"{self.path}: invalid topic name {topic!r} (must start with '/')")
+        package, name = split_type(msg_type)
+        msg_type = f"{package}/msg/{name}"
+        if topic in self._topics:
+            existing = self._topics[topic].msg_type
+            if existing != msg_type:
+                raise BagError(f"{self.path}: topic {topic} already added as {existing}")
+            return self._topics[topic].channel_id
+        if isinstance(qos, Mapping) or qos is None:
+            qos = [qos]
+        profiles = [normalise_qos(q) for q in qos]
+        if msg_type not in self._schemas:
+            text = definition if definition is not None else message_definition(msg_type)
+            self._schemas[msg_type] = self._mcap.register_schema(
+                name=msg_type, encoding="ros2msg", data=text.encode()
+            )
+        channel_id = self._mcap.register_channel(
+            topic=topic,
+            message_encoding="cdr",
+            schema_id=self._schemas[msg_type],
+            metadata={"offered_qos_profiles": qos_profiles_yaml(profiles)},
+        )
+        self._topics[topic] = _TopicState(channel_id, msg_type, profiles)
+        return channel_id
+
+    # -- messages ----------------------------------------------------------------------------
+    def write(
+        self,
+        topic: str,
+        data: bytes | bytearray | memoryview,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+    ) -> None:
+        """Append one serialized (CDR) message.
+
+        :param data: CDR bytes including the 4-byte encapsulation header.
+        :param log_time_ns: receive time, int ns (>= 0).
+        :param publish_time_ns: send time, int ns; defaults to ``log_time_ns``.
+        """
+        self._check_open()
+        state = self._topics.get(topic)
+        if state is None:
+            raise BagError(f"{self.path}: topic {topic} was not added (call add_topic first)")
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise BagError(f"{self.path}: topic {topic}: data must be bytes, got {type(data)}")
+        if len(data) < 4:
+            raise BagError(f"{self.path}: topic {topic}: {len(data)} bytes is not a CDR message")
+        log_time_ns = int(log_time_ns)
+        publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        if log_time_ns < 0 or publish_time_ns < 0:
+            raise BagError(f"{self.path}: topic {topic}: negative timestamp")
+        self._mcap.add_message(
+            channel_id=state.channel_id,
+            log_time=log_time_ns,
+            data=bytes(data),
+            publish_time=publish_time_ns,
+            sequence=state.count & 0xFFFFFFFF,
+        )
+        state.count += 1
+        self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
+        self._end_ns = log_time_ns if self._end_ns is None else max(self._end_ns, log_time_ns)
+        if self._chunk_span_ns is not None:
+            # due chunk_span after the last message already in the file, not after the first
+            # of this chunk: what a kill loses then stays under chunk_span even across a stall
+            if self._chunk_due is None:
+                self._chunk_due = log_time_ns + self._chunk_span_ns
+            elif log_time_ns >= self._chunk_due:
+                self._mcap.flush()
+                self._chunk_due = log_time_ns + self._chunk_span_ns
+
+    def flush(self) -> None:
+        """Write the chunk in progress now (it then survives a crash)."""
+        self._check_open()
+        self._mcap.flush()
+        if self._chunk_span_ns is not None and self._end_ns is not None:
+            self._chunk_due = self._end_ns + self._chunk_span_ns
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """An MCAP metadata record (string keys and values), written now.
+
+        ``rosbag2`` is reserved: :meth:`close` writes it.
+        """
+        self._check_open()
+        if name == "rosbag2":
+            raise BagError(f"{self.path}: metadata name 'rosbag2' is written by close()")
+        items = dict(data)
+        bad = [k for k, v in items.items() if not isinstance(k, str) or not isinstance(v, str)]
+        if bad:
+            raise BagError(f"{self.path}: metadata {name!r}: {bad}: keys and values must be str")
+        self._mcap.add_metadata(name, items)
+
+    # -- closing -----------------------------------------------------------------------------
+    def _rosbag2_metadata(self) -> str:
+        topics = [(name, st.msg_type, st.qos, st.count) for name, st in self._topics.items()]
+        return rosbag2_metadata(self.path.name, topics, self._start_ns, self._end_ns)
+
+    def close(self) -> None:
+        """Write the last chunk, the ``rosbag2`` metadata, summary and footer. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._mcap.flush()
+            self._mcap.add_metadata("rosbag2", {"serialized_metadata": self._rosbag2_metadata()})
+            self._mcap.finish()
+        finally:
+            self._file.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BagError(f"{self.path}: bag is closed")
+
+
+def rosbag2_metadata(
+    file_name: str,
+    topics: Sequence[tuple[str, str, list[dict[str, Any]], int]],
+    start_ns: int | None,
+    end_ns: int | None,
+) -> str:
+    """rosbag2's ``metadata.yaml`` text (version 9) for a one-file bag.
+
+    :param topics: (name, 'pkg/msg/Type', offered QoS profiles, message count) per topic.
+    :param start_ns: first / last log time, int ns (None for a bag without messages).
+    """
+    import yaml  # lazy: keeps this module's import fast
+
+    start = start_ns or 0
+    duration = (end_ns - start_ns) if start_ns is not None else 0
+    count = sum(n for *_rest, n in topics)
+    info = {
+        "version": 9,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": count,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": name,
+                    "type": msg_type,
+                    "serialization_format": "cdr",
+                    "offered_qos_profiles": qos,
+                    "type_description_hash": "",
+                },
+                "message_count": n,
+            }
+            for name, msg_type, qos, n in topics
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [file_name],
+        "files": [
+            {
+                "path": file_name,
+                "starting_time": {"nanoseconds_since_epoch": start},
+                "duration": {"nanoseconds": duration},
+                "message_count": count,
+            }
+        ],
+        "custom_data": {},
+        "ros_distro": os.environ.get("ROS_DISTRO", "jazzy"),
+    }
+    return yaml.safe_dump(info, sort_keys=False, default_flow_style=False)

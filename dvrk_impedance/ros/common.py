@@ -1,0 +1,32 @@
+"""Helpers shared by the package's ROS nodes: message classes by type name, SCHED_FIFO."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from typing import Any
+
+
+def message_class(msg_type: str) -> Any:
+    """'pkg/msg/Type' -> the generated Python class (ImportError / AttributeError if absent,
+    ValueError if not three parts)."""
+    package, kind, name = msg_type.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def set_fifo(enabled: bool, program: str) -> bool:
+    """SCHED_FIFO (priority 10) for the calling thread, or back to SCHED_OTHER.
+
+    Threads created afterwards inherit the policy (the middleware's receive threads, when
+    called before rclpy.init). Without CAP_SYS_NICE: a warning naming ``program``, False.
+    """
+    try:
+        if enabled:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        else:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        return True
+    except (OSError, AttributeError) as exc:
+        print(f"{program}: warning: --realtime: {exc}", file=sys.stderr)
+        return False
