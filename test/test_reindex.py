@@ -17,7 +17,7 @@ from rosbags.highlevel import AnyReader
 from test_bags import joint_state_cdr, js_values, string_cdr
 
 from dvrk_impedance.bags import BagWriter, iter_raw_messages, read_bag
-from dvrk_impedance.bags.reader import _Scan
+from dvrk_impedance.bags.scan import Scan
 
 SCRIPT, MODULE = Path(sys.prefix) / "bin" / "dvrk-reindex", "dvrk_impedance.bags.reindex"
 REINDEX = [str(SCRIPT)] if SCRIPT.exists() else [sys.executable, "-m", MODULE]
@@ -98,7 +98,7 @@ def test_cut_bag_is_rewritten_for_every_reader(cut_bag, tmp_path):
     assert summary.statistics.message_count == len(recovered)
     assert indexed == [(m.topic, m.log_time, m.publish_time, m.sequence, m.data) for m in recovered]
     # schemas and channels (with their QoS metadata) as the source has them; the empty topic too
-    source = _Scan(cut_bag, None)
+    source = Scan(cut_bag, None)
     list(source.messages())
     assert sorted((s.name, s.encoding, s.data) for s in summary.schemas.values()) == sorted(
         (s.name, s.encoding, s.data) for s in source.schemas.values()

@@ -1,10 +1,10 @@
 """Reading ROS 2 MCAP bags into numpy arrays, fast, and tolerant of a crash-cut tail.
 
 Pure Python (no rclpy), so the recorder, the analysis and the tests share one implementation.
-:func:`read_bag` makes one sequential pass over the file (no summary needed): mcap's
-StreamReader for the file-level records, chunk contents unpacked directly (decompressed once,
-``struct.unpack_from`` per record). A file cut by a crash yields every complete chunk and
-reports ``truncated``; ``dvrk-reindex`` rewrites such a file for readers that need a summary.
+:func:`read_bag` makes one sequential pass over the file (:class:`~.scan.Scan`, no summary
+needed) and decodes a topic's messages into arrays when asked (:mod:`~.cdr`). A file cut by a
+crash yields every complete chunk and reports ``truncated``; ``dvrk-reindex`` rewrites such a
+file for readers that need a summary.
 
 Times: ``log_time`` / ``publish_time`` are integer nanoseconds (the recorder uses the receive
 time, Unix epoch); reader arrays are float seconds.
@@ -14,25 +14,18 @@ from __future__ import annotations
 
 import os
 import struct
-import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from mcap.exceptions import RecordLengthLimitExceeded
-from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Schema
 
 from dvrk_impedance.bags import cdr
+from dvrk_impedance.bags.scan import Scan, resolve_path
 from dvrk_impedance.bags.schemas import BagError, parse_qos_profiles
 
 CDR_LE = b"\x00\x01"  # encapsulation id of little-endian plain CDR
-
-
-# --------------------------------------------------------------------------------------------
-# Raw reading
-# --------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -58,162 +51,7 @@ class TopicInfo:
     schema_text: str
 
 
-_MSG_HEADER = struct.Struct("<HIQQ")  # channel_id, sequence, log_time, publish_time
-_RECORD_HEADER = struct.Struct("<BQ")  # opcode, length
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x03, 0x04, 0x05
-
-
-def _resolve_path(path: str | os.PathLike[str]) -> Path:
-    path = Path(path)
-    if path.is_dir():  # a rosbag2 directory: take its single .mcap file
-        files = sorted(path.glob("*.mcap"))
-        if len(files) != 1:
-            raise BagError(f"{path}: directory holds {len(files)} .mcap files, expected 1")
-        path = files[0]
-    if not path.exists():
-        raise BagError(f"{path}: no such file")
-    if not path.is_file():
-        raise BagError(f"{path}: not a regular file")
-    return path
-
-
-class _Scan:
-    """One sequential pass over an MCAP file, tolerant of a truncated tail.
-
-    Uses mcap's StreamReader for the file-level records and unpacks chunk contents directly
-    (decompress once, struct.unpack_from per record), which is what makes reading fast.
-    """
-
-    def __init__(self, path: Path, topics: Iterable[str] | None):
-        self.path = path
-        self.wanted = None if topics is None else set(topics)
-        self.schemas: dict[int, Schema] = {}
-        self.channels: dict[int, Channel] = {}
-        self.metadata: dict[str, dict[str, str]] = {}
-        self.header: Header | None = None
-        self.complete = False  # footer and closing magic read
-        self.truncated = False
-        self.chunks = 0
-        self.size = path.stat().st_size
-
-    def _channel_wanted(self, channel_id: int) -> Channel | None:
-        channel = self.channels.get(channel_id)
-        if channel is None:
-            return None
-        if self.wanted is not None and channel.topic not in self.wanted:
-            return None
-        return channel
-
-    def _chunk_records(self, chunk: Chunk) -> Iterator[tuple[int, int, int, bytes]]:
-        if chunk.compression == "zstd":
-            import zstandard
-
-            data = zstandard.ZstdDecompressor().decompress(
-                chunk.data, max_output_size=chunk.uncompressed_size
-            )
-        elif chunk.compression == "lz4":
-            try:
-                import lz4.frame  # type: ignore[import-not-found]
-            except ImportError:
-                raise BagError(f"{self.path}: lz4 chunks need the lz4 package") from None
-            data = lz4.frame.decompress(chunk.data)
-        elif chunk.compression == "":
-            data = chunk.data
-        else:
-            raise BagError(f"{self.path}: unsupported chunk compression {chunk.compression!r}")
-        if len(data) != chunk.uncompressed_size:
-            raise ValueError("chunk size mismatch")
-        if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-            raise ValueError("chunk CRC mismatch")
-        pos, end = 0, len(data)
-        unpack_record, unpack_msg = _RECORD_HEADER.unpack_from, _MSG_HEADER.unpack_from
-        while pos < end:
-            opcode, length = unpack_record(data, pos)
-            body = pos + 9
-            pos = body + length
-            if opcode == _OP_MESSAGE:
-                channel_id, sequence, log_time, publish_time = unpack_msg(data, body)
-                yield channel_id, sequence, log_time, publish_time, data[body + 22 : pos]
-            elif opcode in (_OP_SCHEMA, _OP_CHANNEL):
-                self._add_definition(_parse_inner(opcode, data[body:pos]))
-
-    def _add_definition(self, record: Schema | Channel) -> None:
-        if isinstance(record, Schema):
-            self.schemas[record.id] = record
-        else:
-            self.channels[record.id] = record
-
-    def messages(self) -> Iterator[tuple[Channel, int, int, int, bytes]]:
-        """Yield (channel, sequence, log_time, publish_time, data) in file order."""
-        try:
-            stream = open(self.path, "rb")
-        except OSError as exc:
-            raise BagError(f"{self.path}: cannot open ({exc.strerror})") from None
-        with stream:
-            if self.size == 0:
-                raise BagError(f"{self.path}: empty file (0 bytes)")
-            magic = stream.read(8)
-            stream.seek(0)
-            if magic != b"\x89MCAP0\r\n":
-                raise BagError(f"{self.path}: not an MCAP file (bad magic bytes)")
-            reader = StreamReader(stream, emit_chunks=True, record_size_limit=self.size)
-            records = reader.records
-            while True:
-                try:
-                    record = next(records)
-                    # a chunk is decoded whole before yielding so a damaged one yields nothing
-                    batch = list(self._chunk_records(record)) if isinstance(record, Chunk) else []
-                except StopIteration:  # footer and closing magic read
-                    self.complete = True
-                    break
-                except BagError:
-                    raise
-                except Exception as exc:  # any parse failure: a cut tail, or corruption
-                    # a record running past the end of the file (length over the limit, or a
-                    # short read) means the tail was cut: SIGKILL, full disk, copy in progress
-                    if stream.tell() >= self.size or isinstance(exc, RecordLengthLimitExceeded):
-                        self.truncated = True
-                        break
-                    raise BagError(f"{self.path}: corrupt MCAP data ({exc})") from None
-                if isinstance(record, Header):
-                    self.header = record
-                elif isinstance(record, (Schema, Channel)):
-                    self._add_definition(record)
-                elif isinstance(record, Metadata):
-                    self.metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Message):
-                    batch = [
-                        (record.channel_id, record.sequence, record.log_time, record.publish_time)
-                        + (record.data,)
-                    ]
-                if isinstance(record, Chunk):
-                    self.chunks += 1
-                for channel_id, sequence, log_time, publish_time, data in batch:
-                    channel = self._channel_wanted(channel_id)
-                    if channel is not None:
-                        yield channel, sequence, log_time, publish_time, data
-            if not self.complete:
-                self.truncated = True
-        if self.header is None:
-            raise BagError(f"{self.path}: truncated before the MCAP header")
-        if self.truncated and self.chunks == 0 and not self.channels:
-            raise BagError(f"{self.path}: truncated before the first complete chunk")
-
-    def schema_of(self, channel: Channel) -> Schema | None:
-        return self.schemas.get(channel.schema_id)
-
-
-def _parse_inner(opcode: int, body: bytes) -> Schema | Channel:
-    """Schema / Channel record bodies found inside a chunk."""
-    from io import BytesIO
-
-    from mcap.data_stream import ReadDataStream
-
-    stream = ReadDataStream(BytesIO(body))
-    return Schema.read(stream) if opcode == _OP_SCHEMA else Channel.read(stream)
-
-
-def _msg_type_of(scan: _Scan, channel: Channel) -> str:
+def _msg_type_of(scan: Scan, channel: Channel) -> str:
     schema = scan.schema_of(channel)
     return schema.name if schema is not None else ""
 
@@ -222,7 +60,7 @@ def iter_raw_messages(
     path: str | os.PathLike[str], topics: Iterable[str] | None = None
 ) -> Iterator[RawMessage]:
     """Serialized messages in file order (a truncated tail ends the iteration cleanly)."""
-    scan = _Scan(_resolve_path(path), topics)
+    scan = Scan(resolve_path(path), topics)
     for channel, seq, log_time, publish_time, data in scan.messages():
         msg_type = _msg_type_of(scan, channel)
         yield RawMessage(channel.topic, msg_type, log_time, publish_time, data, seq)
@@ -291,7 +129,7 @@ class Bag:
     ``start_time`` / ``end_time`` (the same in s).
     """
 
-    def __init__(self, path: Path, scan: _Scan, raw: dict[str, tuple[list, list, list]]):
+    def __init__(self, path: Path, scan: Scan, raw: dict[str, tuple[list, list, list]]):
         self.path = path
         self.complete = scan.complete
         self.truncated = scan.truncated
@@ -409,9 +247,9 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
     :raises BagError: missing, empty, non-MCAP, truncated before any chunk, corrupt, or lacking
         a requested topic.
     """
-    path = _resolve_path(path)
+    path = resolve_path(path)
     wanted = None if topics is None else list(topics)
-    scan = _Scan(path, wanted)
+    scan = Scan(path, wanted)
     raw: dict[str, tuple[list, list, list]] = {}
     for channel, _seq, log_time, publish_time, data in scan.messages():
         entry = raw.get(channel.topic)

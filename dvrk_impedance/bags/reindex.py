@@ -29,7 +29,7 @@ from typing import IO
 from mcap.records import Channel
 from mcap.writer import CompressionType, Writer
 
-from dvrk_impedance.bags.reader import _resolve_path, _Scan
+from dvrk_impedance.bags.scan import Scan, resolve_path
 from dvrk_impedance.bags.schemas import BagError, parse_qos_profiles
 from dvrk_impedance.bags.writer import rosbag2_metadata
 from dvrk_impedance.errors import EXIT_BAD_INPUT
@@ -55,7 +55,7 @@ class Reindexed:
 class _Copy:
     """The output MCAP while it is written: schemas and channels registered on first use."""
 
-    def __init__(self, stream: IO[bytes], scan: _Scan, chunk_size: int):
+    def __init__(self, stream: IO[bytes], scan: Scan, chunk_size: int):
         self.mcap = Writer(
             stream, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_crcs=True
         )
@@ -154,9 +154,9 @@ def reindex(
     :param in_place: replace the source (written to a temporary file first, then renamed).
     :raises BagError: unreadable source (see :func:`~.reader.read_bag`), bad output path.
     """
-    source = _resolve_path(source)
+    source = resolve_path(source)
     target = _target(source, output, in_place, overwrite)
-    scan = _Scan(source, None)
+    scan = Scan(source, None)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
         with os.fdopen(fd, "wb") as stream:
