@@ -3,6 +3,8 @@
     .venv/bin/python bench/bags.py [--messages 200000] [--dds-seconds 3] [--no-dds]
 
 Targets: reader >= 50,000 JointState msg/s; recorder loses nothing at 4 topics x 1 kHz.
+Also: the same stream with 1 kHz log times (chunks closed every 0.2 s, as recorded) and the
+rate of dvrk-reindex on it cut in half.
 """
 
 from __future__ import annotations
@@ -67,6 +69,37 @@ def bench_files(n: int, workdir: Path) -> None:
     print(
         f"  read:  {read_rate:>10,.0f} msg/s  "
         f"(target {READER_TARGET:,}: {read_rate / READER_TARGET:.1f}x)"
+    )
+    bench_recorded(messages, n, workdir)
+
+
+def bench_recorded(messages: list[bytes], n: int, workdir: Path) -> None:
+    """As recorded: 1 kHz log times, so chunks close every 0.2 s (200 messages); then repair."""
+    from dvrk_impedance.bags import BagWriter, read_bag
+    from dvrk_impedance.bags.reindex import reindex
+
+    path = workdir / "recorded.mcap"
+    start = time.perf_counter()
+    with BagWriter(path, overwrite=True) as bag:
+        bag.add_topic("/MTMR/measured_js", "sensor_msgs/msg/JointState")
+        for i in range(n):
+            t = 1_700_000_000_000_000_000 + i * 10**6
+            bag.write("/MTMR/measured_js", messages[i % 1000], t)
+    write_rate = n / (time.perf_counter() - start)
+    start = time.perf_counter()
+    read_bag(path).topic("/MTMR/measured_js")
+    read_rate = n / (time.perf_counter() - start)
+    cut = workdir / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])  # as a SIGKILL leaves it
+    start = time.perf_counter()
+    repaired = reindex(cut, workdir / "cut.reindexed.mcap", overwrite=True)
+    reindex_rate = repaired.message_count / (time.perf_counter() - start)
+    size = path.stat().st_size / 1e6
+    print(f"1 kHz log times ({n / 1000:g} s recorded, 0.2 s chunks): {size:.1f} MB")
+    print(f"  write: {write_rate:>10,.0f} msg/s   read: {read_rate:>10,.0f} msg/s")
+    print(
+        f"  dvrk-reindex of the file cut in half: {repaired.message_count} messages recovered, "
+        f"{reindex_rate:,.0f} msg/s"
     )
 
 
