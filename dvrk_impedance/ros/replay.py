@@ -16,6 +16,7 @@ import argparse
 import signal
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 from dvrk_impedance.bags import BagError, RawMessage, read_bag
@@ -104,29 +105,101 @@ def _sleep_until(deadline: float, stopped: Any, spin: float = SPIN_WAIT) -> bool
             time.sleep(min(remaining - spin, 0.1))  # wake up for signals at least at 10 Hz
 
 
+def _load(args: argparse.Namespace) -> tuple[Any, list[RawMessage], dict[str, Any], int]:
+    """(bag, messages to play in log-time order, message class per topic, start log time ns);
+    BagError naming what is wrong."""
+    if args.rate <= 0:
+        raise BagError(f"--rate must be > 0, got {args.rate}")
+    bag = read_bag(args.bag, args.topics)
+    try:
+        classes = {name: message_class(info.msg_type) for name, info in bag.topics.items()}
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise BagError(f"{args.bag}: message type not installed ({exc})") from None
+    messages = sorted(
+        (m for name in bag.topics for m in bag.raw_messages(name)), key=lambda m: m.log_time
+    )
+    if not messages:
+        raise BagError(f"{bag.path}: no messages to replay")
+    start_ns = messages[0].log_time + int(args.start_offset * 1e9)
+    messages = [m for m in messages if m.log_time >= start_ns]
+    if not messages:
+        raise BagError(f"{bag.path}: no messages after --start-offset {args.start_offset}")
+    return bag, messages, classes, start_ns
+
+
+def _wait_for_subscribers(
+    publishers: list[Any], count: int, timeout: float, stopped: Callable[[], bool]
+) -> None:
+    give_up = time.monotonic() + timeout
+    while not stopped() and time.monotonic() < give_up:
+        if all(p.get_subscription_count() >= count for p in publishers):
+            return
+        time.sleep(0.01)
+
+
+def _play(
+    node: Any,
+    args: argparse.Namespace,
+    loaded: tuple,
+    remaps: dict[str, str],
+    stopped: Callable[[], bool],
+    spin: float,
+) -> dict[str, int]:
+    """Publish the messages at their deadlines (see the module docstring); counts per topic."""
+    from rclpy.duration import Duration
+
+    bag, messages, classes, start_ns = loaded
+    counts = dict.fromkeys(bag.topics, 0)
+    publishers = {
+        name: node.create_publisher(
+            classes[name], remaps.get(name, name), _publisher_qos(bag.topics[name].qos)
+        )
+        for name in bag.topics
+    }
+    clock_pub = None
+    if args.clock:
+        from rosgraph_msgs.msg import Clock
+
+        clock_pub = node.create_publisher(Clock, "/clock", 10)
+        clock_msg = Clock()
+    if args.wait_subscribers > 0:
+        waiting = [*publishers.values(), *([clock_pub] if clock_pub else [])]
+        _wait_for_subscribers(waiting, args.wait_subscribers, args.wait_timeout, stopped)
+    if args.delay > 0:
+        _sleep_until(time.perf_counter() + args.delay, stopped)
+    clock_period_ns = int(1e9 / args.clock_rate) if args.clock_rate > 0 else 0
+    last_clock_ns = None
+    while not stopped():
+        wall0 = time.perf_counter()
+        for msg in messages:
+            deadline = wall0 + (msg.log_time - start_ns) * 1e-9 / args.rate
+            if not _sleep_until(deadline, stopped, spin):
+                break
+            if clock_pub is not None and (
+                last_clock_ns is None or msg.log_time - last_clock_ns >= clock_period_ns
+            ):
+                clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(msg.log_time, 10**9)
+                clock_pub.publish(clock_msg)
+                last_clock_ns = msg.log_time
+            publishers[msg.topic].publish(msg.data)
+            counts[msg.topic] += 1
+        if not args.loop:
+            break
+        last_clock_ns = None
+    for publisher in publishers.values():  # let reliable readers get the tail
+        publisher.wait_for_all_acked(Duration(seconds=2))
+    return counts
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        if args.rate <= 0:
-            raise BagError(f"--rate must be > 0, got {args.rate}")
         remaps = _parse_remaps(args.remap)
-        bag = read_bag(args.bag, args.topics)
-        topics = list(bag.topics)
-        messages: list[RawMessage] = sorted(
-            (m for name in topics for m in bag.raw_messages(name)), key=lambda m: m.log_time
-        )
-        classes = {name: message_class(bag.topics[name].msg_type) for name in topics}
+        loaded = _load(args)
     except BagError as exc:
         print(f"dvrk-replay: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (ImportError, AttributeError, ValueError) as exc:
-        print(
-            f"dvrk-replay: error: {args.bag}: message type not installed ({exc})", file=sys.stderr
-        )
-        return EXIT_BAD_INPUT
-    if not messages:
-        print(f"dvrk-replay: error: {bag.path}: no messages to replay", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    bag = loaded[0]
     if bag.truncated:
         print(
             f"dvrk-replay: warning: {bag.path} is truncated (no summary / footer: the recording "
@@ -135,14 +208,6 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
             flush=True,
         )
-    start_ns = messages[0].log_time + int(args.start_offset * 1e9)
-    messages = [m for m in messages if m.log_time >= start_ns]
-    if not messages:
-        print(
-            f"dvrk-replay: error: {bag.path}: no messages after --start-offset {args.start_offset}",
-            file=sys.stderr,
-        )
-        return EXIT_BAD_INPUT
 
     stop = False
 
@@ -154,56 +219,13 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, request_stop)
 
     import rclpy
-    from rclpy.duration import Duration
     from rclpy.signals import SignalHandlerOptions
 
     spin = _make_realtime() if args.realtime else SPIN_WAIT  # before init: DDS threads inherit
     rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("dvrk_replay", start_parameter_services=False)
-    counts = dict.fromkeys(topics, 0)
     try:
-        publishers = {
-            name: node.create_publisher(
-                classes[name], remaps.get(name, name), _publisher_qos(bag.topics[name].qos)
-            )
-            for name in topics
-        }
-        clock_pub = None
-        if args.clock:
-            from rosgraph_msgs.msg import Clock
-
-            clock_pub = node.create_publisher(Clock, "/clock", 10)
-            clock_msg = Clock()
-        if args.wait_subscribers > 0:
-            waiting = [*publishers.values(), *([clock_pub] if clock_pub else [])]
-            give_up = time.monotonic() + args.wait_timeout
-            while not stop and time.monotonic() < give_up:
-                if all(p.get_subscription_count() >= args.wait_subscribers for p in waiting):
-                    break
-                time.sleep(0.01)
-        if args.delay > 0:
-            _sleep_until(time.perf_counter() + args.delay, lambda: stop)
-        clock_period_ns = int(1e9 / args.clock_rate) if args.clock_rate > 0 else 0
-        last_clock_ns = None
-        while not stop:
-            wall0 = time.perf_counter()
-            for msg in messages:
-                deadline = wall0 + (msg.log_time - start_ns) * 1e-9 / args.rate
-                if not _sleep_until(deadline, lambda: stop, spin):
-                    break
-                if clock_pub is not None and (
-                    last_clock_ns is None or msg.log_time - last_clock_ns >= clock_period_ns
-                ):
-                    clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(msg.log_time, 10**9)
-                    clock_pub.publish(clock_msg)
-                    last_clock_ns = msg.log_time
-                publishers[msg.topic].publish(msg.data)
-                counts[msg.topic] += 1
-            if not args.loop:
-                break
-            last_clock_ns = None
-        for publisher in publishers.values():  # let reliable readers get the tail
-            publisher.wait_for_all_acked(Duration(seconds=2))
+        counts = _play(node, args, loaded, remaps, lambda: stop, spin)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
