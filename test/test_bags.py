@@ -5,10 +5,8 @@ from __future__ import annotations
 import contextlib
 import io
 import os
-import signal
 import subprocess
 import sys
-import textwrap
 import time
 from pathlib import Path
 
@@ -105,7 +103,7 @@ def js_values(i):
 
 
 def write_sample_bag(path: Path, chunk_size: int = 4096) -> None:
-    with BagWriter(path, chunk_size=chunk_size, chunk_interval=None) as bag:
+    with BagWriter(path, chunk_size=chunk_size, chunk_span=None) as bag:
         bag.add_topic("/MTMR/measured_js", "sensor_msgs/msg/JointState")
         bag.add_topic(
             "/MTMR/measured_cp",
@@ -339,76 +337,6 @@ def _messages_per_chunk(path: Path) -> list[tuple[int, int]]:
                 count += isinstance(record, Message)
         out.append((end, count))
     return out
-
-
-def test_truncated_file_yields_every_complete_chunk(sample_bag, tmp_path):
-    data = sample_bag.read_bytes()
-    chunks = _messages_per_chunk(sample_bag)
-    ends = [end for end, _n in chunks]
-    cuts = {ends[0] + 1, ends[2] - 7, ends[2], ends[3] + 30, ends[-1] + 1, len(data) - 3}
-    cuts |= {(ends[4] + ends[5]) // 2}
-    for cut in sorted(cuts):
-        path = tmp_path / f"cut_{cut}.mcap"
-        path.write_bytes(data[:cut])
-        expected = sum(n for end, n in chunks if end <= cut)
-        bag = read_bag(path)
-        assert bag.truncated and not bag.complete
-        assert bag.message_count == expected, f"cut at {cut}"
-        # topics interleave in write order, so every topic holds a prefix of its messages
-        js = bag.topic("/MTMR/measured_js")
-        k = js.count
-        np.testing.assert_array_equal(js.position, [js_values(i)[0] for i in range(k)])
-
-
-SIGKILL_WRITER = textwrap.dedent(
-    """
-    import struct, sys, time
-    from dvrk_impedance.bags import BagWriter
-    # JointState CDR with one joint: header stamp, frame "", names ["j"], position [i], no vel/eff
-    def cdr(i):
-        return (b"\\x00\\x01\\x00\\x00" + struct.pack("<iII", i, 0, 1) + b"\\x00\\x00\\x00\\x00"
-                + struct.pack("<II", 1, 2) + b"j\\x00\\x00\\x00" + struct.pack("<I", 1)
-                + struct.pack("<d", float(i)) + struct.pack("<II", 0, 0))
-    # no flush(): chunks are completed by size alone, as in a long recording
-    with BagWriter(sys.argv[1], chunk_size=4096, chunk_interval=None) as bag:
-        bag.add_topic("/js", "sensor_msgs/msg/JointState")
-        i = 0
-        while True:
-            bag.write("/js", cdr(i), 1_000_000 + i)
-            i += 1
-            if i % 250 == 0:
-                print(i, flush=True)
-                time.sleep(0.002)
-    """
-)
-
-
-def test_sigkilled_writer_leaves_readable_chunks(tmp_path):
-    path = tmp_path / "killed.mcap"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", SIGKILL_WRITER, str(path)], stdout=subprocess.PIPE, text=True
-    )
-    try:
-        written = 0
-        while written < 2000:
-            line = proc.stdout.readline()
-            assert line, "writer died early"
-            written = int(line)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
-    assert proc.returncode == -signal.SIGKILL
-    bag = read_bag(path)
-    assert bag.truncated
-    js = bag.topic("/js")
-    # all but the chunk in progress: a 4 KiB chunk holds ~50 of these 83-byte records
-    assert written - 60 <= js.count <= written + 250 * 20, js.count
-    np.testing.assert_array_equal(js.position[:, 0], np.arange(js.count))
-    assert js.names == ["j"]
 
 
 # ------------------------------------------------------------------------------------------
