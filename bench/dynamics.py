@@ -12,6 +12,7 @@ import time
 import mujoco
 import numpy as np
 
+from dvrk_impedance.model import mujoco_model
 from dvrk_impedance.model.robot import load
 
 TARGET_FOUR_US = 10.0
@@ -30,7 +31,7 @@ def per_call_us(fn, qs, repeats=7):
 
 
 def steps_per_second(robot, seconds=1.0):
-    m = robot.mujoco_model()
+    m = mujoco_model.build(robot.description).compile()
     d = mujoco.MjData(m)
     d.qpos[:] = robot.full_configuration(robot.home)
     n, t0 = 0, time.perf_counter()

@@ -4,10 +4,11 @@ import copy
 import struct
 
 import numpy as np
+import pinocchio as pin
 import pytest
 import yaml
 
-from dvrk_impedance.model import adf
+from dvrk_impedance.model import geometry, mechanism
 from dvrk_impedance.model.robot import DescriptionError, load
 
 
@@ -172,7 +173,7 @@ def test_inertia_from_mesh_with_low_resolution_fallback(tmp_path):
     arm = robot.description.bodies["arm"]
     assert arm.inertia_source == "mesh arm.STL"
     assert np.allclose(arm.com, [0.2, 0.05, 0.1])
-    assert np.allclose(arm.inertia, adf.box_inertia(2.0, (0.4, 0.1, 0.2)), atol=1e-12)
+    assert np.allclose(arm.inertia, geometry.box_inertia(2.0, (0.4, 0.1, 0.2)), atol=1e-12)
 
 
 def test_inertia_from_shape_about_the_given_centre_of_mass(tmp_path):
@@ -189,11 +190,13 @@ def test_inertia_from_shape_about_the_given_centre_of_mass(tmp_path):
     about_centre = np.diag(
         [0.5 * 3 * 0.05**2, 3 * (3 * 0.05**2 + 0.09) / 12, 3 * (3 * 0.05**2 + 0.09) / 12]
     )
-    assert np.allclose(arm.inertia, adf.shift_inertia(about_centre, 3.0, np.array([0.1, 0, 0])))
+    assert np.allclose(
+        arm.inertia, geometry.shift_inertia(about_centre, 3.0, np.array([0.1, 0, 0]))
+    )
 
 
 def test_joint_semantics_offset_and_axis_alignment():
-    j = adf.Joint(
+    j = mechanism.Joint(
         name="j", key="JOINT j", parent="a", child="b", type="revolute",
         parent_pivot=np.array([0.1, 0, 0]), parent_axis=np.array([0, 0, 1.0]),
         child_pivot=np.array([0, 0.2, 0]), child_axis=np.array([1.0, 0, 0]),
@@ -207,6 +210,6 @@ def test_joint_semantics_offset_and_axis_alignment():
     # q adds to the offset about that axis.
     assert np.allclose(
         j.child_in_parent(0.5 - 0.3 + 0.3)[:3, :3],
-        adf.axis_angle(j.parent_axis, 0.5 + 0.3)
-        @ adf.rotation_between(j.child_axis, j.parent_axis),
+        pin.exp3(j.parent_axis * (0.5 + 0.3))
+        @ pin.Quaternion.FromTwoVectors(j.child_axis, j.parent_axis).toRotationMatrix(),
     )

@@ -7,6 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from dvrk_impedance.model import mujoco_model
 from dvrk_impedance.model.robot import load
 
 AMBF = Path(__file__).resolve().parents[2] / "shared/ambf_models/descriptions/multi-bodies/robots"
@@ -53,7 +54,7 @@ class MuJoCoArm:
 
     def __init__(self, robot):
         self.robot = robot
-        self.m = robot.mujoco_model()
+        self.m = mujoco_model.build(robot.description).compile()
         self.d = mujoco.MjData(self.m)
         ids = [mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in robot.joint_names]
         self.qadr = self.m.jnt_qposadr[ids]
@@ -139,7 +140,7 @@ def test_mtm_jacobian_matches_mujoco_with_the_loop(mtm):
         mujoco.mj_jacSite(arm.m, arm.d, jacp, jacr, arm.site)
         # With the passive joints following (v_full = S v), the tip moves as J_full S.
         J_mj = np.vstack([arm.R_world_base.T @ jacp, arm.R_world_base.T @ jacr])
-        S = mtm._velocity_map(mtm.full_configuration(q))
+        S = mtm.closure.velocity_map(mtm.full_configuration(q))
         assert np.abs(J_mj @ S - mtm.jacobian(q)).max() < 1e-9
         assert np.abs(arm.d.site_xpos[arm.site] - mtm.forward_kinematics(q)[:3, 3]).max() < 1e-9
 
@@ -206,7 +207,7 @@ def test_mjcf_export_round_trips(tmp_path, mtm):
     out = tmp_path / "mtm.xml"
     assert main(["mtm", "--mjcf", str(out)]) == 0
     m = mujoco.MjModel.from_xml_path(str(out))
-    ref = mtm.mujoco_model()
+    ref = mujoco_model.build(mtm.description).compile()
     assert (m.nq, m.nu, m.neq, m.nbody) == (ref.nq, ref.nu, ref.neq, ref.nbody)
     assert np.allclose(m.body_mass, ref.body_mass)
 

@@ -1,10 +1,5 @@
-"""Reader of AMBF description files (ADF YAML) into a validated, engine-neutral description.
-
-Semantics follow AMBF: each `BODY x` block is a rigid body, each `JOINT a-b` block connects a
-parent body to a child body. Pivots and axes are given in each body's own frame; the child is
-placed so that its pivot meets the parent pivot and its axis is turned onto the parent axis by
-the shortest rotation, then rotated by `offset + q` about that axis. A joint whose child already
-has a parent closes a kinematic loop (the MTM parallelogram). A body of zero mass is static.
+"""Reader of AMBF description files (ADF YAML) into a validated, engine-neutral description
+(`mechanism.Description`): every error names the file, the block and the key.
 
 Extensions of ours (ignored by AMBF): joint `max effort` [N m or N], joint `armature`
 [kg m^2], joint `home` [rad or m], top-level `end effector {body, position, orientation}`.
@@ -14,255 +9,29 @@ from __future__ import annotations
 
 import math
 import re
-import struct
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import yaml
 
-JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
-SHAPES = ("box", "sphere", "cylinder", "capsule", "cone")
+from dvrk_impedance.model import geometry
+from dvrk_impedance.model.mechanism import (
+    JOINT_TYPES,
+    SHAPES,
+    Body,
+    Description,
+    DescriptionError,
+    Joint,
+    Shape,
+    align_loop_axes,
+    default_end_effector,
+    spanning_tree,
+    transform,
+    tree_order,
+)
 
-
-class DescriptionError(ValueError):
-    """A robot description that cannot be used: names the file, the block and the key."""
-
-    def __init__(self, path, block, key, problem):
-        self.path, self.block, self.key = str(path), block, key
-        where = f"{self.path}: {block}" + (f": '{key}'" if key else "")
-        super().__init__(f"{where}: {problem}")
-
-
-@dataclass
-class Shape:
-    """A collision primitive in the body frame. size: box full extents (3,) [m];
-    sphere (radius,); cylinder/capsule/cone (radius, height) along the local z axis."""
-
-    kind: str
-    size: np.ndarray
-    pose: np.ndarray  # (4,4) shape frame in the body frame
-
-
-@dataclass
-class Body:
-    name: str
-    key: str  # the block name, e.g. "BODY Top Panel"
-    mass: float  # [kg]; 0 means static
-    com: np.ndarray  # (3,) centre of mass in the body frame [m]
-    inertia: np.ndarray  # (3,3) inertia about the com, body axes [kg m^2]
-    inertia_source: str  # "given", "mesh <file>", "mesh AABB <file>", "shape <kind>", "none"
-    location: np.ndarray  # (4,4) designed pose in the world (used for the root)
-    shapes: list[Shape] = field(default_factory=list)
-    mesh: Path | None = None
-    friction: float = 0.5
-    restitution: float = 0.0
-
-
-@dataclass
-class Joint:
-    name: str
-    key: str
-    parent: str  # body name
-    child: str
-    type: str  # one of JOINT_TYPES
-    parent_pivot: np.ndarray  # (3,) in the parent frame [m]
-    parent_axis: np.ndarray  # (3,) unit, parent frame
-    child_pivot: np.ndarray  # (3,) in the child frame [m]
-    child_axis: np.ndarray  # (3,) unit, child frame
-    offset: float  # [rad]
-    limits: tuple[float, float]  # [low, high] rad or m (-inf, inf when unlimited)
-    damping: float  # [N m s/rad]
-    passive: bool
-    effort_limit: float  # [N m]; inf when not given
-    armature: float  # [kg m^2]
-    home: float
-    role: str = ""  # "actuated", "passive", "fixed", "loop"
-
-    # Derived at parse time; `axis` may be re-aligned for loops (see align_loop_axes).
-    placement: np.ndarray = field(default=None, repr=False)  # (4,4) child in parent at q = 0
-    axis: np.ndarray = field(default=None, repr=False)  # (3,) unit joint axis, child frame
-    axis_correction: float = 0.0  # [rad] how far align_loop_axes turned the axis
-
-    def __post_init__(self):
-        R = rotation_between(self.child_axis, self.parent_axis)
-        if self.type != "fixed":
-            R = axis_angle(self.parent_axis, self.offset) @ R
-        self.placement = transform(R, self.parent_pivot - R @ self.child_pivot)
-        self.axis = self.child_axis.copy()
-
-    @property
-    def movable(self) -> bool:
-        return self.type != "fixed"
-
-    def child_in_parent(self, q: float) -> np.ndarray:
-        """(4,4) pose of the child frame in the parent frame at joint position q: a rotation
-        (or translation) by q about `axis` through the child pivot, after `placement`."""
-        if not self.movable or q == 0.0:
-            return self.placement.copy()
-        if self.type == "prismatic":
-            motion = transform(np.eye(3), self.axis * q)
-        else:
-            R = axis_angle(self.axis, q)
-            motion = transform(R, self.child_pivot - R @ self.child_pivot)
-        return self.placement @ motion
-
-
-@dataclass
-class Description:
-    """A parsed ADF file: bodies, the spanning tree of joints and the loop-closing joints."""
-
-    path: Path
-    name: str
-    namespace: str
-    gravity: np.ndarray  # (3,) in the world frame [m/s^2]
-    bodies: dict[str, Body]
-    joints: list[Joint]  # tree joints, parents before children (depth first)
-    loops: list[Joint]  # loop-closing joints
-    root: str
-    ee_body: str
-    ee_offset: np.ndarray  # (4,4) end-effector frame in the ee body frame
-    ignored_bodies: list[str] = field(default_factory=list)  # not connected to the robot
-
-    @property
-    def actuated(self) -> list[Joint]:
-        return [j for j in self.joints if j.role == "actuated"]
-
-    def parent_joint(self, body: str) -> Joint | None:
-        return next((j for j in self.joints if j.child == body), None)
-
-
-# --- small rotation helpers (numpy only) ---------------------------------------------------
-
-
-def transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = p
-    return T
-
-
-def rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
-    """R = Rz(y) Ry(p) Rx(r), the fixed-axis roll-pitch-yaw AMBF uses."""
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(r),
-        math.sin(r),
-        math.cos(p),
-        math.sin(p),
-        math.cos(y),
-        math.sin(y),
-    )
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues' rotation matrix about a unit axis."""
-    x, y, z = axis
-    c, s = math.cos(angle), math.sin(angle)
-    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
-
-
-def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Shortest rotation taking unit vector a onto unit vector b."""
-    v = np.cross(a, b)
-    c = float(np.dot(a, b))
-    s = float(np.linalg.norm(v))
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        # Opposite vectors: half a turn about any axis normal to a.
-        n = np.cross(a, [1.0, 0.0, 0.0])
-        if np.linalg.norm(n) < 1e-6:
-            n = np.cross(a, [0.0, 1.0, 0.0])
-        return axis_angle(n / np.linalg.norm(n), math.pi)
-    return axis_angle(v / s, math.atan2(s, c))
-
-
-# --- inertia from geometry ----------------------------------------------------------------
-
-
-def read_stl(path: Path) -> np.ndarray:
-    """Triangles of an STL file (binary or ASCII) as (n, 3, 3) [file units]."""
-    data = path.read_bytes()
-    if len(data) >= 84:
-        (n,) = struct.unpack_from("<I", data, 80)
-        if len(data) == 84 + 50 * n:
-            rec = np.frombuffer(
-                data,
-                dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]),
-                count=n,
-                offset=84,
-            )
-            return rec["v"].astype(float)
-    text = data.decode("ascii", errors="replace")
-    verts = [
-        [float(x) for x in line.split()[1:4]]
-        for line in text.splitlines()
-        if line.strip().startswith("vertex")
-    ]
-    if not verts or len(verts) % 3:
-        raise ValueError(f"{path}: not a readable STL file")
-    return np.asarray(verts, dtype=float).reshape(-1, 3, 3)
-
-
-def mesh_inertia(triangles: np.ndarray, mass: float):
-    """Solid-body (uniform density) centroid (3,) and inertia about it (3,3) of a closed mesh,
-    by signed tetrahedra; None when the mesh is not closed enough to have a volume."""
-    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
-    vol6 = np.einsum("ij,ij->i", a, np.cross(b, c))  # 6 x signed tetra volumes
-    volume = vol6.sum() / 6.0
-    if volume < 0:  # inward-facing normals throughout: same solid, opposite winding
-        vol6, volume = -vol6, -volume
-    extent = np.ptp(triangles.reshape(-1, 3), axis=0)
-    if volume <= 1e-3 * float(np.prod(np.maximum(extent, 1e-9))):
-        return None
-    centroid = (vol6[:, None] * (a + b + c)).sum(axis=0) / (24.0 * volume)
-    # Second moments of each tetra (origin, a, b, c): sum over vertex pairs.
-    s = a + b + c
-    second = np.einsum("i,ij,ik->jk", vol6, s, s) + np.einsum("i,ij,ik->jk", vol6, a, a)
-    second += np.einsum("i,ij,ik->jk", vol6, b, b) + np.einsum("i,ij,ik->jk", vol6, c, c)
-    second /= 120.0  # = integral of r r^T dV
-    density = mass / volume
-    C = density * second - mass * np.outer(centroid, centroid)
-    inertia = np.trace(C) * np.eye(3) - C
-    return centroid, inertia
-
-
-def box_inertia(mass: float, extents) -> np.ndarray:
-    x, y, z = extents
-    return mass / 12.0 * np.diag([y * y + z * z, x * x + z * z, x * x + y * y])
-
-
-def shape_inertia(shape: Shape, mass: float) -> np.ndarray:
-    """Inertia (3,3) about the shape's own centre, in the shape frame."""
-    if shape.kind == "box":
-        return box_inertia(mass, shape.size)
-    if shape.kind == "sphere":
-        return 0.4 * mass * shape.size[0] ** 2 * np.eye(3)
-    r, h = shape.size
-    if shape.kind == "cylinder":
-        ixx = mass * (3 * r * r + h * h) / 12.0
-        return np.diag([ixx, ixx, 0.5 * mass * r * r])
-    if shape.kind == "cone":  # about its centroid, h/4 above the base
-        ixx = mass * (3.0 / 20.0 * r * r + 3.0 / 80.0 * h * h)
-        return np.diag([ixx, ixx, 0.3 * mass * r * r])
-    # capsule: cylinder plus two hemispheres, mass shared by volume
-    vc, vs = math.pi * r * r * h, 4.0 / 3.0 * math.pi * r**3
-    mc, ms = mass * vc / (vc + vs), mass * vs / (vc + vs)
-    ixx = mc * (3 * r * r + h * h) / 12.0 + ms * (0.4 * r * r + h * h / 4.0 + 3.0 * h * r / 8.0)
-    return np.diag([ixx, ixx, 0.5 * mc * r * r + 0.4 * ms * r * r])
-
-
-def shift_inertia(inertia: np.ndarray, mass: float, d: np.ndarray) -> np.ndarray:
-    """Parallel-axis theorem: inertia about a point displaced by d from the centre of mass."""
-    return inertia + mass * (float(d @ d) * np.eye(3) - np.outer(d, d))
+__all__ = ["parse", "Description", "DescriptionError", "Body", "Joint", "Shape"]
 
 
 # --- YAML reading -------------------------------------------------------------------------
@@ -347,7 +116,7 @@ class _Reader:
         sub = _Reader(self.path, f"{self.block}: {key}", node)
         p = sub.vector("position", default=(0.0, 0.0, 0.0))
         rpy = sub.vector("orientation", names=("r", "p", "y"), default=(0.0, 0.0, 0.0))
-        return transform(rpy_matrix(*rpy), p)
+        return transform(pin.rpy.rpyToMatrix(*rpy), p)
 
     def body_ref(self, key):
         ref = self.node.get(key)
@@ -373,6 +142,71 @@ def _resolve_mesh(path: Path, top: dict, mesh: str) -> Path | None:
     return candidate if candidate.is_file() else None
 
 
+def _read_shapes(r: _Reader, node: dict, scale: float) -> list[Shape]:
+    if not r.has("shape"):
+        return []
+    kind = str(node["shape"]).lower()
+    if kind not in SHAPES:
+        raise r.error("shape", f"unknown shape {node['shape']!r}; expected one of {SHAPES}")
+    geom = _Reader(r.path, f"{r.block}: geometry", node.get("geometry") or {})
+    axis = "z"
+    if kind == "box":
+        size = np.array([geom.number(n) for n in ("x", "y", "z")]) * scale
+    elif kind == "sphere":
+        size = np.array([geom.number("radius")]) * scale
+    else:
+        size = np.array([geom.number("radius"), geom.number("height")]) * scale
+        axis = str((node.get("geometry") or {}).get("axis", "z")).lower()
+        if axis not in ("x", "y", "z"):
+            raise geom.error("axis", f"expected x, y or z, got {axis!r}")
+    if np.any(size <= 0):
+        raise r.error("geometry", f"sizes must be > 0, got {size.tolist()}")
+    pose = r.pose("shape offset")
+    if kind in ("cylinder", "capsule", "cone"):
+        turn = {
+            "x": pin.rpy.rpyToMatrix(0, math.pi / 2, 0),
+            "y": pin.rpy.rpyToMatrix(-math.pi / 2, 0, 0),
+            "z": np.eye(3),
+        }
+        pose = pose @ transform(turn[axis], np.zeros(3))
+    return [Shape(kind, size, pose)]
+
+
+def _given_inertia(r: _Reader, node: dict, inertial: np.ndarray):
+    """The `inertia {ix, iy, iz}` block turned to body axes, or None (absent or all zero)."""
+    if not r.has("inertia"):
+        return None
+    sub = _Reader(r.path, f"{r.block}: inertia", node["inertia"])
+    principal = np.array([sub.number(n) for n in ("ix", "iy", "iz")])
+    if np.any(principal < 0):
+        raise r.error("inertia", f"principal moments must be >= 0, got {principal.tolist()}")
+    if not np.any(principal > 0):  # AMBF treats an all-zero inertia as "estimate it"
+        return None
+    a, b, c = principal
+    if a > b + c + 1e-12 or b > a + c + 1e-12 or c > a + b + 1e-12:
+        raise r.error("inertia", f"moments {principal.tolist()} violate the triangle inequality")
+    Ri = inertial[:3, :3]
+    return Ri @ np.diag(principal) @ Ri.T
+
+
+def _estimated_inertia(r: _Reader, mass, mesh, scale, shapes):
+    """(centroid, inertia about it, source) from the mesh, else the first shape."""
+    if mesh is not None:
+        tri = geometry.read_stl(mesh) * scale
+        solid = geometry.mesh_inertia(tri, mass)
+        if solid is not None:
+            return (*solid, f"mesh {mesh.name}")
+        # Open mesh: Bullet's own approximation, the bounding box.
+        lo, hi = geometry.mesh_bounds(tri)
+        return (lo + hi) / 2, geometry.box_inertia(mass, hi - lo), f"mesh AABB {mesh.name}"
+    if shapes:
+        s = shapes[0]
+        R = s.pose[:3, :3]
+        inertia = R @ geometry.shape_inertia(s, mass) @ R.T
+        return geometry.shape_centroid(s), inertia, f"shape {s.kind}"
+    raise r.error("inertia", "missing, and there is no mesh or shape to compute it from")
+
+
 def _read_body(path: Path, top: dict, key: str, node) -> Body:
     r = _Reader(path, key, node)
     name = node.get("name", key[len("BODY ") :]) if isinstance(node, dict) else None
@@ -384,77 +218,20 @@ def _read_body(path: Path, top: dict, key: str, node) -> Body:
     scale = r.number("scale", 1.0)
     location = r.pose("location")
     inertial = r.pose("inertial offset")
-
-    shapes = []
-    if r.has("shape"):
-        kind = str(node["shape"]).lower()
-        if kind not in SHAPES:
-            raise r.error("shape", f"unknown shape {node['shape']!r}; expected one of {SHAPES}")
-        geom = _Reader(path, f"{key}: geometry", node.get("geometry") or {})
-        if kind == "box":
-            size = np.array([geom.number(n) for n in ("x", "y", "z")]) * scale
-        elif kind == "sphere":
-            size = np.array([geom.number("radius")]) * scale
-        else:
-            size = np.array([geom.number("radius"), geom.number("height")]) * scale
-            axis = str((node.get("geometry") or {}).get("axis", "z")).lower()
-            if axis not in ("x", "y", "z"):
-                raise geom.error("axis", f"expected x, y or z, got {axis!r}")
-        if np.any(size <= 0):
-            raise r.error("geometry", f"sizes must be > 0, got {size.tolist()}")
-        pose = r.pose("shape offset")
-        if kind in ("cylinder", "capsule", "cone"):
-            turn = {
-                "x": rpy_matrix(0, math.pi / 2, 0),
-                "y": rpy_matrix(-math.pi / 2, 0, 0),
-                "z": np.eye(3),
-            }
-            pose = pose @ transform(turn[axis], np.zeros(3))
-        shapes.append(Shape(kind, size, pose))
-
+    shapes = _read_shapes(r, node, scale)
     mesh = None
     if isinstance(node.get("mesh"), str):
         mesh = _resolve_mesh(path, top, node["mesh"])
 
     com = inertial[:3, 3].copy() if r.has("inertial offset") else None
-    inertia, source = None, "none"
-    if r.has("inertia"):
-        sub = _Reader(path, f"{key}: inertia", node["inertia"])
-        principal = np.array([sub.number(n) for n in ("ix", "iy", "iz")])
-        if np.any(principal < 0):
-            raise r.error("inertia", f"principal moments must be >= 0, got {principal.tolist()}")
-        if np.any(principal > 0):  # AMBF treats an all-zero inertia as "estimate it"
-            a, b, c = principal
-            if a > b + c + 1e-12 or b > a + c + 1e-12 or c > a + b + 1e-12:
-                raise r.error(
-                    "inertia", f"moments {principal.tolist()} violate the triangle inequality"
-                )
-            Ri = inertial[:3, :3]
-            inertia, source = Ri @ np.diag(principal) @ Ri.T, "given"
+    inertia = _given_inertia(r, node, inertial)
+    source = "none" if inertia is None else "given"
     if inertia is None and mass > 0:
-        if mesh is not None:
-            tri = read_stl(mesh) * scale
-            solid = mesh_inertia(tri, mass)
-            if solid is not None:
-                centroid, inertia = solid
-                source = f"mesh {mesh.name}"
-            else:  # open mesh: Bullet's own approximation, the bounding box
-                lo, hi = tri.reshape(-1, 3).min(0), tri.reshape(-1, 3).max(0)
-                centroid, inertia = (lo + hi) / 2, box_inertia(mass, hi - lo)
-                source = f"mesh AABB {mesh.name}"
-        elif shapes:
-            s = shapes[0]
-            centroid = s.pose[:3, 3].copy()
-            if s.kind == "cone":
-                centroid = centroid + s.pose[:3, 2] * (s.size[1] / 4.0 - s.size[1] / 2.0)
-            inertia = s.pose[:3, :3] @ shape_inertia(s, mass) @ s.pose[:3, :3].T
-            source = f"shape {s.kind}"
-        else:
-            raise r.error("inertia", "missing, and there is no mesh or shape to compute it from")
+        centroid, inertia, source = _estimated_inertia(r, mass, mesh, scale, shapes)
         if com is None:
             com = centroid
         else:  # the given centre of mass wins; the inertia is taken about it
-            inertia = shift_inertia(inertia, mass, com - centroid)
+            inertia = geometry.shift_inertia(inertia, mass, com - centroid)
     if com is None:
         com = np.zeros(3)
     if inertia is None:
@@ -563,39 +340,7 @@ def _listed(path: Path, top: dict, kind: str) -> list[str]:
     return keys
 
 
-def parse(path, *, gravity=None) -> Description:
-    """Read and validate an ADF file. gravity: (3,) [m/s^2] overrides the file's `gravity`."""
-    path = Path(path)
-    if not path.is_file():
-        raise DescriptionError(path, "file", None, "no such file")
-    try:
-        top = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
-    except yaml.YAMLError as exc:
-        raise DescriptionError(path, "YAML", None, str(exc).replace("\n", " ")) from None
-    if not isinstance(top, dict):
-        raise DescriptionError(
-            path, "top level", None, "expected a mapping with 'bodies' and 'joints'"
-        )
-    reader = _Reader(path, "top level", top)
-
-    bodies_by_key = {k: _read_body(path, top, k, top[k]) for k in _listed(path, top, "BODY")}
-    bodies: dict[str, Body] = {}
-    for b in bodies_by_key.values():
-        if b.name in bodies:
-            raise DescriptionError(
-                path, b.key, "name", f"duplicate body name {b.name!r} (also {bodies[b.name].key!r})"
-            )
-        bodies[b.name] = b
-    joints = [_read_joint(path, k, top[k], bodies_by_key) for k in _listed(path, top, "JOINT")]
-    names = {}
-    for j in joints:
-        if j.name in names:
-            raise DescriptionError(
-                path, j.key, "name", f"duplicate joint name {j.name!r} (also {names[j.name]!r})"
-            )
-        names[j.name] = j.key
-
-    tree, loops, root, ignored = _spanning_tree(path, bodies, joints)
+def _assign_roles(path, bodies, tree, loops):
     for j in tree:
         j.role = "fixed" if not j.movable else ("passive" if j.passive else "actuated")
         if j.movable and bodies[j.child].mass <= 0:
@@ -615,7 +360,49 @@ def parse(path, *, gravity=None) -> Description:
     if not any(j.role == "actuated" for j in tree):
         raise DescriptionError(path, "joints", None, "no actuated (non-passive, movable) joint")
 
-    _align_loop_axes(path, root, tree, loops)
+
+def _read_top(path: Path) -> dict:
+    if not path.is_file():
+        raise DescriptionError(path, "file", None, "no such file")
+    try:
+        top = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as exc:
+        raise DescriptionError(path, "YAML", None, str(exc).replace("\n", " ")) from None
+    if not isinstance(top, dict):
+        raise DescriptionError(
+            path, "top level", None, "expected a mapping with 'bodies' and 'joints'"
+        )
+    return top
+
+
+def _unique(path, items, what):
+    """{name: item}, refusing two items of the same name."""
+    seen = {}
+    for item in items:
+        if item.name in seen:
+            raise DescriptionError(
+                path,
+                item.key,
+                "name",
+                f"duplicate {what} name {item.name!r} (also {seen[item.name].key!r})",
+            )
+        seen[item.name] = item
+    return seen
+
+
+def parse(path, *, gravity=None) -> Description:
+    """Read and validate an ADF file. gravity: (3,) [m/s^2] overrides the file's `gravity`."""
+    path = Path(path)
+    top = _read_top(path)
+    reader = _Reader(path, "top level", top)
+    bodies_by_key = {k: _read_body(path, top, k, top[k]) for k in _listed(path, top, "BODY")}
+    bodies = _unique(path, bodies_by_key.values(), "body")
+    joints = [_read_joint(path, k, top[k], bodies_by_key) for k in _listed(path, top, "JOINT")]
+    _unique(path, joints, "joint")
+
+    tree, loops, root, ignored = spanning_tree(path, bodies, joints)
+    _assign_roles(path, bodies, tree, loops)
+    align_loop_axes(path, root, tree, loops)
 
     g = (
         np.asarray(gravity, dtype=float)
@@ -629,7 +416,7 @@ def parse(path, *, gravity=None) -> Description:
         name=path.stem,
         namespace=namespace if isinstance(namespace, str) else "",
         gravity=g,
-        bodies={n: bodies[n] for n in _tree_order(root, tree)},
+        bodies={n: bodies[n] for n in tree_order(root, tree)},
         joints=tree,
         loops=loops,
         root=root,
@@ -639,140 +426,17 @@ def parse(path, *, gravity=None) -> Description:
     )
 
 
-LOOP_AXIS_TOLERANCE = math.radians(5.0)
-
-
-def _align_loop_axes(path, root, tree, loops):
-    """Make the passive joint axes of each loop exactly parallel to its actuated joint's.
-
-    ADF exporters round axes to 4 decimals, so a planar parallelogram arrives with axes a few
-    milliradians apart: as a spatial mechanism it could then only close at one pose. Axes
-    further apart than LOOP_AXIS_TOLERANCE mean the loop cannot close at all.
-    """
-    R = {root: np.eye(3)}
-    for j in tree:
-        R[j.child] = R[j.parent] @ j.placement[:3, :3]
-    parent_of = {j.child: j for j in tree}
-
-    def chain(body):
-        joints = []
-        while body in parent_of:
-            joints.append(parent_of[body])
-            body = parent_of[body].parent
-        return joints
-
-    for loop in loops:
-        a, b = chain(loop.parent), chain(loop.child)
-        shared = {id(j) for j in a} & {id(j) for j in b}
-        inside = [j for j in a + b if id(j) not in shared and j.movable]
-        if not any(j.passive for j in inside):
-            raise DescriptionError(
-                path, loop.key, "parent", "the loop cannot close: it has no passive joint to move"
-            )
-        ref_joint = next((j for j in inside if not j.passive), inside[0])
-        ref = R[ref_joint.child] @ ref_joint.axis
-        axes = [(j, R[j.child] @ j.axis, "child axis") for j in inside]
-        axes += [
-            (loop, R[loop.parent] @ loop.parent_axis, "parent axis"),
-            (loop, R[loop.child] @ loop.child_axis, "child axis"),
-        ]
-        for j, w, key in axes:
-            c = float(w @ ref)
-            angle = math.acos(min(1.0, abs(c)))
-            if angle > LOOP_AXIS_TOLERANCE:
-                raise DescriptionError(
-                    path,
-                    j.key,
-                    key,
-                    f"the loop closed by {loop.key!r} cannot close: this axis is "
-                    f"{math.degrees(angle):.1f} deg "
-                    f"from the axis of {ref_joint.key!r} (a planar loop needs parallel axes)",
-                )
-            if j.passive and j is not loop:
-                j.axis = R[j.child].T @ (ref if c > 0 else -ref)
-                j.axis_correction = angle
-
-
-def _tree_order(root: str, tree: list[Joint]) -> list[str]:
-    order, stack = [], [root]
-    while stack:
-        b = stack.pop()
-        order.append(b)
-        stack.extend(reversed([j.child for j in tree if j.parent == b]))
-    return order
-
-
-def _spanning_tree(path, bodies, joints):
-    """Split joints into a spanning tree and loop-closing joints.
-
-    Actuated joints are placed first so that a loop is always closed by a passive joint, as in
-    AMBF's MTM where the parallelogram's passive joints follow the actuated elbow.
-    """
-    parent_of: dict[str, Joint] = {}
-    tree, loops = [], []
-
-    def ancestors(body):
-        seen = []
-        while body in parent_of:
-            body = parent_of[body].parent
-            seen.append(body)
-        return seen
-
-    for j in sorted(joints, key=lambda j: j.passive or not j.movable):
-        if j.child in parent_of or j.child in ancestors(j.parent) or j.child == j.parent:
-            loops.append(j)
-        else:
-            parent_of[j.child] = j
-            tree.append(j)
-    roots = [b for b in bodies if b not in parent_of]
-
-    # The robot is the connected component with the most joints; the rest is scenery.
-    def component(root):
-        return _tree_order(root, tree)
-
-    sizes = {r: len(component(r)) for r in roots}
-    root = max(roots, key=lambda r: (sizes[r], -roots.index(r)))
-    members = set(component(root))
-    tree = [j for j in tree if j.child in members]
-    for j in loops:
-        for end in (j.parent, j.child):
-            if end not in members:
-                raise DescriptionError(
-                    path,
-                    j.key,
-                    "parent" if end == j.parent else "child",
-                    f"closes a loop to body {end!r}, which is not connected to {root!r}",
-                )
-    ordered = []
-    for b in _tree_order(root, tree):
-        if b in parent_of and b != root:
-            ordered.append(parent_of[b])
-    return ordered, loops, root, [b for b in bodies if b not in members]
-
-
 def _end_effector(path, top, bodies, tree, root):
+    """(body, (4,4) offset) of the `end effector` block, else the end of the longest chain."""
     node = top.get("end effector")
-    if node is not None:
-        r = _Reader(path, "end effector", node)
-        ref = node.get("body")
-        name = ref[len("BODY ") :] if isinstance(ref, str) and ref.startswith("BODY ") else ref
-        if name not in bodies:
-            raise r.error("body", f"unknown body {ref!r}")
-        return name, r.pose("offset") if r.has("offset") else transform(
-            rpy_matrix(*r.vector("orientation", ("r", "p", "y"), (0, 0, 0))),
-            r.vector("position", default=(0, 0, 0)),
-        )
-
-    # Default: the body at the end of the chain with the most actuated joints.
-    def depth(body):
-        n = 0
-        while True:
-            j = next((j for j in tree if j.child == body), None)
-            if j is None:
-                return n
-            n += j.role == "actuated" or (j.movable and not j.passive)
-            body = j.parent
-
-    order = _tree_order(root, tree)
-    best = max(order, key=lambda b: (depth(b), -order.index(b)))
-    return best, np.eye(4)
+    if node is None:
+        return default_end_effector(root, tree), np.eye(4)
+    r = _Reader(path, "end effector", node)
+    ref = node.get("body")
+    name = ref[len("BODY ") :] if isinstance(ref, str) and ref.startswith("BODY ") else ref
+    if name not in bodies:
+        raise r.error("body", f"unknown body {ref!r}")
+    if r.has("offset"):
+        return name, r.pose("offset")
+    rpy = r.vector("orientation", ("r", "p", "y"), (0, 0, 0))
+    return name, transform(pin.rpy.rpyToMatrix(*rpy), r.vector("position", default=(0, 0, 0)))

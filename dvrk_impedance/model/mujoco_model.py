@@ -13,6 +13,10 @@ import math
 
 import mujoco
 import numpy as np
+import pinocchio as pin
+
+from dvrk_impedance.model import geometry, loops
+from dvrk_impedance.model.mechanism import Description
 
 # Robot geoms collide with the scene, never with each other (AMBF's "ignore inter-collision").
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 1, 0
@@ -24,17 +28,21 @@ LOOP_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
-    return q
+    """MuJoCo's (w, x, y, z) of a rotation matrix."""
+    x, y, z, w = pin.Quaternion(np.ascontiguousarray(R)).coeffs()
+    return np.array([w, x, y, z])
 
 
-def _principal(inertia: np.ndarray):
-    """Principal moments (3,) and the quaternion of the principal axes."""
-    moments, axes = np.linalg.eigh(inertia)
-    if np.linalg.det(axes) < 0:
-        axes[:, 2] *= -1
-    return np.maximum(moments, 0.0), _quat(axes)
+def _full_inertia(inertia: np.ndarray) -> list[float]:
+    """MjSpec's `fullinertia` (ixx, iyy, izz, ixy, ixz, iyz); MuJoCo diagonalises it."""
+    return [
+        inertia[0, 0],
+        inertia[1, 1],
+        inertia[2, 2],
+        inertia[0, 1],
+        inertia[0, 2],
+        inertia[1, 2],
+    ]
 
 
 def _add_shape(body, shape, friction, name):
@@ -66,10 +74,7 @@ def _add_shape(body, shape, friction, name):
 
 def _mesh_box(body, path, friction, name):
     """Collision box of a mesh's bounding box (meshes are visual detail here)."""
-    from dvrk_impedance.model.adf import read_stl
-
-    vertices = read_stl(path).reshape(-1, 3)
-    lo, hi = vertices.min(0), vertices.max(0)
+    lo, hi = geometry.mesh_bounds(geometry.read_stl(path))
     return body.add_geom(
         name=name,
         type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -82,9 +87,9 @@ def _mesh_box(body, path, friction, name):
     )
 
 
-def build(robot, *, scene=None, timestep: float = 0.001) -> mujoco.MjSpec:
-    """MjSpec of `robot` (a description.Robot) plus optional scene objects (see add_scene)."""
-    d = robot.description
+def build(d: Description, *, scene=None, timestep: float = 0.001) -> mujoco.MjSpec:
+    """MjSpec of a robot description plus optional scene objects (see add_scene); `.compile()`
+    gives the `mujoco.MjModel`."""
     spec = mujoco.MjSpec()
     spec.modelname = d.name
     spec.compiler.degree = False
@@ -105,10 +110,9 @@ def build(robot, *, scene=None, timestep: float = 0.001) -> mujoco.MjSpec:
         body = bodies[j.parent].add_body(name=b.name, pos=T[:3, 3], quat=_quat(T[:3, :3]))
         bodies[b.name] = body
         if b.mass > 0:
-            moments, iquat = _principal(b.inertia)
             body.explicitinertial = True
-            body.mass, body.ipos, body.iquat = b.mass, b.com, iquat
-            body.inertia = np.maximum(moments, 1e-12)
+            body.mass, body.ipos = b.mass, b.com
+            body.fullinertia = _full_inertia(b.inertia)
         if j.movable:
             limited = j.role == "actuated" and all(map(math.isfinite, j.limits))
             body.add_joint(
@@ -135,7 +139,9 @@ def build(robot, *, scene=None, timestep: float = 0.001) -> mujoco.MjSpec:
     bodies[d.ee_body].add_site(
         name=EE_SITE, pos=ee[:3, 3], quat=_quat(ee[:3, :3]), size=[0.005, 0, 0]
     )
-    for k, (body1, point1, body2, point2) in enumerate(robot.loop_anchors):
+    closure = loops.closure(d)
+    anchors = closure.anchors if closure is not None else []
+    for k, (body1, point1, body2, point2) in enumerate(anchors):
         s1 = bodies[body1].add_site(name=f"loop{k}_a", pos=point1, size=[0.003, 0, 0])
         s2 = bodies[body2].add_site(name=f"loop{k}_b", pos=point2, size=[0.003, 0, 0])
         spec.add_equality(
@@ -162,11 +168,9 @@ def build(robot, *, scene=None, timestep: float = 0.001) -> mujoco.MjSpec:
 def add_scene(spec: mujoco.MjSpec, objects) -> None:
     """Add scene objects: each a dict with `name`, `type` (box), `size` (3,) full extents [m],
     `mass` [kg] (0: static), `position` (3,), `orientation` (r, p, y) [rad], `friction`."""
-    from dvrk_impedance.model.adf import rpy_matrix
-
     for obj in objects:
         pos = np.asarray(obj.get("position", (0, 0, 0)), dtype=float)
-        R = rpy_matrix(*obj.get("orientation", (0, 0, 0)))
+        R = pin.rpy.rpyToMatrix(*obj.get("orientation", (0, 0, 0)))
         mass = float(obj.get("mass", 0.0))
         body = spec.worldbody.add_body(name=obj["name"], pos=pos, quat=_quat(R))
         if mass > 0:
@@ -187,5 +191,4 @@ def add_scene(spec: mujoco.MjSpec, objects) -> None:
             body.mass = mass
             # Explicit centre: unset, MjSpec compiles it to the body position (an offset COM).
             body.ipos, body.iquat = [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]
-            x, y, z = 2 * half
-            body.inertia = mass / 12.0 * np.array([y * y + z * z, x * x + z * z, x * x + y * y])
+            body.inertia = np.diag(geometry.box_inertia(mass, 2 * half))

@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 
+from dvrk_impedance.model import mujoco_model
 from dvrk_impedance.model.robot import DescriptionError, load
 
 
@@ -66,7 +67,7 @@ def main(argv=None) -> int:
         return 2
     print(describe(robot))
     if args.mjcf:
-        spec = robot.mujoco_spec()
+        spec = mujoco_model.build(robot.description)
         spec.compile()
         with open(args.mjcf, "w") as f:
             f.write(spec.to_xml())
