@@ -1,7 +1,7 @@
 """Cost of the description's dynamics from Python, and MuJoCo's simulation speed.
 
 Prints microseconds per call of gravity, mass matrix, forward kinematics and Jacobian for the
-shipped MTM and KUKA (median of repeated batches), their sum against the 10 us target for the
+shipped MTM, KUKA and PSM (median of repeated batches), their sum against the 10 us target for the
 MTM, the one-pass `compute` (all terms of a control cycle), and MuJoCo steps per second on one
 core against the 40,000 steps/s target.
 Run: .venv/bin/python bench/dynamics.py
@@ -43,7 +43,7 @@ def steps_per_second(robot, seconds=1.0):
 
 def main():
     rng = np.random.default_rng(0)
-    for name in ("mtm", "kuka"):
+    for name in ("mtm", "kuka", "psm"):
         robot = load(name)
         lo, hi = np.clip(robot.joint_limits.T, -np.pi, np.pi)
         qs = rng.uniform(lo, hi, size=(2000, robot.nv))

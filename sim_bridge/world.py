@@ -95,8 +95,8 @@ class World:
             robot.home if initial_joint_positions is None else initial_joint_positions
         )
 
-        spec = mjcf.build(robot.description, scene=self.scene, timestep=self.physics_dt)
-        self.model = m = spec.compile()
+        m = mjcf.compile_model(robot.description, scene=self.scene, timestep=self.physics_dt)
+        self.model = m
         # NaNs must reach us (to reset to *our* initial state), not MuJoCo's silent qpos0 reset.
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
         self.data = mujoco.MjData(m)

@@ -1,8 +1,10 @@
 """The ADF reader: geometry from meshes and shapes, and one clear error for each bad input."""
 
 import copy
+import math
 import struct
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -213,3 +215,201 @@ def test_joint_semantics_offset_and_axis_alignment():
         pin.exp3(j.parent_axis * (0.5 + 0.3))
         @ pin.Quaternion.FromTwoVectors(j.child_axis, j.parent_axis).toRotationMatrix(),
     )
+
+
+# --- AMBF's other joint types, body damping, gravity, world root, missing meshes ------------
+
+
+def single_joint(jtype="revolute", **joint):
+    """A base and one 1 kg arm on one joint about z, its centre of mass 0.2 m out along x."""
+    return {
+        "bodies": ["BODY base", "BODY arm"],
+        "joints": ["JOINT j"],
+        "gravity": {"x": 0.0, "y": -9.81, "z": 0.0},
+        "BODY base": {"name": "base", "mass": 0.0},
+        "BODY arm": {
+            "name": "arm",
+            "mass": 1.0,
+            "inertia": {"ix": 0.01, "iy": 0.012, "iz": 0.02},
+            "inertial offset": {"position": {"x": 0.2, "y": 0.0, "z": 0.0}},
+        },
+        "JOINT j": {
+            "name": "j",
+            "parent": "BODY base",
+            "child": "BODY arm",
+            "parent axis": {"x": 0.0, "y": 0.0, "z": 1.0},
+            "child axis": {"x": 0.0, "y": 0.0, "z": 1.0},
+            "type": jtype,
+            "joint limits": {"low": -1.0, "high": 2.0},
+            **joint,
+        },
+    }
+
+
+def compiled(robot):
+    from dvrk_impedance.model import mujoco_model
+
+    return mujoco_model.compile_model(robot.description)
+
+
+def test_p2p_closes_the_loop_in_both_engines(tmp_path):
+    top = four_bar()
+    top["JOINT rod-forearm"]["type"] = "p2p"
+    top["JOINT rod-forearm"]["parent axis"] = {"x": 1.0, "y": 0.0, "z": 0.0}  # free rotation
+    robot = load(write(tmp_path, top))
+    assert [j.type for j in robot.description.loops] == ["p2p"]
+    assert robot.joint_names == ["shoulder", "elbow"] and robot._P is not None
+    m = compiled(robot)
+    assert m.neq == 1 and m.eq_type[0] == mujoco.mjtEq.mjEQ_CONNECT
+    # MuJoCo keeps the pivots together where Pinocchio's coupling puts the passive joints.
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.full_configuration([0.3, -0.4])
+    mujoco.mj_forward(m, d)
+    a, b = (d.site_xpos[m.site(f"loop0_{s}").id] for s in "ab")
+    assert np.linalg.norm(a - b) < 1e-9
+
+
+@pytest.mark.parametrize(
+    ("alias", "kind"),
+    [
+        ("linear spring", "prismatic"),
+        ("spring", "prismatic"),
+        ("torsion spring", "revolute"),
+        ("torsional spring", "revolute"),
+        ("angular spring", "revolute"),
+    ],
+)
+def test_spring_aliases_become_joint_springs(tmp_path, alias, kind):
+    robot = load(write(tmp_path, single_joint(alias, stiffness=3.0, damping=0.2)))
+    j = robot.description.joints[0]
+    assert (j.type, j.stiffness, j.damping) == (kind, 3.0, 0.2)
+    assert j.equilibrium == 0.5  # AMBF's default: the middle of the limits [-1, 2]
+    m = compiled(robot)
+    assert m.jnt_type[0] == (mujoco.mjtJoint.mjJNT_SLIDE if kind == "prismatic" else 3)
+    assert m.jnt_stiffness[0] == 3.0 and m.qpos_spring[0] == 0.5 and m.dof_damping[0] == 0.2
+
+
+def test_torsion_spring_holds_with_gravity_compensation_and_matches_mujoco(tmp_path):
+    k, q_eq = 4.0, 0.3
+    top = single_joint("torsion spring", stiffness=k, **{"equilibrium point": q_eq})
+    top["JOINT j"]["parent axis"] = top["JOINT j"]["child axis"] = {"x": 0, "y": 0, "z": 1.0}
+    off = load(write(tmp_path, top), gravity=(0, 0, 0))
+    on = load(write(tmp_path, top), gravity=(0, -9.81, 0))
+    for robot, q0 in ((off, q_eq), (off, 1.2), (on, -0.6), (on, 1.5)):
+        m = compiled(robot)
+        d = mujoco.MjData(m)
+        d.qpos[0] = q0
+        mujoco.mj_forward(m, d)
+        # MuJoCo's own spring force against the model's spring term and the ADF's law.
+        assert np.isclose(d.qfrc_spring[0], -k * (q0 - q_eq), rtol=1e-12)
+        assert np.isclose(robot.spring_torque([q0])[0], d.qfrc_spring[0], rtol=1e-12)
+        drift = 0.0
+        for _ in range(1000):
+            d.ctrl[:] = robot.gravity(d.qpos[:1])
+            mujoco.mj_step(m, d)
+            drift = max(drift, abs(d.qpos[0] - q0))
+        assert drift < 1e-6, (q0, drift)
+    # Without the spring term in the compensation the arm moves towards the equilibrium.
+    m = compiled(off)
+    d = mujoco.MjData(m)
+    d.qpos[0] = 1.2
+    for _ in range(500):
+        mujoco.mj_step(m, d)
+    assert d.qpos[0] < 1.1
+
+
+def test_continuous_joint_has_no_limits(tmp_path):
+    robot = load(write(tmp_path, single_joint("continuous")))
+    assert robot.description.joints[0].type == "continuous"
+    assert np.all(np.isinf(robot.joint_limits))
+    assert compiled(robot).jnt_limited[0] == 0
+
+
+def test_body_damping_becomes_the_equivalent_joint_damping(tmp_path):
+    top = single_joint("revolute", damping=0.05)
+    top["BODY arm"]["damping"] = {"linear": 0.5, "angular": 0.9}
+    robot = load(write(tmp_path, top))
+    # Bullet: v <- v (1 - c)^dt, i.e. viscous -m k v and -I k w with k = -ln(1 - c); about
+    # the joint: m r^2 k_lin + Izz k_ang.
+    expected = 0.05 + 1.0 * 0.2**2 * -math.log(0.5) + 0.02 * -math.log(0.1)
+    assert np.isclose(compiled(robot).dof_damping[0], expected, rtol=1e-9)
+
+
+def test_gravity_zero_number_and_override_reach_mujoco(tmp_path):
+    top = single_joint()
+    top["gravity"] = 0
+    path = write(tmp_path, top)
+    robot = load(path)
+    assert np.all(robot.description.gravity == 0) and np.all(compiled(robot).opt.gravity == 0)
+    assert np.allclose(robot.gravity([0.4]), 0.0)
+    heavy = load(path, gravity=(0.0, -9.81, 0.0))
+    assert np.allclose(compiled(heavy).opt.gravity, (0.0, -9.81, 0.0))
+    assert np.isclose(heavy.gravity([0.0])[0], 9.81 * 0.2)  # m g r, lever along x
+
+
+def test_root_named_world_is_the_fixed_base(tmp_path):
+    top = single_joint()
+    top["bodies"][0] = "BODY world"
+    top["BODY world"] = top.pop("BODY base") | {"name": "world"}
+    top["JOINT j"]["parent"] = "BODY world"
+    robot = load(write(tmp_path, top))
+    assert robot.description.root == "world"
+    m = compiled(robot)
+    assert m.nbody == 2 and m.body_parentid[m.body("arm").id] == 0
+    d = mujoco.MjData(m)
+    d.qpos[0] = 0.7
+    mujoco.mj_forward(m, d)
+    assert np.isclose(d.qfrc_bias[0], robot.gravity([0.7])[0], rtol=1e-12)
+
+
+def test_missing_mesh_is_reported_with_its_path(tmp_path):
+    top = single_joint()
+    top["low resolution path"] = "meshes/"
+    top["BODY arm"]["mesh"] = "arm.STL"
+    path = write(tmp_path, top)
+    with pytest.raises(DescriptionError) as info:
+        load(path)
+    err = info.value
+    assert (err.path, err.block, err.key) == (str(path), "BODY arm", "mesh")
+    assert str(tmp_path / "meshes" / "arm.STL") in str(err)
+
+
+BAD_NEW = [
+    ("unknown type", "JOINT rod-forearm", "type", "cone twist", "type", "unknown joint type"),
+    ("p2p apart", "JOINT rod-forearm", "type", "p2p", "child pivot", "do not coincide"),
+    ("spring not a number", "JOINT elbow", "stiffness", "stiff", "stiffness",
+     "expected a number"),
+    ("spring equilibrium not a number", "JOINT elbow", "equilibrium point", [1],
+     "equilibrium point", "expected a number"),
+    ("body damping out of range", "BODY arm", "damping", {"linear": 1.5}, "damping.linear",
+     "must be in [0, 1)"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("case", "block", "key", "value", "named_key", "message"), BAD_NEW, ids=[b[0] for b in BAD_NEW]
+)
+def test_bad_ambf_joint_and_body_values(tmp_path, case, block, key, value, named_key, message):
+    top = mutate(four_bar(), block, key, value)
+    if key in ("stiffness", "equilibrium point"):
+        top["JOINT elbow"]["type"] = "torsion spring"
+    if case == "p2p apart":  # the rod's end misses the forearm's pivot by 5 cm at q = 0
+        top["JOINT rod-forearm"]["child pivot"] = {"x": 0.0, "y": -0.15, "z": 0.0}
+    path = write(tmp_path, top)
+    with pytest.raises(DescriptionError) as info:
+        load(path)
+    err = info.value
+    assert (err.path, err.block, err.key) == (str(path), block, named_key), str(err)
+    assert message in str(err) and str(path) in str(err)
+
+
+def test_mujoco_errors_name_the_file_and_block(tmp_path):
+    top = single_joint()
+    # Pinocchio takes it; MuJoCo refuses an inertia this small.
+    top["BODY arm"] = {"name": "arm", "mass": 1e-3, "shape": "sphere", "geometry": {"radius": 1e-7}}
+    path = write(tmp_path, top)
+    robot = load(path)
+    with pytest.raises(DescriptionError) as info:
+        compiled(robot)
+    err = info.value
+    assert (err.path, err.block) == (str(path), "BODY arm") and "MuJoCo" in str(err)

@@ -241,3 +241,84 @@ def test_jacobian_derivative_matches_finite_differences(name):
     assert np.allclose(
         robot.nonlinear_effects(q, 2 * v) - g, 4 * (robot.nonlinear_effects(q, v) - g)
     )
+
+
+def ambf_files():
+    return sorted(AMBF.glob("*.yaml")) if AMBF.is_dir() else []
+
+
+@pytest.mark.skipif(not AMBF.is_dir(), reason=f"AMBF reference models not found at {AMBF}")
+@pytest.mark.parametrize("path", ambf_files(), ids=lambda p: p.name)
+def test_every_ambf_file_loads_into_both_engines(path):
+    robot = load(path, gravity=(0.0, 0.0, -9.81))
+    m = mujoco_model.compile_model(robot.description)
+    assert robot.nv >= 6 and m.nu == robot.nv
+    closing = [j for j in robot.description.loops if j.role == "loop"]
+    assert m.neq == len(closing)
+    assert np.all(np.isfinite(robot.gravity(robot.home)))
+
+
+# dVRK PSM names (FACTS.md) of the AMBF PSM's actuated joints; its two gripper joints carry the
+# wrist yaw and the jaw between them.
+PSM_NAMES = {
+    "base link-yaw link": "outer_yaw",
+    "yaw link-pitch back link": "outer_pitch",
+    "pitch end link-main insertion link": "outer_insertion",
+    "main insertion link-tool roll link": "outer_roll",
+    "tool roll link-tool pitch link": "outer_wrist_pitch",
+    "tool pitch link-tool gripper1 link": "outer_wrist_yaw / jaw",
+    "tool pitch link-tool gripper2 link": "outer_wrist_yaw / jaw",
+}
+
+
+@pytest.mark.skipif(not (AMBF / "blender-psm.yaml").is_file(), reason="AMBF PSM file absent")
+def test_ambf_psm_loop_closes_and_pinocchio_gravity_holds_it_in_mujoco():
+    robot = load(AMBF / "blender-psm.yaml", gravity=(0.0, 0.0, -9.81))
+    d = robot.description
+    assert list(PSM_NAMES) == robot.joint_names
+    types = {j.name: j.type for j in d.actuated}
+    assert types["pitch end link-main insertion link"] == "prismatic"
+    assert [t for n, t in types.items() if n != "pitch end link-main insertion link"] == [
+        "revolute"
+    ] * 6
+    # The file marks one parallelogram joint active; the loops determine it.
+    assert [j.name for j in d.joints if j.demoted] == ["pitch front link-pitch bottom link"]
+    roles = {j.name: (j.type, j.role) for j in d.loops}
+    assert roles["yaw link-pitch end link"] == ("p2p", "redundant")
+    arm = MuJoCoArm(robot)
+    assert arm.m.neq == 2
+    for q in random_configurations(robot, 5, seed=12, margin=0.05):
+        assert arm.hold_drift(q, 2.0) < 1e-3
+        # Held, the loops are closed in MuJoCo: the connect sites coincide.
+        gap = [
+            np.linalg.norm(
+                arm.d.site_xpos[arm.m.site(f"loop{k}_a").id]
+                - arm.d.site_xpos[arm.m.site(f"loop{k}_b").id]
+            )
+            for k in range(2)
+        ]
+        assert max(gap) < 1e-4, gap
+    falls = arm.hold_drift(random_configurations(robot, 1, seed=13)[0], 1.0, compensate=False)
+    assert falls > 0.05
+
+
+def test_psm_description_holds_and_speaks_dvrk_names():
+    from dvrk_impedance.model.robot import default_arm
+
+    psm = load("psm")
+    assert psm.joint_names == [
+        "outer_yaw", "outer_pitch", "outer_insertion", "outer_roll",
+        "outer_wrist_pitch", "outer_wrist_yaw", "jaw",
+    ]  # fmt: skip
+    assert [j.type for j in psm.description.actuated][2] == "prismatic"
+    assert default_arm("psm") == "PSM1"
+    # The remote centre of motion is the base origin: yaw and pitch move the tip on a sphere
+    # about it, and at home the tip is past it along the insertion (down, with gravity).
+    tips = [psm.forward_kinematics(np.r_[y, p, psm.home[2:]])[:3, 3] for y, p in
+            [(0, 0), (0.5, 0.3), (-0.7, -0.4)]]  # fmt: skip
+    radii = [np.linalg.norm(t) for t in tips]
+    assert np.ptp(radii) < 1e-12 and tips[0][2] < -0.05, (radii, tips)
+    arm = MuJoCoArm(psm)
+    drifts = [arm.hold_drift(q, 2.0) for q in random_configurations(psm, 5, seed=14, margin=0.05)]
+    assert max(drifts) < 1e-4, drifts
+    assert arm.hold_drift(psm.home, 1.0, compensate=False) > 0.05

@@ -1,6 +1,12 @@
 """Reader of AMBF description files (ADF YAML) into a validated, engine-neutral description
 (`mechanism.Description`): every error names the file, the block and the key.
 
+Joint types: revolute (hinge), continuous, prismatic (slider), fixed, p2p (a point constraint
+closing a loop), linear spring (spring) and torsion spring (torsional / angular spring): a
+prismatic or revolute joint with `stiffness` (default 0), `damping` and `equilibrium point`
+(default the middle of the joint limits). Body `damping {linear, angular}` is Bullet's fraction
+of velocity lost per second. `gravity` is {x, y, z} or a number g meaning (0, 0, -g).
+
 Extensions of ours (ignored by AMBF): joint `max effort` [N m or N], joint `armature`
 [kg m^2], joint `home` [rad or m], top-level `end effector {body, position, orientation}`.
 """
@@ -8,7 +14,6 @@ Extensions of ours (ignored by AMBF): joint `max effort` [N m or N], joint `arma
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
 import numpy as np
@@ -16,16 +21,18 @@ import pinocchio as pin
 import yaml
 
 from dvrk_impedance.model import geometry
+from dvrk_impedance.model.blocks import Reader, UniqueKeyLoader
+from dvrk_impedance.model.loops import closure
 from dvrk_impedance.model.mechanism import (
-    JOINT_TYPES,
     SHAPES,
+    TYPE_NAMES,
     Body,
     Description,
     DescriptionError,
     Joint,
     Shape,
-    align_loop_axes,
     default_end_effector,
+    settle_loops,
     spanning_tree,
     transform,
     tree_order,
@@ -34,121 +41,32 @@ from dvrk_impedance.model.mechanism import (
 __all__ = ["parse", "Description", "DescriptionError", "Body", "Joint", "Shape"]
 
 
-# --- YAML reading -------------------------------------------------------------------------
-
-
-_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
-
-
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that refuses duplicate keys (PyYAML silently keeps the last one)."""
-
-
-def _construct_mapping(loader, node, deep=False):
-    seen = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r}", key_node.start_mark
-            )
-        seen.add(key)
-    return yaml.SafeLoader.construct_mapping(loader, node, deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
-
-class _Reader:
-    """Typed access to one block, every error naming the file, the block and the key."""
-
-    def __init__(self, path: Path, block: str, node):
-        if not isinstance(node, dict):
-            raise DescriptionError(
-                path, block, None, f"expected a mapping, got {type(node).__name__}"
-            )
-        self.path, self.block, self.node = path, block, node
-
-    def error(self, key, problem):
-        return DescriptionError(self.path, self.block, key, problem)
-
-    def has(self, key):
-        return self.node.get(key) is not None
-
-    def number(self, key, default=None, *, node=None, label=None):
-        node = self.node if node is None else node
-        label = label or key
-        value = node.get(key, default) if isinstance(node, dict) else None
-        if value is None:
-            if default is None:
-                raise self.error(label, "missing (a number is required)")
-            value = default
-        if isinstance(value, str) and _NUMBER.fullmatch(value.strip()):
-            value = float(value)  # YAML 1.1 reads "4e-05" as a string; yaml-cpp (AMBF) does not
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.error(label, f"expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise self.error(label, f"expected a finite number, got {value!r}")
-        return float(value)
-
-    def vector(self, key, names=("x", "y", "z"), default=None):
-        node = self.node.get(key)
-        if node is None:
-            if default is None:
-                raise self.error(key, f"missing (expected {{{', '.join(names)}}})")
-            return np.array(default, dtype=float)
-        if not isinstance(node, dict):
-            raise self.error(key, f"expected a mapping {{{', '.join(names)}}}, got {node!r}")
-        return np.array([self.number(n, 0.0, node=node, label=f"{key}.{n}") for n in names])
-
-    def axis(self, key):
-        a = self.vector(key)
-        n = np.linalg.norm(a)
-        if n < 1e-9:
-            raise self.error(key, f"axis has zero length: {a.tolist()}")
-        return a / n
-
-    def pose(self, key):
-        """(4,4) from a {position, orientation {r, p, y}} block; identity when absent."""
-        node = self.node.get(key)
-        if node is None:
-            return np.eye(4)
-        sub = _Reader(self.path, f"{self.block}: {key}", node)
-        p = sub.vector("position", default=(0.0, 0.0, 0.0))
-        rpy = sub.vector("orientation", names=("r", "p", "y"), default=(0.0, 0.0, 0.0))
-        return transform(pin.rpy.rpyToMatrix(*rpy), p)
-
-    def body_ref(self, key):
-        ref = self.node.get(key)
-        if not isinstance(ref, str) or not ref.strip():
-            raise self.error(key, f"expected a body reference 'BODY <name>', got {ref!r}")
-        return ref.strip()
-
-
 def _block_key(kind: str, ref: str) -> str:
     ref = ref.strip()
     return ref if ref.startswith(kind + " ") else f"{kind} {ref}"
 
 
-def _resolve_mesh(path: Path, top: dict, mesh: str) -> Path | None:
-    """High-resolution mesh if present, else the low-resolution one, else None."""
+def _resolve_mesh(r: Reader, top: dict, mesh: str) -> Path:
+    """High-resolution mesh if present, else the low-resolution one, else beside the file."""
+    tried = []
     for key in ("high resolution path", "low resolution path"):
         folder = top.get(key)
         if isinstance(folder, str):
-            candidate = (path.parent / folder / mesh).resolve()
-            if candidate.is_file():
-                return candidate
-    candidate = (path.parent / mesh).resolve()
-    return candidate if candidate.is_file() else None
+            tried.append((r.path.parent / folder / mesh).resolve())
+    tried.append((r.path.parent / mesh).resolve())
+    for candidate in tried:
+        if candidate.is_file():
+            return candidate
+    raise r.error("mesh", f"mesh file {mesh!r} not found; looked for {[str(t) for t in tried]}")
 
 
-def _read_shapes(r: _Reader, node: dict, scale: float) -> list[Shape]:
+def _read_shapes(r: Reader, node: dict, scale: float) -> list[Shape]:
     if not r.has("shape"):
         return []
     kind = str(node["shape"]).lower()
     if kind not in SHAPES:
         raise r.error("shape", f"unknown shape {node['shape']!r}; expected one of {SHAPES}")
-    geom = _Reader(r.path, f"{r.block}: geometry", node.get("geometry") or {})
+    geom = Reader(r.path, f"{r.block}: geometry", node.get("geometry") or {})
     axis = "z"
     if kind == "box":
         size = np.array([geom.number(n) for n in ("x", "y", "z")]) * scale
@@ -172,11 +90,11 @@ def _read_shapes(r: _Reader, node: dict, scale: float) -> list[Shape]:
     return [Shape(kind, size, pose)]
 
 
-def _given_inertia(r: _Reader, node: dict, inertial: np.ndarray):
+def _given_inertia(r: Reader, node: dict, inertial: np.ndarray):
     """The `inertia {ix, iy, iz}` block turned to body axes, or None (absent or all zero)."""
     if not r.has("inertia"):
         return None
-    sub = _Reader(r.path, f"{r.block}: inertia", node["inertia"])
+    sub = Reader(r.path, f"{r.block}: inertia", node["inertia"])
     principal = np.array([sub.number(n) for n in ("ix", "iy", "iz")])
     if np.any(principal < 0):
         raise r.error("inertia", f"principal moments must be >= 0, got {principal.tolist()}")
@@ -189,7 +107,7 @@ def _given_inertia(r: _Reader, node: dict, inertial: np.ndarray):
     return Ri @ np.diag(principal) @ Ri.T
 
 
-def _estimated_inertia(r: _Reader, mass, mesh, scale, shapes):
+def _estimated_inertia(r: Reader, mass, mesh, scale, shapes):
     """(centroid, inertia about it, source) from the mesh, else the first shape."""
     if mesh is not None:
         tri = geometry.read_stl(mesh) * scale
@@ -208,7 +126,7 @@ def _estimated_inertia(r: _Reader, mass, mesh, scale, shapes):
 
 
 def _read_body(path: Path, top: dict, key: str, node) -> Body:
-    r = _Reader(path, key, node)
+    r = Reader(path, key, node)
     name = node.get("name", key[len("BODY ") :]) if isinstance(node, dict) else None
     if not isinstance(name, str) or not name.strip():
         raise r.error("name", f"expected a non-empty string, got {name!r}")
@@ -221,7 +139,7 @@ def _read_body(path: Path, top: dict, key: str, node) -> Body:
     shapes = _read_shapes(r, node, scale)
     mesh = None
     if isinstance(node.get("mesh"), str):
-        mesh = _resolve_mesh(path, top, node["mesh"])
+        mesh = _resolve_mesh(r, top, node["mesh"])
 
     com = inertial[:3, 3].copy() if r.has("inertial offset") else None
     inertia = _given_inertia(r, node, inertial)
@@ -239,6 +157,7 @@ def _read_body(path: Path, top: dict, key: str, node) -> Body:
 
     friction = node.get("friction") or {}
     mu = r.number("static", 0.5, node=friction, label="friction.static") if friction else 0.5
+    linear, angular = _body_damping(r, node)
     return Body(
         name=name.strip(),
         key=key,
@@ -251,11 +170,29 @@ def _read_body(path: Path, top: dict, key: str, node) -> Body:
         mesh=mesh,
         friction=mu,
         restitution=r.number("restitution", 0.0),
+        linear_damping=linear,
+        angular_damping=angular,
     )
 
 
+def _body_damping(r: Reader, node: dict) -> tuple[float, float]:
+    """Bullet's (linear, angular) damping: fractions of velocity lost per second, in [0, 1)."""
+    block = node.get("damping")
+    if block is None:
+        return 0.0, 0.0
+    if not isinstance(block, dict):
+        raise r.error("damping", f"expected a mapping {{linear, angular}}, got {block!r}")
+    values = []
+    for k in ("linear", "angular"):
+        d = r.number(k, 0.0, node=block, label=f"damping.{k}")
+        if not 0.0 <= d < 1.0:
+            raise r.error(f"damping.{k}", f"must be in [0, 1) (a fraction per second), got {d}")
+        values.append(d)
+    return values[0], values[1]
+
+
 def _read_joint(path: Path, key: str, node, bodies_by_key: dict[str, Body]) -> Joint:
-    r = _Reader(path, key, node)
+    r = Reader(path, key, node)
     name = node.get("name", key[len("JOINT ") :])
     if not isinstance(name, str) or not name.strip():
         raise r.error("name", f"expected a non-empty string, got {name!r}")
@@ -270,17 +207,20 @@ def _read_joint(path: Path, key: str, node, bodies_by_key: dict[str, Body]) -> J
     parent, child = ends
     if parent is child:
         raise r.error("child", f"joint connects {parent.key!r} to itself")
-    jtype = str(node.get("type", "revolute")).lower()
-    if jtype not in JOINT_TYPES:
+    declared = " ".join(str(node.get("type", "revolute")).lower().split())
+    if declared not in TYPE_NAMES:
         raise r.error(
-            "type", f"unknown joint type {node.get('type')!r}; expected one of {JOINT_TYPES}"
+            "type",
+            f"unknown joint type {node.get('type')!r}; expected one of {list(TYPE_NAMES)}",
         )
+    jtype, spring = TYPE_NAMES[declared]
     limits = (-math.inf, math.inf)
     if r.has("joint limits") and jtype in ("revolute", "prismatic"):
-        sub = _Reader(path, f"{key}: joint limits", node["joint limits"])
+        sub = Reader(path, f"{key}: joint limits", node["joint limits"])
         limits = (sub.number("low"), sub.number("high"))
         if limits[0] >= limits[1]:
             raise r.error("joint limits", f"low {limits[0]} must be below high {limits[1]}")
+    stiffness, equilibrium = _spring(r, limits) if spring else (0.0, 0.0)
     effort = r.number("max effort", math.inf) if r.has("max effort") else math.inf
     if effort <= 0:
         raise r.error("max effort", f"must be > 0, got {effort}")
@@ -303,14 +243,27 @@ def _read_joint(path: Path, key: str, node, bodies_by_key: dict[str, Body]) -> J
         parent_axis=r.axis("parent axis") if r.has("parent axis") else np.array([0.0, 0.0, 1.0]),
         child_pivot=r.vector("child pivot", default=(0, 0, 0)),
         child_axis=r.axis("child axis") if r.has("child axis") else np.array([0.0, 0.0, 1.0]),
-        offset=r.number("offset", 0.0),
+        offset=r.number("offset" if r.has("offset") else "child offset", 0.0),
         limits=limits,
         damping=damping,
         passive=passive,
         effort_limit=effort,
         armature=armature,
         home=r.number("home", 0.0),
+        stiffness=stiffness,
+        equilibrium=equilibrium,
+        declared_type=declared,
     )
+
+
+def _spring(r: Reader, limits) -> tuple[float, float]:
+    """(stiffness, equilibrium point) of a spring joint; the equilibrium defaults to the
+    middle of the joint limits (0 without limits), as in AMBF."""
+    stiffness = r.number("stiffness", 0.0)
+    if stiffness < 0:
+        raise r.error("stiffness", f"must be >= 0, got {stiffness}")
+    middle = 0.5 * (limits[0] + limits[1]) if all(map(math.isfinite, limits)) else 0.0
+    return stiffness, r.number("equilibrium point", middle)
 
 
 def _listed(path: Path, top: dict, kind: str) -> list[str]:
@@ -353,9 +306,12 @@ def _assign_roles(path, bodies, tree, loops):
             )
     for j in loops:
         j.role = "loop"
-        if j.type not in ("revolute", "continuous"):
+        if j.type not in ("revolute", "continuous", "p2p"):
             raise DescriptionError(
-                path, j.key, "type", f"a loop-closing joint must be revolute, got {j.type!r}"
+                path,
+                j.key,
+                "type",
+                f"a loop-closing joint must be revolute or p2p, got {j.declared_type!r}",
             )
     if not any(j.role == "actuated" for j in tree):
         raise DescriptionError(path, "joints", None, "no actuated (non-passive, movable) joint")
@@ -365,7 +321,7 @@ def _read_top(path: Path) -> dict:
     if not path.is_file():
         raise DescriptionError(path, "file", None, "no such file")
     try:
-        top = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
+        top = yaml.load(path.read_text(), Loader=UniqueKeyLoader)
     except yaml.YAMLError as exc:
         raise DescriptionError(path, "YAML", None, str(exc).replace("\n", " ")) from None
     if not isinstance(top, dict):
@@ -394,7 +350,7 @@ def parse(path, *, gravity=None) -> Description:
     """Read and validate an ADF file. gravity: (3,) [m/s^2] overrides the file's `gravity`."""
     path = Path(path)
     top = _read_top(path)
-    reader = _Reader(path, "top level", top)
+    reader = Reader(path, "top level", top)
     bodies_by_key = {k: _read_body(path, top, k, top[k]) for k in _listed(path, top, "BODY")}
     bodies = _unique(path, bodies_by_key.values(), "body")
     joints = [_read_joint(path, k, top[k], bodies_by_key) for k in _listed(path, top, "JOINT")]
@@ -402,20 +358,15 @@ def parse(path, *, gravity=None) -> Description:
 
     tree, loops, root, ignored = spanning_tree(path, bodies, joints)
     _assign_roles(path, bodies, tree, loops)
-    align_loop_axes(path, root, tree, loops)
+    settle_loops(path, root, tree, loops)
 
-    g = (
-        np.asarray(gravity, dtype=float)
-        if gravity is not None
-        else reader.vector("gravity", default=(0, 0, -9.81))
-    )
     namespace = top.get("namespace", "")
     ee_body, ee_offset = _end_effector(path, top, bodies, tree, root)
-    return Description(
+    description = Description(
         path=path,
         name=path.stem,
         namespace=namespace if isinstance(namespace, str) else "",
-        gravity=g,
+        gravity=_gravity(reader, gravity),
         bodies={n: bodies[n] for n in tree_order(root, tree)},
         joints=tree,
         loops=loops,
@@ -424,6 +375,20 @@ def parse(path, *, gravity=None) -> Description:
         ee_offset=ee_offset,
         ignored_bodies=ignored,
     )
+    closure(description)  # solved once here, so that errors surface at parse time
+    return description
+
+
+def _gravity(reader: Reader, override) -> np.ndarray:
+    """(3,) [m/s^2]: the override, else the file's {x, y, z} or number g (0, 0, -g)."""
+    if override is not None:
+        g = np.asarray(override, dtype=float).reshape(-1)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise reader.error("gravity", f"override must be 3 finite numbers, got {override!r}")
+        return g
+    if reader.has("gravity") and not isinstance(reader.node["gravity"], dict):
+        return np.array([0.0, 0.0, -reader.number("gravity")])
+    return reader.vector("gravity", default=(0, 0, -9.81))
 
 
 def _end_effector(path, top, bodies, tree, root):
@@ -431,7 +396,7 @@ def _end_effector(path, top, bodies, tree, root):
     node = top.get("end effector")
     if node is None:
         return default_end_effector(root, tree), np.eye(4)
-    r = _Reader(path, "end effector", node)
+    r = Reader(path, "end effector", node)
     ref = node.get("body")
     name = ref[len("BODY ") :] if isinstance(ref, str) and ref.startswith("BODY ") else ref
     if name not in bodies:

@@ -14,9 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from dvrk_impedance.model.mechanism import Description, DescriptionError
+from dvrk_impedance.model.mechanism import LOOP_TOLERANCE, Description, DescriptionError
 
-LOOP_TOLERANCE = 1e-3  # [m] closure residual above which a loop "cannot close"
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -52,13 +51,20 @@ def tree_model(d: Description):
                 jm = pin.JointModelPrismaticUnaligned(j.axis)
             else:
                 jm = pin.JointModelRevoluteUnaligned(j.axis)
-            jid = model.addJoint(parent_joint, jm, se3(placement), j.name)
+            try:
+                jid = model.addJoint(parent_joint, jm, se3(placement), j.name)
+            except (RuntimeError, ValueError) as exc:
+                raise DescriptionError(d.path, j.key, None, f"Pinocchio: {exc}") from None
             support[j.child] = (jid, translation(-j.child_pivot))
             armature.append(j.armature)
         body = d.bodies[j.child]
         jid, T = support[j.child]
         if body.mass > 0:
-            model.appendBodyToJoint(jid, pin.Inertia(body.mass, body.com, body.inertia), se3(T))
+            try:
+                inertia = pin.Inertia(body.mass, body.com, body.inertia)
+                model.appendBodyToJoint(jid, inertia, se3(T))
+            except (RuntimeError, ValueError) as exc:
+                raise DescriptionError(d.path, body.key, "inertia", f"Pinocchio: {exc}") from None
     for name in d.bodies:
         jid, T = support[name]
         model.addFrame(pin.Frame(name, jid, se3(T), pin.FrameType.OP_FRAME))
@@ -100,14 +106,17 @@ class Closure:
         self.ia = np.array([q_index(self.model, j.name) for j in actuated], dtype=int)
         self.home = np.array([j.home for j in actuated], dtype=float)
         self.limits = np.array([j.limits for j in actuated], dtype=float)
-        self.frames = [self._add_frames(k, j) for k, j in enumerate(d.loops)]
+        self.all_frames = [self._add_frames(k, j) for k, j in enumerate(d.loops)]
+        # Redundant loops (see mechanism.settle_loops) get anchors but no constraint rows.
+        self.frames = [f for f, j in zip(self.all_frames, d.loops, strict=True) if j.role == "loop"]
+        self.closing = [j for j in d.loops if j.role == "loop"]
         self.data = self.model.createData()
         self.ip = self._unknowns()
         q_full = np.zeros(self.nq_full)
         q_full[self.ia] = self.home
         q_full, residual = self.close(q_full, iterations=100)
         if residual > LOOP_TOLERANCE:
-            j = d.loops[int(np.argmax(self.residuals(q_full)))]
+            j = self.closing[int(np.argmax(self.residuals(q_full)))]
             raise DescriptionError(
                 d.path,
                 j.key,
@@ -135,7 +144,7 @@ class Closure:
         d = self.description
         passive = {j.name for j in d.joints if j.role == "passive"}
         inside = set()
-        for j in d.loops:
+        for j in self.closing:
             inside |= (set(self._chain(j.parent)) ^ set(self._chain(j.child))) & passive
         stray = [j for j in d.joints if j.name in passive - inside]
         if stray:
@@ -157,7 +166,7 @@ class Closure:
         where the parent pivot lands at q_full, so that closure is exact there."""
         pin.framesForwardKinematics(self.model, self.data, q_full)
         anchors = []
-        for (fa, fb), j in zip(self.frames, self.description.loops, strict=True):
+        for (fa, fb), j in zip(self.all_frames, self.description.loops, strict=True):
             jid2, T2 = self.support[j.child]
             oMbody2 = self.data.oMi[jid2] * se3(T2)
             point2 = oMbody2.actInv(self.data.oMf[fa].translation)

@@ -16,7 +16,24 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
+JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "p2p")
+# ADF type names -> (our type, is a spring). p2p: the child pivot held on the parent pivot,
+# rotation free (a point constraint, only ever closing a loop).
+TYPE_NAMES = {
+    "revolute": ("revolute", False),
+    "hinge": ("revolute", False),
+    "continuous": ("continuous", False),
+    "prismatic": ("prismatic", False),
+    "slider": ("prismatic", False),
+    "fixed": ("fixed", False),
+    "p2p": ("p2p", False),
+    "linear spring": ("prismatic", True),
+    "spring": ("prismatic", True),
+    "torsion spring": ("revolute", True),
+    "torsional spring": ("revolute", True),
+    "angular spring": ("revolute", True),
+}
+LOOP_TOLERANCE = 1e-3  # [m] closure residual above which a loop "cannot close"
 SHAPES = ("box", "sphere", "cylinder", "capsule", "cone")
 LOOP_AXIS_TOLERANCE = math.radians(5.0)
 
@@ -75,6 +92,9 @@ class Body:
     mesh: Path | None = None
     friction: float = 0.5
     restitution: float = 0.0
+    # Bullet's damping: the fraction of linear / angular velocity lost per second.
+    linear_damping: float = 0.0
+    angular_damping: float = 0.0
 
 
 @dataclass
@@ -96,6 +116,11 @@ class Joint:
     armature: float  # [kg m^2]
     home: float
     role: str = ""  # "actuated", "passive", "fixed", "loop"
+    # A spring joint pulls towards `equilibrium` (q, rad or m) with `stiffness` [N m/rad, N/m].
+    stiffness: float = 0.0
+    equilibrium: float = 0.0
+    declared_type: str = ""  # the ADF type name, e.g. "torsion spring"
+    demoted: bool = False  # not passive in the file, but the loops determine it
 
     # Derived at parse time; `axis` may be re-aligned for loops (see align_loop_axes).
     placement: np.ndarray = field(default=None, repr=False)  # (4,4) child in parent at q = 0
@@ -111,7 +136,7 @@ class Joint:
 
     @property
     def movable(self) -> bool:
-        return self.type != "fixed"
+        return self.type not in ("fixed", "p2p")
 
     def child_in_parent(self, q: float) -> np.ndarray:
         """(4,4) pose of the child frame in the parent frame at joint position q: a rotation
@@ -167,7 +192,8 @@ def spanning_tree(path, bodies, joints):
     """Split joints into a spanning tree and loop-closing joints: (tree, loops, root, ignored).
 
     Actuated joints are placed first so that a loop is always closed by a passive joint, as in
-    AMBF's MTM where the parallelogram's passive joints follow the actuated elbow.
+    AMBF's MTM where the parallelogram's passive joints follow the actuated elbow; p2p joints
+    only ever close loops.
     """
     parent_of: dict[str, Joint] = {}
     tree, loops = [], []
@@ -179,8 +205,8 @@ def spanning_tree(path, bodies, joints):
             seen.append(body)
         return seen
 
-    for j in sorted(joints, key=lambda j: j.passive or not j.movable):
-        if j.child in parent_of or j.child in ancestors(j.parent) or j.child == j.parent:
+    for j in sorted(joints, key=lambda j: (j.type == "p2p", j.passive or not j.movable)):
+        if j.type == "p2p" or j.child in parent_of or j.child in ancestors(j.parent):
             loops.append(j)
         else:
             parent_of[j.child] = j
@@ -198,23 +224,29 @@ def spanning_tree(path, bodies, joints):
                     path,
                     j.key,
                     "parent" if end == j.parent else "child",
-                    f"closes a loop to body {end!r}, which is not connected to {root!r}",
+                    f"closes a loop to body {end!r}, which is not connected to {root!r}"
+                    + (" (a p2p joint only closes loops)" if j.type == "p2p" else ""),
                 )
     ordered = [parent_of[b] for b in tree_order(root, tree) if b in parent_of and b != root]
     return ordered, loops, root, [b for b in bodies if b not in members]
 
 
-def align_loop_axes(path, root, tree, loops):
-    """Make the passive joint axes of each loop exactly parallel to its actuated joint's.
-
-    ADF exporters round axes to 4 decimals, so a planar parallelogram arrives with axes a few
-    milliradians apart: as a spatial mechanism it could then only close at one pose. Axes
-    further apart than LOOP_AXIS_TOLERANCE mean the loop cannot close at all.
-    """
-    R = {root: np.eye(3)}
+def _zero_pose(root, tree):
+    """World (root-frame) pose (4,4) of every body with every joint at q = 0."""
+    T = {root: np.eye(4)}
     for j in tree:
-        R[j.child] = R[j.parent] @ j.placement[:3, :3]
+        T[j.child] = T[j.parent] @ j.placement
+    return T
+
+
+def _loop_groups(root, tree, loops):
+    """Loops sharing moving joints, grouped: [(loops, inside joints)]; the side of each inside
+    joint per loop ({(id(loop), id(joint)): +1 on the parent's chain, -1 on the child's}); and
+    each body's depth in the tree."""
     parent_of = {j.child: j for j in tree}
+    depth = {root: 0}
+    for j in tree:
+        depth[j.child] = depth[j.parent] + 1
 
     def chain(body):
         joints = []
@@ -223,36 +255,135 @@ def align_loop_axes(path, root, tree, loops):
             body = parent_of[body].parent
         return joints
 
+    side, groups = {}, []  # groups: [[loops], {id: joint}]
     for loop in loops:
         a, b = chain(loop.parent), chain(loop.child)
         shared = {id(j) for j in a} & {id(j) for j in b}
-        inside = [j for j in a + b if id(j) not in shared and j.movable]
-        if not any(j.passive for j in inside):
+        inside = {}
+        for sign, joints in ((1.0, a), (-1.0, b)):
+            for j in joints:
+                if id(j) not in shared and j.movable:
+                    inside[id(j)] = j
+                    side[(id(loop), id(j))] = sign
+        group = [[loop], inside]
+        for g in [g for g in groups if g[1].keys() & inside.keys()]:
+            groups.remove(g)
+            group = [g[0] + group[0], {**g[1], **group[1]}]
+        groups.append(group)
+    return [(g[0], list(g[1].values())) for g in groups], side, depth
+
+
+def settle_loops(path, root, tree, loops):
+    """Check each group of loops can close, demote the non-passive joints the loops determine
+    to passive, and make the passive axes exactly parallel to the group's actuated axis.
+
+    ADF exporters round axes to 4 decimals, so a planar parallelogram arrives with axes a few
+    milliradians apart: as a spatial mechanism it could then only close at one pose. Axes
+    further apart than LOOP_AXIS_TOLERANCE mean the loop cannot close at all.
+    """
+    T = _zero_pose(root, tree)
+    for j in loops:
+        if j.type != "p2p":
+            continue
+        a = T[j.parent][:3, :3] @ j.parent_pivot + T[j.parent][:3, 3]
+        b = T[j.child][:3, :3] @ j.child_pivot + T[j.child][:3, 3]
+        if np.linalg.norm(a - b) > LOOP_TOLERANCE:
             raise DescriptionError(
-                path, loop.key, "parent", "the loop cannot close: it has no passive joint to move"
+                path,
+                j.key,
+                "child pivot",
+                f"the p2p pivots do not coincide at the zero pose: "
+                f"{np.linalg.norm(a - b) * 1e3:.1f} mm apart (parent pivot at "
+                f"{np.round(a, 4).tolist()}, child pivot at {np.round(b, 4).tolist()})",
             )
-        ref_joint = next((j for j in inside if not j.passive), inside[0])
-        ref = R[ref_joint.child] @ ref_joint.axis
-        axes = [(j, R[j.child] @ j.axis, "child axis") for j in inside]
-        axes += [
-            (loop, R[loop.parent] @ loop.parent_axis, "parent axis"),
-            (loop, R[loop.child] @ loop.child_axis, "child axis"),
-        ]
-        for j, w, key in axes:
-            c = float(w @ ref)
-            angle = math.acos(min(1.0, abs(c)))
-            if angle > LOOP_AXIS_TOLERANCE:
-                raise DescriptionError(
-                    path,
-                    j.key,
-                    key,
-                    f"the loop closed by {loop.key!r} cannot close: this axis is "
-                    f"{math.degrees(angle):.1f} deg "
-                    f"from the axis of {ref_joint.key!r} (a planar loop needs parallel axes)",
-                )
-            if j.passive and j is not loop:
-                j.axis = R[j.child].T @ (ref if c > 0 else -ref)
-                j.axis_correction = angle
+    groups, side, depth = _loop_groups(root, tree, loops)
+    for group, inside in groups:
+        if not any(j.role == "passive" for j in inside):
+            raise DescriptionError(
+                path,
+                group[0].key,
+                "parent",
+                "the loop cannot close: it has no passive joint to move",
+            )
+        driven = [j for j in inside if j.role == "actuated"] or inside
+        ref_joint = min(driven, key=lambda j: depth[j.child])
+        ref = T[ref_joint.child][:3, :3] @ ref_joint.axis
+        _check_axes(path, T, group, inside, ref_joint, ref)
+        _demote_dependent(T, group, inside, ref, side, depth)
+        for j in inside:
+            if j.role == "passive":
+                w = T[j.child][:3, :3] @ j.axis
+                c = float(w @ ref)
+                j.axis = T[j.child][:3, :3].T @ (ref if c > 0 else -ref)
+                j.axis_correction = math.acos(min(1.0, abs(c)))
+
+
+def _check_axes(path, T, group, inside, ref_joint, ref):
+    axes = [(j, T[j.child][:3, :3] @ j.axis, "child axis") for j in inside]
+    for loop in group:
+        if loop.type != "p2p":  # a point constraint leaves the rotation free
+            axes.append((loop, T[loop.parent][:3, :3] @ loop.parent_axis, "parent axis"))
+            axes.append((loop, T[loop.child][:3, :3] @ loop.child_axis, "child axis"))
+    for j, w, key in axes:
+        angle = math.acos(min(1.0, abs(float(w @ ref))))
+        if angle > LOOP_AXIS_TOLERANCE:
+            closer = j if any(j is loop for loop in group) else group[0]
+            raise DescriptionError(
+                path,
+                j.key,
+                key,
+                f"the loop closed by {closer.key!r} cannot close: this axis is "
+                f"{math.degrees(angle):.1f} deg "
+                f"from the axis of {ref_joint.key!r} (a planar loop needs parallel axes)",
+            )
+
+
+RANK_TOLERANCE = 1e-3  # relative singular value below which loop constraints are dependent
+
+
+def _demote_dependent(T, group, inside, ref, side, depth):
+    """Drop redundant loops and demote the non-passive joints the loops determine.
+
+    Works on the point constraints' Jacobian of the ideal planar loops (every revolute axis
+    along `ref`) at the zero pose. A loop whose constraint the others already impose (the
+    PSM's p2p at the remote centre, beside its two parallelograms) becomes "redundant": MuJoCo
+    keeps it, as AMBF does, but the coupling ignores it (the file's rounded pivots make it
+    slightly inconsistent with the others). Then the passive joints' columns must span the
+    actuated ones': if not, non-passive joints become passive, the deepest first (AMBF drives
+    only the joints it is told to; the PSM marks one of its parallelogram joints active).
+    """
+    pivots = {id(j): T[j.child][:3, :3] @ j.child_pivot + T[j.child][:3, 3] for j in inside}
+
+    def block(loop, j):
+        if j.type == "prismatic":
+            col = T[j.child][:3, :3] @ j.axis
+        else:
+            x = T[loop.parent][:3, :3] @ loop.parent_pivot + T[loop.parent][:3, 3]
+            col = np.cross(ref, x - pivots[id(j)])
+        return side.get((id(loop), id(j)), 0.0) * col
+
+    def rank(loops, joints):
+        if not loops or not joints:
+            return 0
+        J = np.vstack([np.column_stack([block(loop, j) for j in joints]) for loop in loops])
+        sv = np.linalg.svd(J, compute_uv=False)
+        return int(np.sum(sv > RANK_TOLERANCE * max(1e-12, sv[0])))
+
+    kept = []
+    for loop in sorted(group, key=lambda loop: loop.type == "p2p"):
+        if rank([*kept, loop], inside) > rank(kept, inside):
+            kept.append(loop)
+        else:
+            loop.role = "redundant"
+    passive = [j for j in inside if j.role == "passive"]
+    actuated = sorted((j for j in inside if j.role == "actuated"), key=lambda j: -depth[j.child])
+    target = rank(kept, passive + actuated)
+    for j in actuated:
+        if rank(kept, passive) >= target:
+            break
+        if rank(kept, [*passive, j]) > rank(kept, passive):
+            j.role, j.demoted = "passive", True
+            passive.append(j)
 
 
 def default_end_effector(root: str, tree: list[Joint]) -> str:

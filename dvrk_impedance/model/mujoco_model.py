@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from dvrk_impedance.model import geometry, loops
-from dvrk_impedance.model.mechanism import Description
+from dvrk_impedance.model.mechanism import Description, DescriptionError
 
 # Robot geoms collide with the scene, never with each other (AMBF's "ignore inter-collision").
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 1, 0
@@ -24,7 +24,7 @@ SCENE_CONTYPE, SCENE_CONAFFINITY = 1, 1
 EE_SITE = "ee"
 # Loop closures are hard: a soft closure would let the parallelogram sag under load.
 LOOP_SOLREF = (0.002, 1.0)
-LOOP_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
+LOOP_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
@@ -87,23 +87,31 @@ def _mesh_box(body, path, friction, name):
     )
 
 
-def build(d: Description, *, scene=None, timestep: float = 0.001) -> mujoco.MjSpec:
-    """MjSpec of a robot description plus optional scene objects (see add_scene); `.compile()`
-    gives the `mujoco.MjModel`."""
-    spec = mujoco.MjSpec()
-    spec.modelname = d.name
-    spec.compiler.degree = False
-    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
-    spec.option.timestep = timestep
-    spec.option.gravity = d.gravity
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+def _add_joint(body, j):
+    limited = j.role == "actuated" and all(map(math.isfinite, j.limits))
+    body.add_joint(
+        name=j.name,
+        type=mujoco.mjtJoint.mjJNT_SLIDE if j.type == "prismatic" else mujoco.mjtJoint.mjJNT_HINGE,
+        axis=j.axis,
+        pos=j.child_pivot,
+        damping=j.damping,
+        stiffness=j.stiffness,
+        springref=j.equilibrium,
+        armature=j.armature,
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE if limited else mujoco.mjtLimited.mjLIMITED_FALSE,
+        range=list(j.limits) if limited else [0.0, 0.0],
+    )
 
+
+def _add_bodies(spec: mujoco.MjSpec, d: Description) -> dict:
+    """The tree: {body name: MjsBody}. A root named `world` is MuJoCo's world body itself (the
+    base frame is then MuJoCo's world frame)."""
     root = d.bodies[d.root]
-    bodies = {
-        d.root: spec.worldbody.add_body(
-            name=d.root, pos=root.location[:3, 3], quat=_quat(root.location[:3, :3])
-        )
-    }
+    if d.root == "world":
+        bodies = {d.root: spec.worldbody}
+    else:
+        T = root.location
+        bodies = {d.root: spec.worldbody.add_body(name=d.root, pos=T[:3, 3], quat=_quat(T[:3, :3]))}
     for j in d.joints:
         T = j.child_in_parent(0.0)
         b = d.bodies[j.child]
@@ -114,34 +122,40 @@ def build(d: Description, *, scene=None, timestep: float = 0.001) -> mujoco.MjSp
             body.mass, body.ipos = b.mass, b.com
             body.fullinertia = _full_inertia(b.inertia)
         if j.movable:
-            limited = j.role == "actuated" and all(map(math.isfinite, j.limits))
-            body.add_joint(
-                name=j.name,
-                type=mujoco.mjtJoint.mjJNT_SLIDE
-                if j.type == "prismatic"
-                else mujoco.mjtJoint.mjJNT_HINGE,
-                axis=j.axis,
-                pos=j.child_pivot,
-                damping=j.damping,
-                armature=j.armature,
-                limited=mujoco.mjtLimited.mjLIMITED_TRUE
-                if limited
-                else mujoco.mjtLimited.mjLIMITED_FALSE,
-                range=list(j.limits) if limited else [0.0, 0.0],
-            )
+            _add_joint(body, j)
     for name, b in d.bodies.items():
         for k, shape in enumerate(b.shapes):
             _add_shape(bodies[name], shape, b.friction, f"{name}_shape{k}")
         if not b.shapes and b.mesh is not None:
             _mesh_box(bodies[name], b.mesh, b.friction, f"{name}_mesh")
+    return bodies
 
+
+def build(d: Description, *, scene=None, timestep: float = 0.001) -> mujoco.MjSpec:
+    """MjSpec of a robot description plus optional scene objects (see add_scene); `compile`
+    gives the `mujoco.MjModel`."""
+    spec = mujoco.MjSpec()
+    spec.modelname = d.name
+    spec.compiler.degree = False
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.option.timestep = timestep
+    R_world_base = d.bodies[d.root].location[:3, :3]
+    spec.option.gravity = R_world_base.T @ d.gravity if d.root == "world" else d.gravity
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+    bodies = _add_bodies(spec, d)
     ee = d.ee_offset
     bodies[d.ee_body].add_site(
         name=EE_SITE, pos=ee[:3, 3], quat=_quat(ee[:3, :3]), size=[0.005, 0, 0]
     )
+    # Loops: connect constraints at the home anchors. A redundant loop (one the others already
+    # close, see mechanism.settle_loops) is left out: with an ADF file's rounded pivots it is
+    # inconsistent with them by millimetres away from home, and would fight them.
     closure = loops.closure(d)
     anchors = closure.anchors if closure is not None else []
     for k, (body1, point1, body2, point2) in enumerate(anchors):
+        if d.loops[k].role == "redundant":
+            continue
         s1 = bodies[body1].add_site(name=f"loop{k}_a", pos=point1, size=[0.003, 0, 0])
         s2 = bodies[body2].add_site(name=f"loop{k}_b", pos=point2, size=[0.003, 0, 0])
         spec.add_equality(
@@ -162,7 +176,62 @@ def build(d: Description, *, scene=None, timestep: float = 0.001) -> mujoco.MjSp
         )
     if scene:
         add_scene(spec, scene)
+    _add_body_damping(spec, d)
     return spec
+
+
+def compile_model(d: Description, *, scene=None, timestep: float = 0.001) -> mujoco.MjModel:
+    """`build(...).compile()`, MuJoCo's errors raised as DescriptionError naming the block."""
+    return _compiled(build(d, scene=scene, timestep=timestep), d)
+
+
+def _compiled(spec: mujoco.MjSpec, d: Description) -> mujoco.MjModel:
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        message = " ".join(str(exc).split())
+        named = [x for x in [*d.bodies.values(), *d.joints, *d.loops] if f"'{x.name}'" in message]
+        block = named[0].key if named else "MuJoCo model"
+        raise DescriptionError(d.path, block, None, f"MuJoCo: {message}") from None
+
+
+def _add_body_damping(spec: mujoco.MjSpec, d: Description) -> None:
+    """Bullet's body damping as joint damping: MuJoCo has no body damping.
+
+    Bullet scales a body's velocity by (1 - c)^dt each step: a viscous force -m k v and
+    torque -I k w with k = -ln(1 - c) [1/s]. Their joint-space damping matrix is
+    sum_b m_b k_lin Jv_b^T Jv_b + k_ang Jw_b^T I_b Jw_b (Jacobians at each body's centre of
+    mass); MuJoCo gets its diagonal at the home pose, added to the joints' own damping.
+    """
+    k = {
+        b.name: (-math.log1p(-b.linear_damping), -math.log1p(-b.angular_damping))
+        for b in d.bodies.values()
+    }
+    if not any(a or w for a, w in k.values()):
+        return
+    m = _compiled(spec, d)
+    data = mujoco.MjData(m)
+    closure = loops.closure(d)
+    home = closure.q_full0 if closure is not None else np.array([j.home for j in d.actuated])
+    tree = [j.name for j in d.joints if j.movable]
+    for name, q in zip(tree, home, strict=True):
+        data.qpos[m.joint(name).qposadr[0]] = q
+    mujoco.mj_forward(m, data)
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    extra = np.zeros(m.nv)
+    for name, (k_lin, k_ang) in k.items():
+        if (k_lin or k_ang) and d.bodies[name].mass > 0:
+            b = m.body(name).id
+            mujoco.mj_jacBodyCom(m, data, jacp, jacr, b)
+            R = data.ximat[b].reshape(3, 3)
+            inertia = R @ np.diag(m.body_inertia[b]) @ R.T
+            extra += k_lin * m.body_mass[b] * np.sum(jacp**2, axis=0)
+            extra += k_ang * np.einsum("ij,ik,kj->j", jacr, inertia, jacr)
+    for name in tree:
+        joint = spec.joint(name)
+        damping = np.array(joint.damping, dtype=float)  # MuJoCo 4: [linear, ...]
+        damping[0] += extra[m.joint(name).dofadr[0]]
+        joint.damping = damping
 
 
 def add_scene(spec: mujoco.MjSpec, objects) -> None:

@@ -37,6 +37,7 @@ ROBOTS = {
     "mtm": ("mtm.yaml", "MTMR"),
     "kuka": ("kuka_lbr.yaml", "KUKA"),
     "kuka_lbr": ("kuka_lbr.yaml", "KUKA"),
+    "psm": ("psm.yaml", "PSM1"),
 }
 
 
@@ -125,6 +126,7 @@ class Robot:
         self._P = None if self._serial else self.closure.P
         self._c = None if self._serial else self.closure.c
         self._init_direct()
+        self._init_springs()
 
     # --- public API -----------------------------------------------------------------------
 
@@ -192,14 +194,38 @@ class Robot:
         v_full = S @ np.asarray(v, dtype=float)
         return q_full, v_full, S, self.closure.acceleration_bias(q_full, v_full)
 
+    def _init_springs(self):
+        """Joint springs of the tree (passive joints too), in full-q order."""
+        k, q_eq = np.zeros(self.nq_full), np.zeros(self.nq_full)
+        for j in self.description.joints:
+            if j.movable and j.stiffness > 0:
+                i = loops.q_index(self.model, j.name)
+                k[i], q_eq[i] = j.stiffness, j.equilibrium
+        self._springs = bool(np.any(k > 0))
+        self._k_full, self._q_eq_full = k, q_eq
+
+    def spring_torque(self, q) -> np.ndarray:
+        """(n,) torque [N m or N] the joint springs apply at q, -S^T k (q_full - q_eq)."""
+        if not self._springs:
+            return np.zeros(self.nv)
+        q_full = self.full_configuration(q)
+        if self._serial:
+            S = None
+        elif self._P is not None:
+            S = self._P
+        else:
+            S = self.closure.velocity_map(q_full)
+        tau = -self._k_full * (q_full - self._q_eq_full)
+        return tau if S is None else S.T @ tau
+
     def gravity(self, q) -> np.ndarray:
-        """(n,) joint torques [N m] that hold q static against gravity."""
+        """(n,) joint torques [N m] that hold q static: against gravity and joint springs."""
         if self._dm is not None:
-            return pin.computeGeneralizedGravity(
-                self._dm, self._dd, np.asarray(q, dtype=float)
-            ).copy()
+            g = pin.computeGeneralizedGravity(self._dm, self._dd, np.asarray(q, dtype=float))
+            return g - self.spring_torque(q) if self._springs else g.copy()
         q_full, _, S, _ = self._coupled(q)
-        return S.T @ pin.computeGeneralizedGravity(self.model, self.data, q_full)
+        g = S.T @ pin.computeGeneralizedGravity(self.model, self.data, q_full)
+        return g - self.spring_torque(q) if self._springs else g
 
     def mass_matrix(self, q) -> np.ndarray:
         """(n,n) joint-space inertia M(q), armature included."""
@@ -210,14 +236,15 @@ class Robot:
         return S.T @ M @ S
 
     def nonlinear_effects(self, q, v) -> np.ndarray:
-        """(n,) h = C(q, v) v + g(q) [N m]."""
+        """(n,) h = C(q, v) v + g(q) [N m], g with the springs (see `gravity`)."""
         if self._dm is not None:
             q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
-            return pin.nonLinearEffects(self._dm, self._dd, q, v).copy()
+            h = pin.nonLinearEffects(self._dm, self._dd, q, v)
+            return h - self.spring_torque(q) if self._springs else h.copy()
         q_full, v_full, S, bias = self._coupled(q, v)
         M = pin.crba(self.model, self.data, q_full)
-        h = pin.nonLinearEffects(self.model, self.data, q_full, v_full) + M @ bias
-        return S.T @ h
+        h = S.T @ (pin.nonLinearEffects(self.model, self.data, q_full, v_full) + M @ bias)
+        return h - self.spring_torque(q) if self._springs else h
 
     def forward_kinematics(self, q) -> np.ndarray:
         """(4,4) oMee: end-effector frame in the base frame."""
@@ -267,11 +294,15 @@ class Robot:
         M = pin.crba(model, data, q).copy()
         h = pin.nonLinearEffects(model, data, q, v).copy()
         g = pin.computeGeneralizedGravity(model, data, q).copy()
+        if self._springs:
+            spring = self.spring_torque(q)
+            g -= spring
+            h -= spring
         return Terms(g=g, M=M, h=h, oMee=oMee, J=J, Jdot_v=Jdot_v)
 
 
 def load(path, *, gravity=None) -> Robot:
-    """Load an ADF robot description (a path, or a shipped name: 'mtm', 'kuka').
+    """Load an ADF robot description (a path, or a shipped name: 'mtm', 'kuka', 'psm').
 
     gravity: (3,) world-frame gravity [m/s^2] overriding the file's `gravity`.
     Raises DescriptionError naming the file, block and key of anything wrong.

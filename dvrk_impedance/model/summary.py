@@ -33,8 +33,14 @@ def describe(robot) -> str:
             if j.axis_correction
             else ""
         )
+        if j.demoted:
+            note += ", not passive in the file but determined by the loops"
+        if j.role == "redundant":
+            note += ", closed by the other loops already: left out"
+        if j.stiffness:
+            note += f", spring {j.stiffness:.4g} to {j.equilibrium:.4g}"
         lines.append(
-            f"    {j.name:<28} {j.role:<9} {j.type:<9} {j.parent} -> {j.child}, "
+            f"    {j.name:<28} {j.role:<9} {j.declared_type or j.type:<9} {j.parent} -> {j.child}, "
             f"{limits}, {effort}{note}"
         )
     moving = sum(b.mass for b in d.bodies.values())
