@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 
+from dvrk_impedance.model import mujoco_model
 from dvrk_impedance.model.robot import DescriptionError, load
 
 
@@ -32,8 +33,14 @@ def describe(robot) -> str:
             if j.axis_correction
             else ""
         )
+        if j.demoted:
+            note += ", not passive in the file but determined by the loops"
+        if j.role == "redundant":
+            note += ", closed by the other loops already: left out"
+        if j.stiffness:
+            note += f", spring {j.stiffness:.4g} to {j.equilibrium:.4g}"
         lines.append(
-            f"    {j.name:<28} {j.role:<9} {j.type:<9} {j.parent} -> {j.child}, "
+            f"    {j.name:<28} {j.role:<9} {j.declared_type or j.type:<9} {j.parent} -> {j.child}, "
             f"{limits}, {effort}{note}"
         )
     moving = sum(b.mass for b in d.bodies.values())
@@ -66,7 +73,7 @@ def main(argv=None) -> int:
         return 2
     print(describe(robot))
     if args.mjcf:
-        spec = robot.mujoco_spec()
+        spec = mujoco_model.build(robot.description)
         spec.compile()
         with open(args.mjcf, "w") as f:
             f.write(spec.to_xml())
