@@ -101,6 +101,62 @@ def _clock(b: _Buffer, m) -> None:
     b.raw(struct.pack("<iI", m.clock.sec, m.clock.nanosec))
 
 
+def _tf_message(b: _Buffer, m) -> None:
+    b.uint32(len(m.transforms))
+    for t in m.transforms:
+        b.header(t.header)
+        b.string(t.child_frame_id)
+        r = t.transform.rotation
+        b.doubles((*_xyz(t.transform.translation), r.x, r.y, r.z, r.w))
+
+
+def _floats(b: _Buffer, values) -> None:
+    b.align(4)
+    b.raw(np.asarray(values, dtype="<f4").tobytes())
+
+
+def _octets(b: _Buffer, data) -> None:
+    b.uint32(len(data))
+    b.raw(bytes(data))
+
+
+def _marker(b: _Buffer, m) -> None:
+    b.header(m.header)
+    b.string(m.ns)
+    b.align(4)
+    b.raw(struct.pack("<iii", m.id, m.type, m.action))
+    o = m.pose.orientation
+    b.doubles((*_xyz(m.pose.position), o.x, o.y, o.z, o.w, *_xyz(m.scale)))
+    c = m.color
+    _floats(b, (c.r, c.g, c.b, c.a))
+    b.raw(struct.pack("<iI", m.lifetime.sec, m.lifetime.nanosec))
+    b.raw(struct.pack("<?", m.frame_locked))
+    b.uint32(len(m.points))
+    if m.points:
+        b.doubles([x for p in m.points for x in _xyz(p)])
+    b.uint32(len(m.colors))
+    if m.colors:
+        _floats(b, [x for c in m.colors for x in (c.r, c.g, c.b, c.a)])
+    b.string(m.texture_resource)
+    b.header(m.texture.header)
+    b.string(m.texture.format)
+    _octets(b, m.texture.data)
+    b.uint32(len(m.uv_coordinates))
+    if m.uv_coordinates:
+        _floats(b, [x for uv in m.uv_coordinates for x in (uv.u, uv.v)])
+    b.string(m.text)
+    b.string(m.mesh_resource)
+    b.string(m.mesh_file.filename)
+    _octets(b, m.mesh_file.data)
+    b.raw(struct.pack("<?", m.mesh_use_embedded_materials))
+
+
+def _marker_array(b: _Buffer, m) -> None:
+    b.uint32(len(m.markers))
+    for marker in m.markers:
+        _marker(b, marker)
+
+
 WRITERS = {
     "sensor_msgs/msg/JointState": _joint_state,
     "geometry_msgs/msg/PoseStamped": _pose_stamped,
@@ -108,6 +164,8 @@ WRITERS = {
     "geometry_msgs/msg/WrenchStamped": _wrench_stamped,
     "std_msgs/msg/String": _string,
     "rosgraph_msgs/msg/Clock": _clock,
+    "tf2_msgs/msg/TFMessage": _tf_message,
+    "visualization_msgs/msg/MarkerArray": _marker_array,
 }
 
 

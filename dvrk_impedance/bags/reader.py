@@ -441,6 +441,14 @@ class BagWriter:
             elif now - self._chunk_opened >= self._chunk_interval:
                 self.flush()
 
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """An MCAP metadata record (string keys and values), e.g. what robot and scene a run
+        used; readers find it in ``Bag.metadata[name]``."""
+        self._check_open()
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
+            raise BagError(f"{self.path}: metadata {name!r}: keys and values must be strings")
+        self._mcap.add_metadata(name, dict(data))
+
     def flush(self) -> None:
         """Write the chunk in progress now (it then survives a crash)."""
         self._check_open()

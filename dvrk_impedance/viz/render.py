@@ -1,0 +1,388 @@
+"""dvrk-render BAG [-o OUT.mp4] [--strip OUT.png]: a recorded run drawn by MuJoCo, headless.
+
+The bag's `measured_js` (and the scene objects' `/sim/<object>/measured_cp`) are replayed
+through the robot's MuJoCo model (`viz.playback`) and drawn offscreen (EGL; Mesa's software
+renderer where there is no GPU) with the target trajectory (`setpoint_cp`), the tip's path, the
+applied push and the contact force as markers and the time on every frame. The MP4 is H.264
+(PyAV's own ffmpeg); the keyframe strip is six frames at the run's events (`keyframes`).
+
+    dvrk-render bags/disturbance_mtm_run_20260101_120000.mcap -o run.mp4 --strip run.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+# Headless by default: without a display only EGL (or OSMesa) can give MuJoCo a GL context,
+# and MuJoCo picks its back end when first imported.
+_GL_CHOSEN = "MUJOCO_GL" in os.environ
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dvrk_impedance.viz import playback as pb  # noqa: E402
+from dvrk_impedance.viz.events import keyframes  # noqa: E402
+
+__all__ = ["RenderUnavailable", "Drawing", "render_video", "render_strip", "main"]
+
+EXIT_BAD_INPUT, EXIT_NO_GL = 2, 3
+TRAIL_SEGMENTS = 240  # line segments drawn for a whole path (subsampled)
+LABEL_HEIGHT = 26  # [px] band at the top of each frame holding the time
+FRAME_MARGIN = 1.1  # camera distance over the closest that keeps everything in view
+AZIMUTH_OFF_AXIS = 35.0  # [deg] of the default view from square on to the widest extent
+COLORS = {
+    "target": (0.1, 0.7, 0.2, 1.0),
+    "tip": (0.15, 0.35, 0.9, 1.0),
+    "push": (0.9, 0.1, 0.1, 1.0),
+    "contact": (1.0, 0.55, 0.0, 1.0),
+}
+
+
+class RenderUnavailable(RuntimeError):
+    """No offscreen GL context here; the message says what to install."""
+
+
+def _use_egl_unless_chosen() -> None:
+    # mujoco may have been imported (with its GLFW default) before this module.
+    if not _GL_CHOSEN:
+        from mujoco.rendering.classic import gl_context
+
+        try:
+            from mujoco.egl import GLContext
+        except (ImportError, OSError, AttributeError) as exc:
+            raise RenderUnavailable(_missing_gl(exc)) from None
+        gl_context.GLContext = GLContext
+
+
+def _missing_gl(exc: Exception) -> str:
+    return (
+        f"offscreen rendering unavailable (MUJOCO_GL={os.environ.get('MUJOCO_GL')}: {exc}); "
+        "on Debian install Mesa's EGL: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri "
+        "libgles2 (./dev does it)"
+    )
+
+
+class Drawing:
+    """Frames of one run at a fixed size. `frame(t, label)` -> (H, W, 3) uint8 RGB.
+
+    width, height: pixels; azimuth, elevation: camera angles [deg] (default: looking across
+    the widest horizontal extent of what moves, from above)."""
+
+    def __init__(self, run: pb.Run, *, width=640, height=480, azimuth=None, elevation=-25.0):
+        self.run = run
+        self.playback = play = pb.Playback(run)
+        lo, hi = self._bounds()
+        extent = float(np.linalg.norm(hi - lo))
+        pb.add_floor(play.spec, lo[2] - pb.FLOOR_MARGIN, 2.0 * extent + 1.0)
+        play.spec.worldbody.add_light(
+            pos=[(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + 2.0 * extent],
+            dir=[0.0, 0.0, -1.0],
+            castshadow=True,
+            diffuse=[0.5, 0.5, 0.5],
+        )
+        self.playback = play = pb.Playback(run, play.spec)  # recompiled with floor and light
+        play.model.vis.global_.offwidth = max(width, play.model.vis.global_.offwidth)
+        play.model.vis.global_.offheight = max(height, play.model.vis.global_.offheight)
+        _use_egl_unless_chosen()
+        try:
+            self.renderer = mujoco.Renderer(play.model, height, width, max_geom=4000)
+        except Exception as exc:  # noqa: BLE001 - every back end fails its own way
+            raise RenderUnavailable(_missing_gl(exc)) from None
+        self.camera = self._camera(lo, hi, azimuth, elevation, width / (height - LABEL_HEIGHT))
+        self.width, self.height = width, height
+        self._paths = {
+            "target": self._path(run.setpoint),
+            "tip": self._path(run.tip),
+        }
+        forces = [f for f in (run.applied, run.contact) if f is not None]
+        peak = max((float(np.linalg.norm(f[1], axis=1).max()) for f in forces), default=0.0)
+        # The largest force is drawn a quarter of the scene's size long.
+        self.force_scale = 0.25 * extent / peak if peak > 0 else 0.0
+        self._font = _font(16)
+
+    # --- set-up -------------------------------------------------------------------------
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """World-frame box around every drawn geom and the recorded paths over the run
+        (24 sampled instants)."""
+        play, m = self.playback, self.playback.model
+        drawn = np.flatnonzero(m.geom_group < pb.HIDDEN_GROUP)
+        center, half = m.geom_aabb[drawn, :3], m.geom_aabb[drawn, 3:]
+        points = [play.to_world(s[1]) for s in (self.run.setpoint, self.run.tip) if s is not None]
+        for t in np.linspace(self.run.start, self.run.end, 24):
+            play.pose(t)
+            R = play.data.geom_xmat[drawn].reshape(-1, 3, 3)
+            mid = play.data.geom_xpos[drawn] + np.einsum("kij,kj->ki", R, center)
+            reach = np.einsum("kij,kj->ki", np.abs(R), half)
+            points += [mid - reach, mid + reach]
+        points = np.concatenate(points)
+        return points.min(0), points.max(0)
+
+    def _camera(self, lo, hi, azimuth, elevation, aspect) -> mujoco.MjvCamera:
+        """Free camera at the given angles, as close as it can be with the whole box in view."""
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        center = (lo + hi) / 2.0
+        cam.lookat[:] = center
+        size = hi - lo
+        if azimuth is None:  # three-quarter view across the widest horizontal extent
+            azimuth = 90.0 + AZIMUTH_OFF_AXIS if size[0] >= size[1] else AZIMUTH_OFF_AXIS
+        cam.azimuth, cam.elevation = float(azimuth), float(elevation)
+        az, el = np.radians(cam.azimuth), np.radians(cam.elevation)
+        forward = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, forward)
+        corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
+        v = lo + corners * size - center
+        tan_y = np.tan(np.radians(self.playback.model.vis.global_.fovy) / 2.0)
+        need = np.maximum(np.abs(v @ up) / tan_y, np.abs(v @ right) / (tan_y * aspect))
+        cam.distance = FRAME_MARGIN * float(np.max(need - v @ forward))
+        return cam
+
+    def _path(self, series):
+        if series is None or not len(series[0]):
+            return None
+        t, p = series
+        keep = np.unique(np.linspace(0, len(t) - 1, TRAIL_SEGMENTS + 1).astype(int))
+        return t[keep], self.playback.to_world(p[keep])
+
+    # --- markers ------------------------------------------------------------------------
+
+    def _geom(self, kind, a, b, width, rgba) -> None:
+        scn = self.renderer.scene
+        if scn.ngeom >= scn.maxgeom:
+            return
+        g = scn.geoms[scn.ngeom]
+        mujoco.mjv_initGeom(g, kind, np.zeros(3), np.zeros(3), np.zeros(9), np.array(rgba))
+        mujoco.mjv_connector(g, kind, width, np.asarray(a, float), np.asarray(b, float))
+        g.category = mujoco.mjtCatBit.mjCAT_DECOR
+        scn.ngeom += 1
+
+    def _polyline(self, points, width, rgba) -> None:
+        for a, b in zip(points[:-1], points[1:], strict=True):
+            self._geom(mujoco.mjtGeom.mjGEOM_LINE, a, b, width, rgba)
+
+    def _sphere(self, p, radius, rgba) -> None:
+        scn = self.renderer.scene
+        if scn.ngeom < scn.maxgeom:
+            size = np.array([radius, radius, radius])
+            mujoco.mjv_initGeom(
+                scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, size,
+                np.asarray(p, float), np.eye(3).ravel(), np.array(rgba),
+            )  # fmt: skip
+            scn.ngeom += 1
+
+    def _force(self, series, t, tip, rgba, *, at_tip_pointing_in: bool) -> float:
+        """Arrow of the force at t (0 if none); returns its magnitude [N]."""
+        if series is None or not self.force_scale:
+            return 0.0
+        ts, f = series
+        k = int(np.searchsorted(ts, t, side="right")) - 1
+        if k < 0 or not np.any(f[k]):
+            return 0.0
+        vec = (f[k] @ self.playback.R_wb.T) * self.force_scale
+        start, end = (tip - vec, tip) if at_tip_pointing_in else (tip, tip + vec)
+        self._geom(mujoco.mjtGeom.mjGEOM_ARROW, start, end, 0.006, rgba)
+        return float(np.linalg.norm(f[k]))
+
+    def _markers(self, t: float) -> list[str]:
+        notes = []
+        target = self._paths["target"]
+        if target is not None:
+            self._polyline(target[1], 2.0, COLORS["target"])
+            k = max(int(np.searchsorted(target[0], t, side="right")) - 1, 0)
+            self._sphere(target[1][k], 0.006, COLORS["target"])
+        tip_path = self._paths["tip"]
+        if tip_path is not None:
+            k = int(np.searchsorted(tip_path[0], t, side="right"))
+            if k > 1:
+                self._polyline(tip_path[1][:k], 3.0, COLORS["tip"])
+        m, d = self.playback.model, self.playback.data
+        tip = d.site_xpos[m.site(pb.EE_SITE).id].copy()
+        push = self._force(self.run.applied, t, tip, COLORS["push"], at_tip_pointing_in=True)
+        if push:
+            notes.append(f"push {push:.2f} N")
+        contact = self._force(self.run.contact, t, tip, COLORS["contact"], at_tip_pointing_in=False)
+        if contact >= 0.05:
+            notes.append(f"contact {contact:.2f} N")
+        return notes
+
+    # --- frames -------------------------------------------------------------------------
+
+    def frame(self, t: float, label: str = "") -> np.ndarray:
+        """(H, W, 3) uint8 image of the run at time t [s], the time (and label) written on it."""
+        self.playback.pose(t)
+        self.renderer.update_scene(self.playback.data, self.camera)
+        notes = self._markers(t)
+        image = self.renderer.render()
+        text = "   ".join([f"t = {t - self.run.start:6.2f} s", *([label] if label else []), *notes])
+        return _label(image, text, self._font)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def _font(size: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow without FreeType: the fixed bitmap font
+        return ImageFont.load_default()
+
+
+def _label(image: np.ndarray, text: str, font) -> np.ndarray:
+    from PIL import Image, ImageDraw
+
+    pil = Image.fromarray(image)
+    draw = ImageDraw.Draw(pil)
+    draw.rectangle((0, 0, pil.width, LABEL_HEIGHT), fill=(255, 255, 255))
+    draw.text((8, 4), text, fill=(20, 20, 20), font=font)
+    return np.asarray(pil)
+
+
+class _Progress:
+    """A one-line progress bar on stderr (rewritten in place on a terminal)."""
+
+    def __init__(self, total: int, what: str):
+        self.total, self.what = total, what
+        self.tty = sys.stderr.isatty()
+        self.start = time.perf_counter()
+        self.shown = -1
+
+    def update(self, done: int) -> None:
+        percent = 100 * done // max(self.total, 1)
+        if percent == self.shown or (not self.tty and percent % 10 and done != self.total):
+            return
+        self.shown = percent
+        elapsed = time.perf_counter() - self.start
+        bar = "#" * (percent // 5) + "-" * (20 - percent // 5)
+        line = (
+            f"{self.what} [{bar}] {percent:3d}% {done}/{self.total} frames, "
+            f"{elapsed / max(done, 1) * 1e3:.1f} ms/frame"
+        )
+        print(("\r" if self.tty else "") + line, end="" if self.tty else "\n", file=sys.stderr)
+        if self.tty and done == self.total:
+            print(file=sys.stderr)
+
+
+def render_video(
+    bag_path, out_mp4, *, size=(640, 480), fps: float = 30.0, robot=None, scene=None,
+    arm=None, progress: bool = True, run: pb.Run | None = None,
+) -> dict:  # fmt: skip
+    """Write the run as an H.264 MP4; returns {frames, width, height, fps, ms_per_frame}."""
+    import av
+
+    width, height = _even_size(size)
+    run = run or pb.open_run(bag_path, robot=robot, scene=scene, arm=arm)
+    times = np.arange(run.start, run.end + 0.5 / fps, 1.0 / fps)
+    drawing = Drawing(run, width=width, height=height)
+    bar = _Progress(len(times), f"render {Path(out_mp4).name}") if progress else None
+    spent = 0.0
+    try:
+        with av.open(str(out_mp4), mode="w") as container:
+            stream = container.add_stream("libx264", rate=round(fps))
+            stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
+            stream.options = {"crf": "18", "preset": "veryfast"}
+            for k, t in enumerate(times):
+                t0 = time.perf_counter()
+                image = drawing.frame(float(t))
+                spent += time.perf_counter() - t0
+                frame = av.VideoFrame.from_ndarray(image, format="rgb24")
+                container.mux(stream.encode(frame))
+                if bar:
+                    bar.update(k + 1)
+            container.mux(stream.encode(None))
+    finally:
+        drawing.close()
+    return {
+        "frames": len(times), "width": width, "height": height, "fps": fps,
+        "ms_per_frame": spent / max(len(times), 1) * 1e3,
+    }  # fmt: skip
+
+
+def render_strip(
+    bag_path, out_png, *, size=(400, 300), count: int = 6, robot=None, scene=None, arm=None,
+    run: pb.Run | None = None,
+) -> Path:  # fmt: skip
+    """Six frames of the run at its events (`keyframes`), side by side, as a PNG."""
+    from PIL import Image
+
+    width, height = _even_size(size)
+    run = run or pb.open_run(bag_path, robot=robot, scene=scene, arm=arm)
+    drawing = Drawing(run, width=width, height=height)
+    try:
+        frames = [drawing.frame(t, label) for t, label in keyframes(run, count)]
+    finally:
+        drawing.close()
+    strip = np.concatenate(frames, axis=1)
+    out = Path(out_png)
+    Image.fromarray(strip).save(out)
+    return out
+
+
+def _even_size(size) -> tuple[int, int]:
+    width, height = (int(x) for x in size)
+    if width < 16 or height < 16:
+        raise ValueError(f"frame size {width}x{height}: at least 16x16 pixels")
+    return width - width % 2, height - height % 2  # H.264 4:2:0 wants even sizes
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size {text!r}: expected WxH, e.g. 640x480") from None
+    return w, h
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="dvrk-render",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("bag", help="recorded run (.mcap, or a rosbag2 folder)")
+    parser.add_argument("-o", "--out", help="MP4 to write (default: BAG with .mp4)")
+    parser.add_argument("--strip", help="also write the keyframe strip PNG here")
+    parser.add_argument("--size", type=_size, default=(640, 480), help="WxH (default 640x480)")
+    parser.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    parser.add_argument("--robot", help="robot name or ADF file (default: what the bag names)")
+    parser.add_argument("--scene", help="scene YAML (default: what the bag names)")
+    parser.add_argument("--arm", help="arm namespace (default: the bag's only one)")
+    parser.add_argument("--foxglove", help="also write a copy of the bag with /tf, "
+                        "/robot_description and scene markers for Foxglove")  # fmt: skip
+    args = parser.parse_args(argv)
+    if not args.fps > 0:
+        parser.error(f"--fps must be > 0, got {args.fps}")
+    try:
+        run = pb.open_run(args.bag, robot=args.robot, scene=args.scene, arm=args.arm)
+        if args.foxglove:
+            from dvrk_impedance.viz.foxglove import convert
+
+            print(f"foxglove bag: {convert(run, args.foxglove)}")
+        out = Path(args.out or Path(args.bag).with_suffix(".mp4"))
+        stats = render_video(None, out, size=args.size, fps=args.fps, run=run)
+        print(
+            f"video: {out} ({stats['frames']} frames {stats['width']}x{stats['height']} at "
+            f"{stats['fps']:g} fps, {stats['ms_per_frame']:.1f} ms/frame)"
+        )
+        if args.strip:
+            print(f"keyframes: {render_strip(None, args.strip, run=run)}")
+    except RenderUnavailable as exc:
+        print(f"dvrk-render: {exc}", file=sys.stderr)
+        return EXIT_NO_GL
+    except (pb.RunError, ValueError, OSError) as exc:
+        print(f"dvrk-render: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
