@@ -29,12 +29,9 @@ def mtm():
 def gl():
     """Skip (saying why) where no offscreen GL context can be made."""
     try:
-        import mujoco
-
-        with mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 16, 16):
-            pass
-    except Exception as exc:  # noqa: BLE001 - whatever the back end raises
-        pytest.skip(render._missing_gl(exc))
+        render.check_gl()
+    except render.RenderUnavailable as exc:
+        pytest.skip(str(exc))
 
 
 @pytest.fixture(scope="module")
@@ -132,15 +129,15 @@ def test_keyframes_are_the_run_s_events(mtm, tmp_path):
     run = playback.open_run(_push_bag(tmp_path / "push.mcap", mtm))
     frames = keyframes(run, 6)
     times = [t for t, _ in frames]
-    labels = dict((label.split()[0] if label else "", t) for t, label in frames)
+    at = {label.split(" ")[0] + (" end" if label == "push end" else ""): t for t, label in frames}
     assert len(frames) == 6 and times == sorted(times)
     assert times[0] == run.start and times[-1] == run.end
-    assert labels["push"] == pytest.approx(0.4) and labels["max"] > 0.4
-    assert any(label == "push end" and t == pytest.approx(0.6) for t, label in frames)
+    assert at["push"] == pytest.approx(0.4) and at["push end"] == pytest.approx(0.6)
+    assert ("push 3.0 N" in [label for _, label in frames]) and at["max"] > 0.4
     # max deflection: the tip's largest distance from the target, checked from the bag.
     tip = read_bag(run.path).topic("/MTMR/measured_cp")
     k = int(np.argmax(np.linalg.norm(tip.position - run.setpoint[1][0], axis=1)))
-    assert labels["max"] == pytest.approx(tip.t[k])
+    assert at["max"] == pytest.approx(tip.t[k])
 
 
 def test_strip_is_six_labelled_frames(gl, mtm, tmp_path):

@@ -14,7 +14,7 @@ import numpy as np
 __all__ = ["events", "keyframes", "CONTACT_FORCE"]
 
 CONTACT_FORCE = 0.1  # [N] contact force above which the tip touches the scene
-MIN_GAP = 0.02  # of the run's duration: events closer than this show the same frame
+MIN_GAP = 0.001  # of the run's duration: events closer than this show the same frame
 
 
 def _pushes(applied) -> list[tuple[float, str]]:

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 from dvrk_impedance.viz import playback as pb  # noqa: E402
 from dvrk_impedance.viz.events import keyframes  # noqa: E402
 
-__all__ = ["RenderUnavailable", "Drawing", "render_video", "render_strip", "main"]
+__all__ = ["RenderUnavailable", "check_gl", "Drawing", "render_video", "render_strip", "main"]
 
 EXIT_BAD_INPUT, EXIT_NO_GL = 2, 3
 TRAIL_SEGMENTS = 240  # line segments drawn for a whole path (subsampled)
@@ -57,6 +57,16 @@ def _use_egl_unless_chosen() -> None:
         except (ImportError, OSError, AttributeError) as exc:
             raise RenderUnavailable(_missing_gl(exc)) from None
         gl_context.GLContext = GLContext
+
+
+def check_gl() -> None:
+    """Raise RenderUnavailable (saying what to install) unless an offscreen GL context works."""
+    _use_egl_unless_chosen()
+    try:
+        with mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 16, 16):
+            pass
+    except Exception as exc:  # noqa: BLE001 - every back end fails its own way
+        raise RenderUnavailable(_missing_gl(exc)) from None
 
 
 def _missing_gl(exc: Exception) -> str:
