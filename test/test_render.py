@@ -129,11 +129,11 @@ def test_keyframes_are_the_run_s_events(mtm, tmp_path):
     run = playback.open_run(_push_bag(tmp_path / "push.mcap", mtm))
     frames = keyframes(run, 6)
     times = [t for t, _ in frames]
-    at = {label.split(" ")[0] + (" end" if label == "push end" else ""): t for t, label in frames}
+    at = {label.split(" ")[0] if label.startswith("max") else label: t for t, label in frames}
     assert len(frames) == 6 and times == sorted(times)
     assert times[0] == run.start and times[-1] == run.end
-    assert at["push"] == pytest.approx(0.4) and at["push end"] == pytest.approx(0.6)
-    assert ("push 3.0 N" in [label for _, label in frames]) and at["max"] > 0.4
+    assert at["push starts"] == pytest.approx(0.4) and at["push ends"] == pytest.approx(0.6)
+    assert at["max"] > 0.6
     # max deflection: the tip's largest distance from the target, checked from the bag.
     tip = read_bag(run.path).topic("/MTMR/measured_cp")
     k = int(np.argmax(np.linalg.norm(tip.position - run.setpoint[1][0], axis=1)))

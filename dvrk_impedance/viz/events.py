@@ -25,9 +25,9 @@ def _pushes(applied) -> list[tuple[float, str]]:
     on = magnitude > 0
     out = []
     for k in np.flatnonzero(np.diff(on.astype(int)) != 0) + 1:
-        out.append((float(t[k]), f"push {magnitude[k]:.1f} N" if on[k] else "push end"))
+        out.append((float(t[k]), "push starts" if on[k] else "push ends"))
     if on.size and on[0]:
-        out.insert(0, (float(t[0]), f"push {magnitude[0]:.1f} N"))
+        out.insert(0, (float(t[0]), "push starts"))
     return out
 
 
@@ -41,8 +41,8 @@ def _contact(contact) -> list[tuple[float, str]]:
         return []
     peak = int(np.argmax(magnitude))
     return [
-        (float(t[touching[0]]), "contact"),
-        (float(t[peak]), f"max contact {magnitude[peak]:.2f} N"),
+        (float(t[touching[0]]), "contact begins"),
+        (float(t[peak]), "max contact"),
     ]
 
 

@@ -217,7 +217,6 @@ def drawing_spec(robot, scene=None) -> mujoco.MjSpec:
     spec.visual.headlight.diffuse = [0.5, 0.5, 0.5]
     # Software GL (Mesa's llvmpipe): shadow maps cost ten times the rest of a frame.
     spec.visual.quality.shadowsize = 0
-    spec.visual.quality.offsamples = 2
     spec.add_texture(
         name="sky",
         type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,

@@ -28,12 +28,20 @@ import numpy as np  # noqa: E402
 from dvrk_impedance.viz import playback as pb  # noqa: E402
 from dvrk_impedance.viz.events import keyframes  # noqa: E402
 
-__all__ = ["RenderUnavailable", "check_gl", "Drawing", "render_video", "render_strip", "main"]
+__all__ = [
+    "RenderUnavailable",
+    "check_gl",
+    "Drawing",
+    "render_video",
+    "render_strip",
+    "scenario_strips",
+    "main",
+]
 
 EXIT_BAD_INPUT, EXIT_NO_GL = 2, 3
-TRAIL_SEGMENTS = 240  # line segments drawn for a whole path (subsampled)
+TRAIL_SEGMENTS = 80  # line segments drawn for a whole path (subsampled)
 LABEL_HEIGHT = 26  # [px] band at the top of each frame holding the time
-FRAME_MARGIN = 1.1  # camera distance over the closest that keeps everything in view
+FRAME_MARGIN = 1.12  # camera distance over the closest that keeps everything in view
 AZIMUTH_OFF_AXIS = 35.0  # [deg] of the default view from square on to the widest extent
 COLORS = {
     "target": (0.1, 0.7, 0.2, 1.0),
@@ -81,13 +89,20 @@ class Drawing:
     """Frames of one run at a fixed size. `frame(t, label)` -> (H, W, 3) uint8 RGB.
 
     width, height: pixels; azimuth, elevation: camera angles [deg] (default: looking across
-    the widest horizontal extent of what moves, from above)."""
+    the widest horizontal extent of what moves, from above); antialias: 4x multisampling
+    (with Mesa's software GL it costs several times the frame: for stills)."""
 
-    def __init__(self, run: pb.Run, *, width=640, height=480, azimuth=None, elevation=-25.0):
+    def __init__(
+        self, run: pb.Run, *, width=640, height=480, azimuth=None, elevation=-25.0,
+        antialias: bool = False,
+    ):  # fmt: skip
         self.run = run
         self.playback = play = pb.Playback(run)
-        lo, hi = self._bounds()
+        points = self._extent_points()
+        lo, hi = points.min(0), points.max(0)
         extent = float(np.linalg.norm(hi - lo))
+        self.force_scale = self._force_scale(extent)
+        points = np.concatenate([points, *self._arrow_tails(points)])
         pb.add_floor(play.spec, lo[2] - pb.FLOOR_MARGIN, 2.0 * extent + 1.0)
         play.spec.worldbody.add_light(
             pos=[(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + 2.0 * extent],
@@ -98,47 +113,67 @@ class Drawing:
         self.playback = play = pb.Playback(run, play.spec)  # recompiled with floor and light
         play.model.vis.global_.offwidth = max(width, play.model.vis.global_.offwidth)
         play.model.vis.global_.offheight = max(height, play.model.vis.global_.offheight)
+        play.model.vis.quality.offsamples = 4 if antialias else 0
         _use_egl_unless_chosen()
         try:
             self.renderer = mujoco.Renderer(play.model, height, width, max_geom=4000)
         except Exception as exc:  # noqa: BLE001 - every back end fails its own way
             raise RenderUnavailable(_missing_gl(exc)) from None
-        self.camera = self._camera(lo, hi, azimuth, elevation, width / (height - LABEL_HEIGHT))
+        self.camera = self._camera(points, azimuth, elevation, width / (height - LABEL_HEIGHT))
         self.width, self.height = width, height
         self._paths = {
             "target": self._path(run.setpoint),
             "tip": self._path(run.tip),
         }
-        forces = [f for f in (run.applied, run.contact) if f is not None]
-        peak = max((float(np.linalg.norm(f[1], axis=1).max()) for f in forces), default=0.0)
-        # The largest force is drawn a quarter of the scene's size long.
-        self.force_scale = 0.25 * extent / peak if peak > 0 else 0.0
         self._font = _font(16)
 
     # --- set-up -------------------------------------------------------------------------
 
-    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """World-frame box around every drawn geom and the recorded paths over the run
-        (24 sampled instants)."""
+    def _extent_points(self) -> np.ndarray:
+        """(P, 3) world-frame corners of every drawn geom's box at 24 instants of the run,
+        and the recorded paths: what the camera must keep in view."""
         play, m = self.playback, self.playback.model
         drawn = np.flatnonzero(m.geom_group < pb.HIDDEN_GROUP)
         center, half = m.geom_aabb[drawn, :3], m.geom_aabb[drawn, 3:]
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
         points = [play.to_world(s[1]) for s in (self.run.setpoint, self.run.tip) if s is not None]
         for t in np.linspace(self.run.start, self.run.end, 24):
             play.pose(t)
             R = play.data.geom_xmat[drawn].reshape(-1, 3, 3)
-            mid = play.data.geom_xpos[drawn] + np.einsum("kij,kj->ki", R, center)
-            reach = np.einsum("kij,kj->ki", np.abs(R), half)
-            points += [mid - reach, mid + reach]
-        points = np.concatenate(points)
-        return points.min(0), points.max(0)
+            local = center[:, None, :] + signs[None] * half[:, None, :]  # (G, 8, 3)
+            points.append(
+                (np.einsum("gij,gkj->gki", R, local) + play.data.geom_xpos[drawn, None]).reshape(
+                    -1, 3
+                )
+            )
+        return np.concatenate(points)
 
-    def _camera(self, lo, hi, azimuth, elevation, aspect) -> mujoco.MjvCamera:
-        """Free camera at the given angles, as close as it can be with the whole box in view."""
+    def _force_scale(self, extent: float) -> float:
+        """[m/N] a typical force (not an impact's spike) is drawn a sixth of the scene long."""
+        run = self.run
+        magnitudes = np.concatenate(
+            [np.linalg.norm(f[1], axis=1) for f in (run.applied, run.contact) if f is not None]
+            + [np.zeros(1)]
+        )
+        typical = np.percentile(magnitudes[magnitudes > 0], 90) if magnitudes.any() else 0.0
+        return extent / 6.0 / typical if typical > 0 else 0.0
+
+    def _arrow_tails(self, points) -> list[np.ndarray]:
+        """Where the push arrows start (they end at the tip), to keep them in view too."""
+        run, play = self.run, self.playback
+        if run.applied is None or run.tip is None or not self.force_scale:
+            return []
+        t, f = run.applied
+        on = np.flatnonzero(np.linalg.norm(f, axis=1) > 0)
+        k = np.clip(np.searchsorted(run.tip[0], t[on]), 0, len(run.tip[0]) - 1)
+        return [play.to_world(run.tip[1][k] - f[on] * self.force_scale)]
+
+    def _camera(self, points, azimuth, elevation, aspect) -> mujoco.MjvCamera:
+        """Free camera at the given angles, centred on the points and as close as it can be
+        with all of them in view."""
         cam = mujoco.MjvCamera()
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-        center = (lo + hi) / 2.0
-        cam.lookat[:] = center
+        lo, hi = points.min(0), points.max(0)
         size = hi - lo
         if azimuth is None:  # three-quarter view across the widest horizontal extent
             azimuth = 90.0 + AZIMUTH_OFF_AXIS if size[0] >= size[1] else AZIMUTH_OFF_AXIS
@@ -148,10 +183,13 @@ class Drawing:
         right = np.cross(forward, [0.0, 0.0, 1.0])
         right /= np.linalg.norm(right)
         up = np.cross(right, forward)
-        corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)])
-        v = lo + corners * size - center
+        center = (lo + hi) / 2.0
+        x, y = (points - center) @ right, (points - center) @ up
+        center = center + right * (x.max() + x.min()) / 2.0 + up * (y.max() + y.min()) / 2.0
+        v = points - center
         tan_y = np.tan(np.radians(self.playback.model.vis.global_.fovy) / 2.0)
         need = np.maximum(np.abs(v @ up) / tan_y, np.abs(v @ right) / (tan_y * aspect))
+        cam.lookat[:] = center
         cam.distance = FRAME_MARGIN * float(np.max(need - v @ forward))
         return cam
 
@@ -326,7 +364,7 @@ def render_strip(
 
     width, height = _even_size(size)
     run = run or pb.open_run(bag_path, robot=robot, scene=scene, arm=arm)
-    drawing = Drawing(run, width=width, height=height)
+    drawing = Drawing(run, width=width, height=height, antialias=True)
     try:
         frames = [drawing.frame(t, label) for t, label in keyframes(run, count)]
     finally:
@@ -335,6 +373,22 @@ def render_strip(
     out = Path(out_png)
     Image.fromarray(strip).save(out)
     return out
+
+
+def scenario_strips(runs, bags, folder, *, log=print) -> list[str]:
+    """Keyframe strip `<label>_keyframes.png` in `folder` of each scenario run (its `robot`,
+    `scene`, `arm`) from its bag; where nothing can be drawn (no GL here, a bag that cannot be
+    replayed) says why through `log` and goes on."""
+    written = []
+    for run, bag in zip(runs, bags, strict=True):
+        out = Path(folder) / f"{run.label}_keyframes.png"
+        try:
+            render_strip(bag, out, robot=run.robot, scene=run.scene or None, arm=run.arm)
+        except (RenderUnavailable, pb.RunError) as exc:
+            log(f"  keyframes of {run.label} skipped: {exc}")
+            continue
+        written.append(str(out))
+    return written
 
 
 def _even_size(size) -> tuple[int, int]:
