@@ -198,3 +198,19 @@ def test_convert_adds_the_topics_to_a_recorded_bag(tmp_path):
     expected = _pinocchio_links(robot, js.position[-1])
     for frame, T in expected.items():
         assert np.abs(last[frame][:3, 3] - T[:3, 3]).max() < TOL, frame
+
+
+def test_fast_tf_bytes_equal_the_generic_cdr_writer():
+    """LinkFrames.cdr fills a laid-out template; bags.cdr writes field by field."""
+    from dvrk_impedance.bags import cdr
+    from sim_bridge.world import World
+
+    for name in ("mtm", "kuka"):
+        world = World(load(name))
+        for _ in range(50):
+            world.set_effort(np.full(world.n, 0.05))
+            world.step()
+        frames = LinkFrames(world.robot, world.model, base_frame="B")
+        t_ns = 12_345_678_901
+        generic = cdr.serialize(frames.message(world.data, t_ns), "tf2_msgs/msg/TFMessage")
+        assert frames.cdr(world.data, t_ns) == generic

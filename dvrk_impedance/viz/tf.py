@@ -10,8 +10,10 @@ Cartesian topics (frame `<arm>_base`) sit in the same tree.
 
 from __future__ import annotations
 
+import struct
 from types import SimpleNamespace as Msg
 
+import mujoco
 import numpy as np
 
 from dvrk_impedance.bags import cdr
@@ -50,8 +52,6 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
 
 def quat_of_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
     """(x, y, z, w) unit quaternion of a rotation matrix (ROS order)."""
-    import mujoco
-
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
     w, x, y, z = q.tolist()
@@ -61,8 +61,16 @@ def quat_of_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
 def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """(L, 3) vectors v rotated by unit (w, x, y, z) quaternions q, row by row."""
     w, u = q[:, :1], q[:, 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * _cross(u, v)
+    return v + w * t + _cross(u, t)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross costs ~10x this on a few rows (its generic broadcasting set-up).
+    return a[:, _YZX] * b[:, _ZXY] - a[:, _ZXY] * b[:, _YZX]
+
+
+_YZX, _ZXY = [1, 2, 0], [2, 0, 1]
 
 
 class LinkFrames:
@@ -84,6 +92,13 @@ class LinkFrames:
         # Parent rows: the root's parent is the root itself (then replaced by the identity).
         self._parent_row = np.array([index.get(link.parent, 0) for link in self.links])
         self._offset = np.array([link.offset for link in self.links], dtype=float)
+        self._template: bytearray | None = None
+        self._rows = [(int(b), o.copy()) for b, o in zip(self._body, self._offset, strict=True)]
+        self._parents_of = self._parent_row.tolist()
+        n = len(self.links)
+        self._p, self._t, self._r = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 4))
+        self._r[0, 0] = 1.0
+        self._inv, self._lever = np.zeros(4), np.zeros(3)
 
     def world_poses(self, data) -> tuple[np.ndarray, np.ndarray]:
         """(L, 3) positions and (L, 4) (w, x, y, z) orientations of the link frames in
@@ -94,14 +109,23 @@ class LinkFrames:
     def transforms(self, data) -> tuple[np.ndarray, np.ndarray]:
         """(L, 3) translations [m] and (L, 4) (x, y, z, w) rotations, row k the pose of link
         `children[k]` in frame `parents[k]` (row 0: the root link in the base frame)."""
-        p, q = self.world_poses(data)
-        qp_inv = quat_conjugate(q[self._parent_row])
-        t = _rotate(qp_inv, p - p[self._parent_row])
-        r = quat_multiply(qp_inv, q)
-        r = r / np.linalg.norm(r, axis=1, keepdims=True)
+        # One MuJoCo call per link and quantity: numpy's per-operation cost on 10-row
+        # arrays is three times this.
+        xpos, xquat = data.xpos, data.xquat
+        p, t, r = self._p, self._t, self._r
+        inv, lever = self._inv, self._lever
+        for k, (b, offset) in enumerate(self._rows):
+            mujoco.mju_rotVecQuat(lever, offset, xquat[b])
+            mujoco.mju_add3(p[k], xpos[b], lever)
+        for k in range(1, len(self._rows)):
+            b, parent = self._rows[k][0], self._parents_of[k]
+            mujoco.mju_negQuat(inv, xquat[self._rows[parent][0]])
+            mujoco.mju_sub3(lever, p[k], p[parent])
+            mujoco.mju_rotVecQuat(t[k], lever, inv)
+            mujoco.mju_mulQuat(r[k], inv, xquat[b])
+            mujoco.mju_normalize4(r[k])
         # The root link's frame *is* the base frame (the body's own, pivot offset zero).
-        t[0], r[0] = 0.0, (1.0, 0.0, 0.0, 0.0)
-        return t, r[:, [1, 2, 3, 0]]
+        return t.copy(), r[:, [1, 2, 3, 0]]
 
     def message(self, data, t_ns: int) -> Msg:
         """The tf2_msgs/TFMessage of the current state, stamped t_ns (duck-typed fields)."""
@@ -124,5 +148,41 @@ class LinkFrames:
         )
 
     def cdr(self, data, t_ns: int) -> bytes:
-        """CDR bytes of `message(data, t_ns)`, ready for BagWriter.write."""
-        return cdr.serialize(self.message(data, t_ns), TF_TYPE)
+        """CDR bytes of `message(data, t_ns)`, ready for BagWriter.write: the frame names
+        are laid out once, each call only fills the stamps and the poses in."""
+        if self._template is None:
+            self._layout()
+        t, r = self.transforms(data)
+        poses = np.concatenate((t, r), axis=1)
+        buf = self._template
+        when = struct.pack("<iI", int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
+        for k, (at_stamp, at_pose) in enumerate(self._offsets):
+            buf[at_stamp : at_stamp + 8] = when
+            buf[at_pose : at_pose + 56] = poses[k].tobytes()
+        return bytes(buf)
+
+    def _layout(self) -> None:
+        """The message's bytes with zero stamps and poses, and where each goes (the layout
+        of `bags.cdr`: XCDR1, little endian, alignment relative to the payload)."""
+        out = bytearray(cdr.ENCAPSULATION)
+        offsets = []
+
+        def align(n):
+            out.extend(b"\x00" * (-(len(out) - 4) % n))
+
+        def string(text):
+            raw = text.encode() + b"\x00"
+            align(4)
+            out.extend(struct.pack("<I", len(raw)) + raw)
+
+        out.extend(struct.pack("<I", len(self.children)))
+        for parent, child in zip(self.parents, self.children, strict=True):
+            align(4)
+            at_stamp = len(out)
+            out.extend(bytes(8))
+            string(parent)
+            string(child)
+            align(8)
+            offsets.append((at_stamp, len(out)))
+            out.extend(bytes(56))
+        self._template, self._offsets = out, offsets
