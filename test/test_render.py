@@ -151,7 +151,7 @@ def test_strip_is_six_labelled_frames(gl, mtm, tmp_path):
     # The push frame shows a red arrow; the start frame (no push yet) none.
     red = [((t[..., 0] > 180) & (t[..., 1] < 80) & (t[..., 2] < 80)).sum() for t in tiles]
     k_push = [t for t, _ in keyframes(playback.open_run(bag))].index(pytest.approx(0.4))
-    assert red[0] == 0 and red[k_push] > 20, red
+    assert red[0] == 0 and red[k_push] > 8, red
 
 
 def test_robot_is_found_from_the_joint_names_or_the_metadata(mtm, moving_bag, tmp_path):

@@ -48,11 +48,12 @@ def tf_definition() -> str:
         )
 
 
-def add_topics(writer: BagWriter) -> None:
-    """Register /tf, /robot_description (latched) and /sim/markers on a bag writer."""
+def add_topics(writer: BagWriter, *, markers: bool = True) -> None:
+    """Register /tf, /robot_description (latched) and (with markers) /sim/markers."""
     writer.add_topic(TF_TOPIC, TF_TYPE, definition=tf_definition())
     writer.add_topic(DESCRIPTION_TOPIC, TOPICS[DESCRIPTION_TOPIC], LATCHED_QOS)
-    writer.add_topic(MARKERS_TOPIC, MARKER_TYPE)
+    if markers:
+        writer.add_topic(MARKERS_TOPIC, MARKER_TYPE)
 
 
 def _empty_image():
@@ -113,7 +114,7 @@ class Recorder:
         self.frames = LinkFrames(world.robot, world.model, base_frame=base_frame)
         self.period_ns = round(1e9 / rate)
         self.next_ns: int | None = None
-        add_topics(writer)
+        add_topics(writer, markers=bool(world.scene))
 
     def record(self, t_ns: int) -> None:
         if self.next_ns is None:
@@ -151,7 +152,7 @@ def convert(run, out_path, *, rate: float = DEFAULT_RATE, overwrite: bool = True
             out.add_topic(name, info.msg_type, info.qos or None, definition=info.schema_text)
             for m in source.raw_messages(name):
                 out.write(name, m.data, m.log_time, m.publish_time)
-        add_topics(out)
+        add_topics(out, markers=bool(run.scene))
         text = urdf(run.robot)
         out.write(
             DESCRIPTION_TOPIC, cdr.serialize(Msg(data=text), TOPICS[DESCRIPTION_TOPIC]), t0_ns

@@ -159,14 +159,14 @@ class Drawing:
         return extent / 6.0 / typical if typical > 0 else 0.0
 
     def _arrow_tails(self, points) -> list[np.ndarray]:
-        """Where the push arrows start (they end at the tip), to keep them in view too."""
+        """Where the push arrows end (they start at the tip), to keep them in view too."""
         run, play = self.run, self.playback
         if run.applied is None or run.tip is None or not self.force_scale:
             return []
         t, f = run.applied
         on = np.flatnonzero(np.linalg.norm(f, axis=1) > 0)
         k = np.clip(np.searchsorted(run.tip[0], t[on]), 0, len(run.tip[0]) - 1)
-        return [play.to_world(run.tip[1][k] - f[on] * self.force_scale)]
+        return [play.to_world(run.tip[1][k] + f[on] * self.force_scale)]
 
     def _camera(self, points, azimuth, elevation, aspect) -> mujoco.MjvCamera:
         """Free camera at the given angles, centred on the points and as close as it can be
@@ -226,8 +226,9 @@ class Drawing:
             )  # fmt: skip
             scn.ngeom += 1
 
-    def _force(self, series, t, tip, rgba, *, at_tip_pointing_in: bool) -> float:
-        """Arrow of the force at t (0 if none); returns its magnitude [N]."""
+    def _force(self, series, t, tip, rgba) -> float:
+        """Arrow of the force at t from the tip, where it acts (nothing if none); returns
+        its magnitude [N]."""
         if series is None or not self.force_scale:
             return 0.0
         ts, f = series
@@ -235,8 +236,10 @@ class Drawing:
         if k < 0 or not np.any(f[k]):
             return 0.0
         vec = (f[k] @ self.playback.R_wb.T) * self.force_scale
-        start, end = (tip - vec, tip) if at_tip_pointing_in else (tip, tip + vec)
-        self._geom(mujoco.mjtGeom.mjGEOM_ARROW, start, end, 0.006, rgba)
+        start, end = tip, tip + vec
+        # MuJoCo 4.0 (pinned) draws an mjGEOM_ARROW half as long as its size[2], which
+        # mjv_connector sets to the distance: aim twice as far to end where we mean.
+        self._geom(mujoco.mjtGeom.mjGEOM_ARROW, start, 2.0 * end - start, 0.006, rgba)
         return float(np.linalg.norm(f[k]))
 
     def _markers(self, t: float) -> list[str]:
@@ -253,10 +256,10 @@ class Drawing:
                 self._polyline(tip_path[1][:k], 3.0, COLORS["tip"])
         m, d = self.playback.model, self.playback.data
         tip = d.site_xpos[m.site(pb.EE_SITE).id].copy()
-        push = self._force(self.run.applied, t, tip, COLORS["push"], at_tip_pointing_in=True)
+        push = self._force(self.run.applied, t, tip, COLORS["push"])
         if push:
             notes.append(f"push {push:.2f} N")
-        contact = self._force(self.run.contact, t, tip, COLORS["contact"], at_tip_pointing_in=False)
+        contact = self._force(self.run.contact, t, tip, COLORS["contact"])
         if contact >= 0.05:
             notes.append(f"contact {contact:.2f} N")
         return notes
