@@ -33,7 +33,6 @@ from dvrk_impedance.control.core import SPECS
 from dvrk_impedance.experiments import metrics as analysis
 from dvrk_impedance.experiments import scenarios
 from dvrk_impedance.experiments.analyze import format_report
-from dvrk_impedance.viz import render
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
 MODULES = {
@@ -250,7 +249,9 @@ def run_scenario(
     result["bags"] = [str(b) for b in bags]
     result["wall_time_s"] = time.monotonic() - t_start
     result["figure"] = str(scenarios.figure(scenario, traces, work / f"{scenario.name}.png"))
-    result["keyframes"] = render.scenario_strips(scenario.runs, bags, work, log=log)
+    from dvrk_impedance.viz.render import scenario_strips  # MuJoCo's GL only when drawing
+
+    result["keyframes"] = scenario_strips(scenario.runs, bags, work, log=log)
     if len(bags) == 1:  # a single run gets the bag's summary and analysis plots too
         bag = read_bag(bags[0])
         # The bag's summary (topics, counts, rates): the scenario's check, not dvrk-analyze's

@@ -42,6 +42,7 @@ EXIT_BAD_INPUT, EXIT_NO_GL = 2, 3
 TRAIL_SEGMENTS = 80  # line segments drawn for a whole path (subsampled)
 LABEL_HEIGHT = 26  # [px] band at the top of each frame holding the time
 FRAME_MARGIN = 1.12  # camera distance over the closest that keeps everything in view
+MAX_STRIPS = 4  # keyframe strips per scenario (a sweep of twenty runs needs no twenty)
 AZIMUTH_OFF_AXIS = 35.0  # [deg] of the default view from square on to the widest extent
 COLORS = {
     "target": (0.1, 0.7, 0.2, 1.0),
@@ -378,12 +379,12 @@ def render_strip(
     return out
 
 
-def scenario_strips(runs, bags, folder, *, log=print) -> list[str]:
-    """Keyframe strip `<label>_keyframes.png` in `folder` of each scenario run (its `robot`,
-    `scene`, `arm`) from its bag; where nothing can be drawn (no GL here, a bag that cannot be
-    replayed) says why through `log` and goes on."""
+def scenario_strips(runs, bags, folder, *, log=print, most: int = MAX_STRIPS) -> list[str]:
+    """Keyframe strip `<label>_keyframes.png` in `folder` of a scenario's first `most` runs
+    (their `robot`, `scene`, `arm`) from their bags; where nothing can be drawn (no GL here,
+    a bag that cannot be replayed) says why through `log` and goes on."""
     written = []
-    for run, bag in zip(runs, bags, strict=True):
+    for run, bag in list(zip(runs, bags, strict=True))[:most]:
         out = Path(folder) / f"{run.label}_keyframes.png"
         try:
             render_strip(bag, out, robot=run.robot, scene=run.scene or None, arm=run.arm)
