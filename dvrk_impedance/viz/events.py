@@ -81,6 +81,8 @@ def keyframes(run, count: int = 6) -> list[tuple[float, str]]:
     ends = [c for c in chosen if c[1] in ("start", "end")]
     chosen = ends + [c for c in chosen if c[1] not in ("start", "end")][: max(count - 2, 0)]
     chosen.sort()
+    if len(chosen) < 2:  # a single instant: nothing to spread over
+        return (chosen * count)[:count]
     while len(chosen) < count:
         gaps = [b[0] - a[0] for a, b in zip(chosen[:-1], chosen[1:], strict=True)]
         k = int(np.argmax(gaps))

@@ -119,8 +119,14 @@ def _scene_of(bag, objects: list[str], scene) -> list[dict]:
     meta = bag.metadata.get(METADATA, {})
     if scene is None and "scene" in meta:
         scene = meta["scene"]
+    if isinstance(scene, str | Path):
+        path = Path(scene)
+        shipped = [p for p in _shipped("scenes") if p.name in (path.name, f"{path.name}.yaml")]
+        if not path.is_file() and shipped:
+            path = shipped[0]  # a shipped scene by name, as scenario files give it
+        return load_scene(str(path))
     if scene is not None:
-        return load_scene(str(scene)) if isinstance(scene, str | Path) else list(scene)
+        return list(scene)
     if not objects:
         return []
     for path in _shipped("scenes"):
