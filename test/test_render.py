@@ -183,3 +183,15 @@ def test_cli_writes_video_and_strip_and_reports_bad_input(gl, moving_bag, tmp_pa
     assert "missing.mcap" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         render.main([str(moving_bag), "--size", "big"])
+
+
+def test_without_egl_rendering_is_refused_with_what_to_install(moving_bag, tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setitem(sys.modules, "mujoco.egl", None)  # as if libEGL were not installed
+    with pytest.raises(render.RenderUnavailable, match="apt-get install libegl1"):
+        render.check_gl()
+    assert render.main([str(moving_bag), "-o", str(tmp_path / "x.mp4")]) == render.EXIT_NO_GL
+    assert not (tmp_path / "x.mp4").exists()
+    assert playback.open_run(moving_bag).q.shape[1] == 7  # replaying needs no GL

@@ -10,15 +10,10 @@ from __future__ import annotations
 
 import os
 
-# Headless by default: without a display only EGL (or OSMesa) can give MuJoCo a GL context,
-# and MuJoCo picks its back end when first imported.
-_GL_CHOSEN = "MUJOCO_GL" in os.environ
-os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from dvrk_impedance.viz import playback as pb  # noqa: E402
+from dvrk_impedance.viz import playback as pb
 
 __all__ = ["RenderUnavailable", "check_gl", "Drawing", "LABEL_HEIGHT", "COLORS"]
 
@@ -39,15 +34,18 @@ class RenderUnavailable(RuntimeError):
 
 
 def _use_egl_unless_chosen() -> None:
-    # mujoco may have been imported (with its GLFW default) before this module.
-    if not _GL_CHOSEN:
-        from mujoco.rendering.classic import gl_context
+    """Headless by default: without a display only EGL (or OSMesa) gives a GL context. Set
+    here, not through MUJOCO_GL before `import mujoco`: where EGL is missing that import
+    itself would fail, and with it everything that simulates."""
+    if os.environ.get("MUJOCO_GL"):
+        return  # the user's choice
+    from mujoco.rendering.classic import gl_context
 
-        try:
-            from mujoco.egl import GLContext
-        except (ImportError, OSError, AttributeError) as exc:
-            raise RenderUnavailable(_missing_gl(exc)) from None
-        gl_context.GLContext = GLContext
+    try:
+        from mujoco.egl import GLContext
+    except Exception as exc:  # noqa: BLE001 - PyOpenGL fails in several ways without libEGL
+        raise RenderUnavailable(_missing_gl(exc)) from None
+    gl_context.GLContext = GLContext
 
 
 def check_gl() -> None:
@@ -62,7 +60,8 @@ def check_gl() -> None:
 
 def _missing_gl(exc: Exception) -> str:
     return (
-        f"offscreen rendering unavailable (MUJOCO_GL={os.environ.get('MUJOCO_GL')}: {exc}); "
+        f"offscreen rendering unavailable (MUJOCO_GL={os.environ.get('MUJOCO_GL') or 'egl'}: "
+        f"{exc}); "
         "on Debian install Mesa's EGL: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri "
         "libgles2 (./dev does it)"
     )
