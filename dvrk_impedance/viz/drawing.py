@@ -75,7 +75,7 @@ class Drawing:
     (with Mesa's software GL it costs several times the frame: for stills)."""
 
     def __init__(
-        self, run: pb.Run, *, width=640, height=480, azimuth=None, elevation=-25.0,
+        self, run: pb.Run, *, width=640, height=480, azimuth=None, elevation=-40.0,
         antialias: bool = False,
     ):  # fmt: skip
         self.run = run
@@ -85,7 +85,7 @@ class Drawing:
         extent = float(np.linalg.norm(hi - lo))
         self.force_scale = self._force_scale(extent)
         points = np.concatenate([points, *self._arrow_tails(points)])
-        pb.add_floor(play.spec, lo[2] - pb.FLOOR_MARGIN, 2.0 * extent + 1.0)
+        pb.add_floor(play.spec, lo[2] - pb.FLOOR_MARGIN, 10.0 * extent + 2.0, extent / 8.0)
         play.spec.worldbody.add_light(
             pos=[(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, hi[2] + 2.0 * extent],
             dir=[0.0, 0.0, -1.0],
@@ -98,7 +98,8 @@ class Drawing:
         play.model.vis.quality.offsamples = 4 if antialias else 0
         _use_egl_unless_chosen()
         try:
-            self.renderer = mujoco.Renderer(play.model, height, width, max_geom=4000)
+            # The time's band sits above the picture, not over it.
+            self.renderer = mujoco.Renderer(play.model, height - LABEL_HEIGHT, width, max_geom=4000)
         except Exception as exc:  # noqa: BLE001 - every back end fails its own way
             raise RenderUnavailable(_missing_gl(exc)) from None
         self.camera = self._camera(points, azimuth, elevation, width / (height - LABEL_HEIGHT))
@@ -271,10 +272,9 @@ def _font(size: int):
 
 
 def _label(image: np.ndarray, text: str, font) -> np.ndarray:
+    """The image with a white band of LABEL_HEIGHT above it holding `text`."""
     from PIL import Image, ImageDraw
 
-    pil = Image.fromarray(image)
-    draw = ImageDraw.Draw(pil)
-    draw.rectangle((0, 0, pil.width, LABEL_HEIGHT), fill=(255, 255, 255))
-    draw.text((8, 4), text, fill=(20, 20, 20), font=font)
-    return np.asarray(pil)
+    band = Image.new("RGB", (image.shape[1], LABEL_HEIGHT), (255, 255, 255))
+    ImageDraw.Draw(band).text((8, 4), text, fill=(20, 20, 20), font=font)
+    return np.concatenate((np.asarray(band), image), axis=0)

@@ -36,6 +36,7 @@ __all__ = [
 
 METADATA = "dvrk_impedance"  # MCAP metadata record: robot, scene, arm of the run
 VISUAL_GROUP, HIDDEN_GROUP = 0, 3  # mjvOption.geomgroup: 0-2 drawn by default, 3 not
+MOVING_RGBA, STATIC_RGBA = [0.95, 0.7, 0.1, 1.0], [0.45, 0.33, 0.25, 1.0]
 FLOOR_MARGIN = 0.05  # [m] below the lowest point the arm or the scene reaches
 
 
@@ -219,19 +220,15 @@ def drawing_spec(robot, scene=None) -> mujoco.MjSpec:
             mass=0.0,
             rgba=[0.78, 0.78, 0.82, 1.0],
         )
+    for obj in scene or []:  # uncoloured objects: what moves stands out from what stays
+        if "rgba" not in obj:
+            moves = float(obj.get("mass", 0.0)) > 0
+            spec.geom(f"{obj['name']}_geom").rgba = MOVING_RGBA if moves else STATIC_RGBA
     spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
     spec.visual.headlight.diffuse = [0.5, 0.5, 0.5]
-    # Software GL (Mesa's llvmpipe): shadow maps cost ten times the rest of a frame.
+    # Software GL (Mesa's llvmpipe) pays per pixel: shadow maps cost ten times the rest of a
+    # frame and a skybox half; the camera looks down on a floor that fills the view instead.
     spec.visual.quality.shadowsize = 0
-    spec.add_texture(
-        name="sky",
-        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-        rgb1=[0.95, 0.96, 0.98],
-        rgb2=[0.70, 0.76, 0.84],
-        width=64,
-        height=64,
-    )
     spec.add_texture(
         name="floor",
         type=mujoco.mjtTexture.mjTEXTURE_2D,
@@ -241,13 +238,17 @@ def drawing_spec(robot, scene=None) -> mujoco.MjSpec:
         width=256,
         height=256,
     )
-    material = spec.add_material(name="floor", texrepeat=[8, 8], emission=0.4)
+    material = spec.add_material(name="floor", emission=0.4)
     material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor"
     return spec
 
 
-def add_floor(spec: mujoco.MjSpec, z: float, extent: float) -> None:
-    """A checker floor at height z [m] (world frame), `extent` [m] half size, and a light."""
+def add_floor(spec: mujoco.MjSpec, z: float, extent: float, square: float = 0.1) -> None:
+    """A checker floor at height z [m] (world frame), `extent` [m] half size, squares of
+    `square` [m]."""
+    material = spec.material("floor")
+    material.texuniform = True  # texrepeat per metre, whatever the floor's size
+    material.texrepeat = [0.5 / square, 0.5 / square]  # the checker texture holds 2x2 squares
     spec.worldbody.add_geom(
         name="floor",
         type=mujoco.mjtGeom.mjGEOM_PLANE,

@@ -139,8 +139,8 @@ def scenario_strips(runs, bags, folder, *, log=print, most: int = MAX_STRIPS) ->
 
 def _even_size(size) -> tuple[int, int]:
     width, height = (int(x) for x in size)
-    if width < 16 or height < 16:
-        raise ValueError(f"frame size {width}x{height}: at least 16x16 pixels")
+    if width < 16 or height < LABEL_HEIGHT + 16:
+        raise ValueError(f"frame size {width}x{height}: at least 16x{LABEL_HEIGHT + 16} pixels")
     return width - width % 2, height - height % 2  # H.264 4:2:0 wants even sizes
 
 
