@@ -117,8 +117,9 @@ def _tf_message(b: _Buffer, m) -> None:
 
 
 def _floats(b: _Buffer, values) -> None:
+    values = [float(v) for v in values]
     b.align(4)
-    b.raw(np.asarray(values, dtype="<f4").tobytes())
+    b.raw(struct.pack(f"<{len(values)}f", *values))
 
 
 def _octets(b: _Buffer, data) -> None:
