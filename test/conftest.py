@@ -8,15 +8,37 @@ import pytest
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
 
+# Fast DDS on Linux can use these domain ids only (the others' ports do not fit).
+VALID_DOMAINS = (*range(0, 102), *range(215, 233))
+_USER_DOMAIN = os.environ.get("ROS_DOMAIN_ID", "").strip()
+if _USER_DOMAIN and (not _USER_DOMAIN.isdigit() or int(_USER_DOMAIN) not in VALID_DOMAINS):
+    raise pytest.UsageError(
+        f"ROS_DOMAIN_ID {_USER_DOMAIN!r} is not a domain id Fast DDS can use on Linux "
+        "(0..101, 215..232)"
+    )
+# The user's id is the base when set; else one from the pid, so that test sessions started side
+# by side on this machine start far apart.
+_BASE = (
+    VALID_DOMAINS.index(int(_USER_DOMAIN)) if _USER_DOMAIN else os.getpid() * 7 % len(VALID_DOMAINS)
+)
 _next_domain = [0]
 
 
+def pytest_report_header(config):
+    origin = f"ROS_DOMAIN_ID {_USER_DOMAIN}" if _USER_DOMAIN else "the test session's pid"
+    return (
+        f"ROS domains: one per test, from {VALID_DOMAINS[_BASE]} ({origin}) on through the "
+        "valid ids 0..101, 215..232"
+    )
+
+
 def new_domain() -> int:
-    """A ROS_DOMAIN_ID (1..100) no other test of this run has used. Processes of a run that
-    ended must not share a domain with the next run: Fast DDS's shared-memory ports are
-    reused and stale samples reach the new readers."""
+    """A ROS_DOMAIN_ID no other test of this run has used (until the valid ids wrap around).
+    Processes of a run that ended must not share a domain with the next run: Fast DDS's
+    shared-memory ports are reused and stale samples reach the new readers."""
+    domain = VALID_DOMAINS[(_BASE + _next_domain[0]) % len(VALID_DOMAINS)]
     _next_domain[0] += 1
-    return (os.getpid() * 7 + _next_domain[0]) % 100 + 1
+    return domain
 
 
 @pytest.fixture

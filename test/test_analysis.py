@@ -1,4 +1,5 @@
-"""experiments.metrics and the dvrk-analyze CLI on synthetic bags with known answers."""
+"""experiments.metrics, experiments.analyze and the dvrk-analyze CLI on synthetic bags with
+known answers."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 
 from dvrk_impedance.bags import BagWriter, read_bag
-from dvrk_impedance.experiments import metrics as analysis
+from dvrk_impedance.experiments import analyze, metrics, plots
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -144,7 +145,7 @@ def run_bag(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def result(run_bag):
-    return analysis.analyze(read_bag(run_bag))
+    return analyze.analyze(read_bag(run_bag))
 
 
 # ------------------------------------------------------------------------------------------
@@ -210,7 +211,7 @@ def test_setpoint_interpolated_onto_measured_stamps():
     t_measured = np.arange(1001) / 1000
     t_setpoint = np.arange(10, 91) / 100  # 100 Hz, shorter span: 0.1 .. 0.9 s
     ramp = np.column_stack([t_setpoint, 2 * t_setpoint, np.zeros_like(t_setpoint)])
-    mask, desired = analysis.interpolate_setpoint(t_measured, t_setpoint, ramp)
+    mask, desired = metrics.interpolate_setpoint(t_measured, t_setpoint, ramp)
     assert t_measured[mask][0] == pytest.approx(0.1) and t_measured[mask][-1] == pytest.approx(0.9)
     np.testing.assert_allclose(desired[:, 0], t_measured[mask], atol=1e-12)
     np.testing.assert_allclose(desired[:, 1], 2 * t_measured[mask], atol=1e-12)
@@ -218,23 +219,23 @@ def test_setpoint_interpolated_onto_measured_stamps():
 
 def test_damping_ratio_formulas():
     mp = math.exp(-math.pi * 0.5 / math.sqrt(0.75))
-    assert analysis.damping_from_overshoot(mp) == pytest.approx(0.5, abs=1e-12)
-    assert analysis.damping_from_overshoot(0.0) is None
+    assert metrics.damping_from_overshoot(mp) == pytest.approx(0.5, abs=1e-12)
+    assert metrics.damping_from_overshoot(0.0) is None
     delta = 2 * math.pi * 0.1 / math.sqrt(1 - 0.01)  # zeta 0.1
     peaks = [1.0, math.exp(-delta), math.exp(-2 * delta)]
-    assert analysis.damping_from_log_decrement(peaks) == pytest.approx(0.1, abs=1e-12)
-    assert analysis.damping_from_log_decrement([1.0]) is None
+    assert metrics.damping_from_log_decrement(peaks) == pytest.approx(0.1, abs=1e-12)
+    assert metrics.damping_from_log_decrement([1.0]) is None
 
 
 def test_step_response_not_settled_reports_none():
     t = np.arange(0, 1, 0.001)
     y = np.where(t >= 0.2, 0.01 * (t - 0.2), 0.0)  # still drifting at 10 mm/s at the end
-    metrics = analysis.step_response(t, y, 0.2, band=5e-4)
-    assert metrics["settling_time_s"] is None
+    response = metrics.step_response(t, y, 0.2, band=5e-4)
+    assert response["settling_time_s"] is None
 
 
 def test_plots_are_written(run_bag, tmp_path):
-    paths = analysis.plot(read_bag(run_bag), tmp_path / "plots")
+    paths = plots.analysis_plots(read_bag(run_bag), tmp_path / "plots")
     names = sorted(Path(p).name for p in paths)
     assert names == [
         "MTMR_force.png",
@@ -293,3 +294,68 @@ def test_cli_bad_input_one_line_no_traceback(run_bag, tmp_path):
         assert len(lines) == 1, out.stderr
         assert str(path) in lines[0] and problem in lines[0], lines[0]
         assert out.stdout == ""
+
+
+# ------------------------------------------------------------------------------------------
+# Metrics the scenario checks share
+# ------------------------------------------------------------------------------------------
+
+
+def test_second_order_response_matches_the_closed_form():
+    # 1-D: m x'' + d x' + k x = F from t = 0.1 s: x = F/k * step(t - 0.1) with zeta, omega_n.
+    m, k, F = 0.5, 450.0, 2.0
+    t = np.arange(0, 1, 1e-3)
+    d = 2 * ZETA * math.sqrt(m * k)
+    x = metrics.second_order_response(
+        np.array([[m]]), np.array([[d]]), np.array([[k]]), [(0.1, np.array([F]))], t
+    )[:, 0]
+    omega = math.sqrt(k / m)
+    wd = omega * math.sqrt(1 - ZETA**2)
+    tau = np.clip(t - 0.1, 0, None)
+    decay = np.exp(-ZETA * omega * tau)
+    exact = (
+        F / k * (1 - decay * (np.cos(wd * tau) + ZETA / math.sqrt(1 - ZETA**2) * np.sin(wd * tau)))
+    )
+    np.testing.assert_allclose(x, exact, atol=1e-9 * F / k * 1e3)
+    # 2-D with coupling: the static deflection is K^-1 F whatever the inertia.
+    L = np.array([[0.4, 0.1], [0.1, 0.3]])
+    K = np.diag([100.0, 400.0])
+    t = np.arange(0, 5, 1e-3)
+    x = metrics.second_order_response(L, 2 * np.sqrt(L * K), K, [(0.0, np.array([1.0, 1.0]))], t)
+    np.testing.assert_allclose(x[-1], [0.01, 0.0025], rtol=1e-6)
+
+
+def test_pulse_response_definitions():
+    # pushed to 4 mm, released at 0.7 s, back through the path by 20 ms later, then a 1 mm
+    # swing the other way that decays with 50 ms
+    t = np.arange(0, 2, 1e-3)
+    back = np.interp(t, [0.7, 0.72], [0.004, -0.001])
+    swing = -0.001 * np.exp(-(t - 0.72) / 0.05)
+    dev = np.where(t < 0.5, 0.0, np.where(t < 0.7, 0.004, np.where(t < 0.72, back, swing)))
+    r = metrics.pulse_response(t, dev, 0.5, 0.7, band=5e-4)
+    assert r["peak_deviation_m"] == pytest.approx(0.004)
+    assert r["overshoot_ratio"] == pytest.approx(0.001 / 0.004, rel=1e-6)
+    # |dev| <= 0.5 mm once exp(-(t - 0.72) / 0.05) <= 1/2
+    assert r["settling_time_s"] == pytest.approx(0.02 + 0.05 * math.log(2), abs=1.01e-3)
+    assert metrics.pulse_response(t, -dev, 0.5, 0.7)["overshoot_ratio"] == r["overshoot_ratio"]
+    never = metrics.pulse_response(t, np.where(t < 0.5, 0.0, 0.004), 0.5, 0.7, band=5e-4)
+    assert never["settling_time_s"] is None and never["overshoot_ratio"] == 0.0
+
+
+def test_hooke_ratio_and_completion_time():
+    assert metrics.hooke_ratio(1.0, 0.01, 100.0) == pytest.approx(1.0)
+    assert metrics.hooke_ratio(1.0, 0.01 / 1.1, 100.0) == pytest.approx(1.1)
+    assert metrics.hooke_ratio(1.0, 1e-9, 100.0) is None
+    t = np.arange(0, 3, 1e-3)
+    tip = np.column_stack([np.minimum(t, 1.0) * 0.05, 0 * t, 0 * t])  # reaches 50 mm at 1 s
+    end = np.array([0.05, 0.0, 0.0])
+    assert metrics.completion_time(t, tip, end, 5e-4) == pytest.approx(0.99, abs=1.01e-3)
+    s = 0.025 * (1 - np.cos(2 * np.pi * t / 1.5))  # strokes 0 -> 50 mm -> 0, 1.5 s a loop
+    stroke = np.column_stack([s, 0 * t, 0 * t])
+    goals = np.array([[0.05, 0, 0], [0.0, 0, 0], [0.05, 0, 0], [0.0, 0, 0], [0.05, 0, 0]])
+    arrivals = metrics.arrival_times(t, stroke, goals, 5e-4)
+    assert len(arrivals) == 4  # the third stroke out is not done by the end
+    early = 1.5 * math.acos(1 - 2 * 5e-4 / 0.05) / (2 * math.pi)  # in the band before the end
+    assert arrivals == pytest.approx(
+        [0.75 - early, 1.5 - early, 2.25 - early, 3 - early], abs=1.01e-3
+    )

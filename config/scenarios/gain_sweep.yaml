@@ -1,26 +1,26 @@
-# The paper's law without feed-forward lags a moving target: the stiffer, the sooner it
-# completes three back-and-forth loops of the line (and the noisier its velocity may get).
+# The original work's gain sweep: the paper's plain impedance law (no feed-forward) drives the
+# MTM's tip three times back and forth along a 5 cm stroke; the target jumps to the other end
+# each time the tip gets within 2 mm of it (the turn-around the paper implies), so a soft arm,
+# lagging its target by a whole stroke, takes longer. The paper: about 5 s falling to 2.5 s
+# as the stiffness rises.
 name: gain_sweep
-title: Three loops of the line at three stiffness levels - completion time falls as stiffness grows
+title: Three loops of a 5 cm stroke, the target turning when the tip reaches each end - completion time falls as stiffness grows (paper - about 5 s to 2.5 s)
 robot: mtm
-duration: 8.5
+duration: 8.0
 controller:
   mode: impedance
   use_feedforward: false
   damping_ratio: 1.0
-  trajectory: line
-  trajectory_direction: [1.0, 0.0, 0.0]
-  trajectory_extent: 0.05
-  trajectory_speed: 0.05
-  trajectory_loops: 3
+waypoints:
+  offsets: [[0.05, 0.0, 0.0], [0.0, 0.0, 0.0]]  # [m] from the tip's first position, in turn
+  band: 0.002  # [m]: an end is reached within this
+  loops: 3
 runs:
-  - {label: K100, controller: {stiffness: [100.0, 100.0, 100.0, 0.2, 0.2, 0.2]}}
-  - {label: K300, controller: {stiffness: [300.0, 300.0, 300.0, 0.2, 0.2, 0.2]}}
-  - {label: K900, controller: {stiffness: [900.0, 900.0, 900.0, 0.2, 0.2, 0.2]}}
+  - {label: K10, controller: {stiffness: [10.0, 10.0, 10.0, 0.2, 0.2, 0.2]}}
+  - {label: K20, controller: {stiffness: [20.0, 20.0, 20.0, 0.2, 0.2, 0.2]}}
+  - {label: K40, controller: {stiffness: [40.0, 40.0, 40.0, 0.2, 0.2, 0.2]}}
 check:
   kind: gain_sweep
-  band: 0.0005  # [m]: done once the tip stays this close to the end of the line
+  band: 0.002  # [m]
+  speedup_min: 1.5  # softest completion time over the stiffest
   smoothing: 50  # samples of the moving average the velocity noise is measured against
-quick:
-  duration: 5.5
-  controller: {trajectory_extent: 0.03}

@@ -1,12 +1,17 @@
 """dvrk-run SCENARIO [--all] [--out DIR] [--quick]: rerun one of the original work's claims.
 
 For each run of the scenario: the simulator and the controller start as separate processes on
-a ROS domain of their own, in lockstep, the simulator recording the run to bags/; this process
-fires the scenario's timed events (pushes on /<arm>/sim/applied_wrench, gain changes through
-the controller's SetParameters service) on simulated time, then stops both. The bags are
-analysed (`dvrk_impedance.experiments.scenarios`), the verdict printed with its numbers,
-and a figure written. `--all` runs every shipped scenario and writes RESULTS.md with the table
-and figures.
+a ROS domain of their own, in lockstep, the simulator recording the run to bags/; the pushes
+are laid out in the simulator's wrench_schedule, this process fires the gain changes (the
+controller's SetParameters service) on simulated time, then stops both. The bags are analysed
+(`dvrk_impedance.experiments.checks`), the verdict printed with its numbers, and a figure
+written. `--all` runs every shipped scenario and writes RESULTS.md with the table and figures.
+
+ROS domains: a single run uses ROS_DOMAIN_ID as given (0 when unset). Runs in a row each need
+a domain of their own (a domain reused right after a run reaches its stale shared-memory
+samples): the first uses ROS_DOMAIN_ID, the next ones the following valid ids (Fast DDS on
+Linux: 0..101 and 215..232), and `ROS domains: ...` says which. An invalid ROS_DOMAIN_ID is an
+error, never mapped to another id.
 
     dvrk-run disturbance_mtm            # a shipped scenario by name
     dvrk-run my_scenario.yaml --out out
@@ -29,10 +34,9 @@ from pathlib import Path
 import yaml
 
 from dvrk_impedance.bags import read_bag
-from dvrk_impedance.control.core import SPECS
-from dvrk_impedance.experiments import metrics as analysis
-from dvrk_impedance.experiments import scenarios
-from dvrk_impedance.experiments.analyze import format_report
+from dvrk_impedance.experiments import checks, plots, scenarios
+from dvrk_impedance.experiments.analyze import format_summary, summarize
+from dvrk_impedance.experiments.conductor import Conductor, typed
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
 MODULES = {
@@ -59,23 +63,7 @@ def executable(name: str) -> list[str]:
     return [sys.executable, "-m", MODULES[name]]
 
 
-def typed(name: str, value):
-    """A controller parameter value of the type its table entry declares (ints for doubles
-    would be refused by rclpy)."""
-    default = SPECS[name].default
-    if isinstance(default, bool):
-        return bool(value)
-    if isinstance(default, float):
-        return float(value)
-    if isinstance(default, list):
-        return [float(v) for v in value]
-    return value
-
-
 def _params_file(path: Path, params: dict) -> Path:
-    unknown = sorted(set(params) - set(SPECS))
-    if unknown:
-        raise scenarios.ScenarioError(f"unknown controller parameters {unknown}")
     values = {k: typed(k, v) for k, v in params.items() if not (isinstance(v, list) and not v)}
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}, sort_keys=False))
     return path
@@ -106,81 +94,45 @@ class Process:
         return self.proc.returncode
 
 
-class Conductor:
-    """This process's node on the run's domain: follows /clock, fires the gain changes (the
-    pushes are the simulator's, laid out in its wrench_schedule)."""
+# Fast DDS on Linux: domain ids whose ports fit (the others fail to create a participant).
+VALID_DOMAINS = (*range(0, 102), *range(215, 233))
 
-    def __init__(self, domain: int, run: scenarios.Run):
-        import rclpy
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
 
-        self.rclpy, self.run = rclpy, run
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = rclpy.create_node("dvrk_run", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.t = -1.0
-        # Best effort, depth 1: a reader that lags must never hold the lockstep back.
-        self.node.create_subscription(
-            Clock,
-            "/clock",
-            self._clock,
-            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
-        )
-        self.set_client = self.node.create_client(SetParameters, "/dvrk_controller/set_parameters")
-        self._SetParameters = SetParameters
-        self.pending = []
-        self.refused = []
+class DomainError(ValueError):
+    """ROS_DOMAIN_ID is not a domain id the middleware can use."""
 
-    def _clock(self, msg):
-        self.t = msg.clock.sec + msg.clock.nanosec * 1e-9
 
-    def fire(self, event: dict) -> None:
-        if "set" in event:
-            from rclpy.parameter import Parameter
+class Domains:
+    """ROS domains for runs in a row, one each: the first is `start` (ROS_DOMAIN_ID, 0 when
+    unset), the next ones the following valid ids, wrapping around the valid range."""
 
-            params = [
-                Parameter(k, value=typed(k, v)).to_parameter_msg() for k, v in event["set"].items()
-            ]
-            self.pending.append(
-                self.set_client.call_async(self._SetParameters.Request(parameters=params))
+    def __init__(self, start: int | None = None):
+        if start is None:
+            text = os.environ.get("ROS_DOMAIN_ID", "").strip() or "0"
+            if not text.isdigit():
+                raise DomainError(f"ROS_DOMAIN_ID {text!r} is not a domain id (an integer)")
+            start = int(text)
+        if start not in VALID_DOMAINS:
+            raise DomainError(
+                f"ROS_DOMAIN_ID {start} is outside the ids Fast DDS can use on Linux "
+                "(0..101, 215..232)"
             )
+        self.start = start
+        self._next = VALID_DOMAINS.index(start)
 
-    def conduct(self, processes, timeout: float) -> None:
-        """Spin until the run's duration of simulated time, firing events as it passes."""
-        events = [e for e in self.run.events if "set" in e]  # pushes: the sim's wrench_schedule
-        deadline = time.monotonic() + timeout
-        while self.t < self.run.duration:
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"run {self.run.label}: simulated time stuck at {self.t:.3f} s")
-            for p in processes:
-                if not p.alive():
-                    raise RuntimeError(f"{p.name} exited early:\n{p.log.read_text()[-2000:]}")
-            while events and self.t >= events[0]["at"]:
-                self.fire(events.pop(0))
-            self.executor.spin_once(timeout_sec=0.02)
-        for future in self.pending:
-            self.executor.spin_until_future_complete(future, timeout_sec=5.0)
-            for result in future.result().results if future.done() else []:
-                if not result.successful:
-                    self.refused.append(result.reason)
+    def __call__(self) -> int:
+        domain = VALID_DOMAINS[self._next % len(VALID_DOMAINS)]
+        self._next += 1
+        return domain
 
-    def close(self):
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.rclpy.try_shutdown(context=self.context)
+    def take(self, count: int) -> list[int]:
+        return [self() for _ in range(count)]
 
 
-def default_domains():
-    """A source of ROS domains for consecutive runs, one each (a domain reused right after a
-    run reaches its stale shared-memory samples), starting at ROS_DOMAIN_ID."""
-    start = int(os.environ.get("ROS_DOMAIN_ID", os.getpid() % 90 + 1))
-    counter = iter(range(10**6))
-    return lambda: (start + next(counter) - 1) % 100 + 1
+def _describe(domains: list[int]) -> str:
+    if len(domains) > 6:
+        return f"{', '.join(map(str, domains[:3]))}, ..., {domains[-1]} ({len(domains)} runs)"
+    return ", ".join(map(str, domains))
 
 
 def run_scenario(
@@ -191,8 +143,11 @@ def run_scenario(
     bags_dir: Path | None = None,
     log=print,
 ) -> dict:
-    """Run every run of a scenario, evaluate it, write its figure; returns the result dict."""
-    domains = domains or default_domains()
+    """Run every run of a scenario, evaluate it, write its figure; returns the result dict.
+
+    domains: a callable giving each run's ROS domain (default: :class:`Domains` from
+    ROS_DOMAIN_ID)."""
+    domains = domains or Domains()
     bags_dir = bags_dir or Path("bags")
     bags_dir.mkdir(parents=True, exist_ok=True)
     work = out / scenario.name
@@ -202,8 +157,9 @@ def run_scenario(
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     bags = []
     t_start = time.monotonic()
-    for k, run in enumerate(scenario.runs):
-        domain = domains()
+    run_domains = [domains() for _ in scenario.runs]
+    log(f"  ROS domains: {_describe(run_domains)}")
+    for k, (run, domain) in enumerate(zip(scenario.runs, run_domains, strict=True)):
         bag = (bags_dir / f"{scenario.name}_{run.label}_{stamp}.mcap").resolve()
         env_run = dict(env, ROS_DOMAIN_ID=str(domain))
         sim_args = [
@@ -219,7 +175,7 @@ def run_scenario(
             sim_args += ["-p", f"scene:={run.scene}"]
         pushes = [e for e in run.events if "push" in e]
         if pushes:  # laid out before the start: they land on their exact step
-            schedule = [x for e in pushes for x in [e["at"], *(list(e["push"]) + [0.0] * 6)[:6]]]
+            schedule = [x for e in pushes for x in [e["at"], *(list(e["push"]) + [0.0] * 3)[:6]]]
             sim_args += ["-p", f"wrench_schedule:={[float(x) for x in schedule]}"]
         if run.initial_joint_positions:
             sim_args += [
@@ -244,18 +200,20 @@ def run_scenario(
         if codes != (0, 0):
             raise RuntimeError(f"run {run.label}: controller and simulator exited with {codes}")
         bags.append(bag)
-    traces = [scenarios.trace(bag, run.arm) for run, bag in zip(scenario.runs, bags, strict=True)]
-    result = scenarios.evaluate(scenario, traces)
+    traces = [checks.trace(bag, run.arm) for run, bag in zip(scenario.runs, bags, strict=True)]
+    result = checks.evaluate(scenario, traces)
     result["bags"] = [str(b) for b in bags]
+    result["ros_domains"] = run_domains
     result["wall_time_s"] = time.monotonic() - t_start
-    result["figure"] = str(scenarios.figure(scenario, traces, work / f"{scenario.name}.png"))
+    figure = plots.scenario_figure(scenario, traces, work / f"{scenario.name}.png")
+    result["figure"] = str(figure)
     if len(bags) == 1:  # a single run gets the bag's summary and analysis plots too
         bag = read_bag(bags[0])
-        # The bag's summary (topics, counts, rates): the scenario's check, not dvrk-analyze's
-        # generic step metrics, is what judges its events.
-        report = format_report(analysis.analyze(bag, scenario.runs[0].arm))
-        result["summary"] = report.split("\narm ")[0].rstrip()
-        result["plots"] = analysis.plot(bag, work / scenario.runs[0].label, scenario.runs[0].arm)
+        # The bag's summary (topics, counts, rates) only: the scenario's check, not
+        # dvrk-analyze's generic step metrics, is what judges its events.
+        result["summary"] = format_summary(summarize(bag))
+        arm = scenario.runs[0].arm
+        result["plots"] = plots.analysis_plots(bag, work / scenario.runs[0].label, arm)
     (work / "result.json").write_text(json.dumps(result, indent=2))
     return result
 
@@ -330,11 +288,11 @@ def main(argv=None) -> int:
     try:
         names = [p for p in scenarios.scenario_paths()] if args.all else [args.scenario]
         plans = [scenarios.plan(n, quick=args.quick) for n in names]
-    except scenarios.ScenarioError as exc:
+        domains = Domains()
+    except (scenarios.ScenarioError, DomainError) as exc:
         print(f"dvrk-run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     results = []
-    domains = default_domains()
     for scenario in plans:
         print(f"{scenario.name}: {scenario.title} ({len(scenario.runs)} runs)")
         try:

@@ -1,29 +1,56 @@
-"""The original work's experiments as scenario files and their pass criteria. Pure: no ROS.
+"""The original work's experiments as scenario files, read and validated. Pure: no ROS.
 
 A scenario (config/scenarios/*.yaml) names the robot, the scene, the controller parameters, a
 duration, timed events and a `check` (its kind and numbers); `runs` lists variants (other
 gains, modes or configurations) and `quick` the overrides the test suite uses. `plan()` turns
-a scenario into runs; `evaluate()` turns the runs' bags into measured numbers and a verdict.
+a scenario into runs after validating all of it, so that a bad file fails before any process
+starts, naming the file and the key; :mod:`.checks` turns the runs' bags into a verdict.
 
-Event kinds: `push: [fx, fy, fz]` [N] at the tip in the base frame (zero clears it),
-`set: {parameter: value}` on the controller.
+`waypoints: {offsets: [[dx, dy, dz], ...], band, loops}` [m] has dvrk-run move the target
+(servo_cp) to each offset from the tip's first position in turn, the next once the tip is
+within `band` of it (the original work's loops).
+
+Event kinds: `push: [fx, fy, fz]` or `[fx, fy, fz, tx, ty, tz]` [N, N m] at the tip in the
+base frame (zero clears it), `set: {parameter: value}` on the controller.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from dvrk_impedance.bags import read_bag
+from dvrk_impedance.control import core
 from dvrk_impedance.model.robot import config_dir, default_arm, load
 
-CHECKS = ("hold", "tracking", "disturbance", "stiffness", "selective", "gain_sweep", "obstacle")
+# Per check kind: the keys it needs (and their types), then the ones it may have.
+NUMBER = (int, float)
+CHECK_KEYS = {
+    "hold": ({"max_drift": NUMBER}, {}),
+    "tracking": ({"rms_max": NUMBER, "max_max": NUMBER}, {}),
+    "disturbance": (
+        {"overshoot_max": NUMBER, "settling_max": NUMBER, "band": NUMBER},
+        {"axis": str},
+    ),
+    "stiffness": ({"tolerance": NUMBER}, {"axis": str, "steady": NUMBER}),
+    "damping": ({"tolerance": NUMBER, "band": NUMBER}, {"axis": str}),
+    "selective": ({"ratio_min": NUMBER, "band": NUMBER, "return_time": NUMBER}, {}),
+    "gain_sweep": ({"band": NUMBER}, {"smoothing": int, "speedup_min": NUMBER}),
+    "obstacle": (
+        {"impedance_moved_max": NUMBER, "baseline_moved_min": NUMBER},
+        {"object": str, "contact_min": NUMBER, "target_speed_max": NUMBER},
+    ),
+}
+CHECKS = tuple(CHECK_KEYS)
+PUSHES_NEEDED = {"disturbance": 2, "damping": 2, "selective": 2, "stiffness": 1}
+RUN_KEYS = {
+    "robot", "duration", "controller", "initial_joint_positions", "scene", "events", "waypoints"
+}  # fmt: skip
+TOP_KEYS = RUN_KEYS | {"name", "title", "check", "runs", "quick", "random_configurations"}
 
 
 class ScenarioError(ValueError):
@@ -42,6 +69,7 @@ class Run:
     scene: str = ""  # path of a scene YAML, or ""
     events: list[dict] = field(default_factory=list)
     values: dict = field(default_factory=dict)  # what the check needs to know of this run
+    waypoints: dict | None = None  # offsets [m], band [m], loops: the target follows the tip
 
     @property
     def arm(self) -> str:
@@ -82,9 +110,171 @@ def find(name_or_path: str) -> Path:
     raise ScenarioError(f"{name_or_path}: no such scenario file (shipped: {names})")
 
 
-def plan(path, *, quick: bool = False) -> Scenario:
-    """Read a scenario file into its runs (with `quick` overrides for the test suite)."""
-    path = find(str(path))
+# --- validation -----------------------------------------------------------------------------
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, NUMBER) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _numbers(value, lengths=None) -> bool:
+    ok = isinstance(value, list) and all(_is_number(v) for v in value)
+    return ok and (lengths is None or len(value) in lengths)
+
+
+def _type_ok(value, kind) -> bool:
+    if kind is NUMBER:
+        return _is_number(value)
+    return isinstance(value, kind) and not (kind is int and isinstance(value, bool))
+
+
+def _check_block(error, check) -> None:
+    if not isinstance(check, dict):
+        error("check", f"expected a mapping with a 'kind', got {check!r}")
+    if check.get("kind") not in CHECK_KEYS:
+        error("check.kind", f"must be one of {CHECKS}, got {check.get('kind')!r}")
+    required, optional = CHECK_KEYS[check["kind"]]
+    for key, kind in {**required, **optional}.items():
+        if key not in check:
+            if key in required:
+                error(f"check.{key}", f"missing (check kind '{check['kind']}' needs it)")
+            continue
+        if not _type_ok(check[key], kind):
+            name = "number" if kind is NUMBER else kind.__name__
+            error(f"check.{key}", f"expected a {name}, got {check[key]!r}")
+    unknown = sorted(set(check) - {"kind", *required, *optional})
+    if unknown:
+        error(
+            f"check.{unknown[0]}",
+            f"unknown key (check kind '{check['kind']}' takes {sorted({*required, *optional})})",
+        )
+    if "axis" in check and check["axis"] not in ("x", "y", "z"):
+        error("check.axis", f"expected x, y or z, got {check['axis']!r}")
+
+
+def _controller_types(error, where: str, params) -> None:
+    """Names and types from the controller's parameter table (SPECS)."""
+    if not isinstance(params, dict):
+        error(where, f"expected a mapping of controller parameters, got {params!r}")
+    for name, value in params.items():
+        spec = core.SPECS.get(name)
+        if spec is None:
+            error(f"{where}.{name}", f"not a controller parameter (known: {sorted(core.SPECS)})")
+        default = spec.default
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, (int, float)):
+            ok = _is_number(value) and (not isinstance(default, int) or float(value).is_integer())
+        elif isinstance(default, list):
+            ok = _numbers(value)
+        else:
+            ok = isinstance(value, type(default))
+        if not ok:
+            error(
+                f"{where}.{name}",
+                f"expected {type(default).__name__} like {default!r}, got {value!r}",
+            )
+
+
+def _controller_values(error, where: str, robot_name: str, robot, params: dict) -> None:
+    """The values against the controller's own validation (the one dvrk-controller runs)."""
+    validate = getattr(core, "validate_parameters", None)
+    values = {**params, "robot": robot_name}
+    try:
+        if validate is not None:
+            validate(values)
+        else:
+            core.Controller(robot, values)
+    except ValueError as exc:
+        error(where, str(exc))
+
+
+def _events(error, where: str, events, duration: float) -> None:
+    if not isinstance(events, list):
+        error(where, f"expected a list of events, got {events!r}")
+    for k, event in enumerate(events):
+        here = f"{where}[{k}]"
+        if not isinstance(event, dict) or len({"push", "set"} & set(event)) != 1:
+            error(here, f"each event needs 'at' and one of 'push' or 'set', got {event!r}")
+        unknown = sorted(set(event) - {"at", "push", "set"})
+        if unknown:
+            error(f"{here}.{unknown[0]}", "unknown key (an event has at, push or set)")
+        if not _is_number(event.get("at")) or not 0 <= event["at"] <= duration:
+            error(
+                f"{here}.at",
+                f"expected a time in 0..duration ({duration:g} s), got {event.get('at')!r}",
+            )
+        if "push" in event and not _numbers(event["push"], (3, 6)):
+            error(
+                f"{here}.push",
+                f"expected 3 forces [N] or 6 (forces, torques [N m]), got {event['push']!r}",
+            )
+        if "set" in event:
+            _controller_types(error, f"{here}.set", event["set"])
+
+
+def _waypoints(error, where: str, spec) -> None:
+    if spec is None:
+        return
+    if not isinstance(spec, dict):
+        error(where, f"expected a mapping of offsets, band, loops, got {spec!r}")
+    unknown = sorted(set(spec) - {"offsets", "band", "loops", "delay"})
+    if unknown:
+        error(f"{where}.{unknown[0]}", "unknown key (waypoints take offsets, band, loops, delay)")
+    offsets = spec.get("offsets")
+    if not isinstance(offsets, list) or not offsets or not all(_numbers(o, (3,)) for o in offsets):
+        error(f"{where}.offsets", f"expected a list of [dx, dy, dz] [m], got {offsets!r}")
+    if not _is_number(spec.get("band")) or spec["band"] <= 0:
+        error(f"{where}.band", f"expected a positive distance [m], got {spec.get('band')!r}")
+    loops = spec.get("loops", 1)
+    if not isinstance(loops, int) or isinstance(loops, bool) or loops < 1:
+        error(f"{where}.loops", f"expected a positive integer, got {loops!r}")
+    if not _is_number(spec.get("delay", 0.0)) or spec.get("delay", 0.0) < 0:
+        error(f"{where}.delay", f"expected a time >= 0 [s], got {spec.get('delay')!r}")
+
+
+def _validate_run(error, where: str, values: dict, kind: str, robots: dict) -> None:
+    """One run's merged values: every key, before anything starts."""
+    unknown = sorted(set(values) - RUN_KEYS - {"values"})
+    if unknown:
+        error(f"{where}{unknown[0]}", f"unknown key (a run takes {sorted(RUN_KEYS)})")
+    robot_name = values.get("robot")
+    if not isinstance(robot_name, str):
+        error(f"{where}robot", f"expected a robot name or ADF path, got {robot_name!r}")
+    if robot_name not in robots:
+        try:
+            robots[robot_name] = load(robot_name)
+        except Exception as exc:  # noqa: BLE001 - any reason the description cannot load
+            error(f"{where}robot", f"cannot load {robot_name!r}: {exc}")
+    robot = robots[robot_name]
+    duration = values.get("duration")
+    if not _is_number(duration) or duration <= 0:
+        error(f"{where}duration", f"expected a positive number of seconds, got {duration!r}")
+    _controller_types(error, f"{where}controller", values["controller"])
+    _controller_values(error, f"{where}controller", robot_name, robot, values["controller"])
+    _events(error, f"{where}events", values["events"], float(duration))
+    pushes = sum("push" in e for e in values["events"])
+    if pushes < PUSHES_NEEDED.get(kind, 0):
+        error(
+            f"{where}events",
+            f"check kind '{kind}' needs {PUSHES_NEEDED[kind]} push events, got {pushes}",
+        )
+    _waypoints(error, f"{where}waypoints", values.get("waypoints"))
+    q0 = values.get("initial_joint_positions")
+    if q0 is not None and not _numbers(q0, (robot.nv,)):
+        error(f"{where}initial_joint_positions", f"expected {robot.nv} numbers [rad], got {q0!r}")
+    scene = values.get("scene") or ""
+    if not isinstance(scene, str) or (scene and not _scene_path(scene).is_file()):
+        error(
+            f"{where}scene", f"no such scene file {scene!r} (looked in {config_dir() / 'scenes'})"
+        )
+
+
+def _scene_path(scene: str) -> Path:
+    return Path(scene) if Path(scene).is_absolute() else config_dir() / "scenes" / scene
+
+
+def _load(path: Path, quick: bool) -> dict:
     try:
         doc = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
@@ -92,56 +282,75 @@ def plan(path, *, quick: bool = False) -> Scenario:
     if not isinstance(doc, dict):
         raise ScenarioError(f"{path}: expected a mapping")
     if quick:
+        if not isinstance(doc.get("quick") or {}, dict):
+            raise ScenarioError(f"{path}: quick: expected a mapping of overrides")
         doc = _merge(doc, doc.get("quick") or {})
+    return doc
 
-    def need(key, kind):
-        if not isinstance(doc.get(key), kind):
-            raise ScenarioError(f"{path}: '{key}' missing or not a {kind.__name__}")
-        return doc[key]
 
-    check = need("check", dict)
-    if check.get("kind") not in CHECKS:
-        raise ScenarioError(
-            f"{path}: check.kind must be one of {CHECKS}, got {check.get('kind')!r}"
-        )
+def _variants(error, doc: dict, base: dict) -> list[dict]:
+    variants = doc.get("runs") or [{"label": doc.get("name", "run")}]
+    if not isinstance(variants, list) or not all(isinstance(v, dict) for v in variants):
+        error("runs", f"expected a list of mappings, got {variants!r}")
+    for k, v in enumerate(variants):
+        if not isinstance(v.get("label", ""), str):
+            error(f"runs[{k}].label", f"expected a string, got {v['label']!r}")
+    block = doc.get("random_configurations")
+    if not block:
+        return variants
+    if not isinstance(block, dict) or not isinstance(block.get("count"), int) or block["count"] < 1:
+        error("random_configurations.count", f"expected a positive integer, got {block!r}")
+    if not isinstance(block.get("seed", 0), int):
+        error("random_configurations.seed", f"expected an integer, got {block['seed']!r}")
+    out = []
+    for v in variants:
+        robot = load(v.get("robot", base["robot"]))
+        lo, hi = np.clip(robot.joint_limits.T, -math.pi, math.pi)
+        mid, half = (lo + hi) / 2, (hi - lo) / 2
+        rng = np.random.default_rng(int(block.get("seed", 0)))
+        qs = rng.uniform(mid - 0.6 * half, mid + 0.6 * half, size=(block["count"], robot.nv))
+        label = v.get("label", base["robot"])
+        out += [
+            {**v, "label": f"{label}_q{k}", "initial_joint_positions": q.tolist()}
+            for k, q in enumerate(qs)
+        ]
+    return out
+
+
+def plan(path, *, quick: bool = False) -> Scenario:
+    """Read and validate a scenario file into its runs (with `quick` overrides for the test
+    suite). Raises ScenarioError naming the file and the key of the first problem."""
+    path = find(str(path))
+    doc = _load(path, quick)
+
+    def error(key, problem):
+        raise ScenarioError(f"{path}: {key}: {problem}")
+
+    unknown = sorted(set(doc) - TOP_KEYS)
+    if unknown:
+        error(unknown[0], f"unknown key (a scenario takes {sorted(TOP_KEYS)})")
+    for key in ("name", "title"):
+        if key in doc and not isinstance(doc[key], str):
+            error(key, f"expected a string, got {doc[key]!r}")
+    if "check" not in doc:
+        error("check", "missing (a mapping with the check's kind and numbers)")
+    _check_block(error, doc["check"])
     base = {
-        "robot": need("robot", str),
-        "duration": float(need("duration", (int, float))),
+        "robot": doc.get("robot"),
+        "duration": doc.get("duration"),
         "controller": doc.get("controller") or {},
         "initial_joint_positions": doc.get("initial_joint_positions"),
         "scene": doc.get("scene") or "",
         "events": doc.get("events") or [],
+        "waypoints": doc.get("waypoints"),
         "values": {},
     }
-    variants = doc.get("runs") or [{"label": doc.get("name", path.stem)}]
-    random_block = doc.get("random_configurations")
-    if random_block:
-        robot = load(base["robot"])
-        lo, hi = np.clip(robot.joint_limits.T, -math.pi, math.pi)
-        mid, half = (lo + hi) / 2, (hi - lo) / 2
-        rng = np.random.default_rng(int(random_block.get("seed", 0)))
-        count = int(random_block["count"])
-        qs = rng.uniform(mid - 0.6 * half, mid + 0.6 * half, size=(count, robot.nv))
-        variants = [
-            {
-                **v,
-                "label": f"{v.get('label', base['robot'])}_q{k}",
-                "initial_joint_positions": q.tolist(),
-            }
-            for v in variants
-            for k, q in enumerate(qs)
-        ]
+    robots: dict = {}
     runs = []
-    for variant in variants:
-        values = _merge(base, {k: v for k, v in variant.items() if k != "label"})
-        for event in values["events"]:
-            if "at" not in event or not ({"push", "set"} & set(event)):
-                raise ScenarioError(
-                    f"{path}: each event needs 'at' and 'push' or 'set', got {event}"
-                )
-        scene = values["scene"]
-        if scene and not Path(scene).is_absolute():
-            scene = str(config_dir() / "scenes" / scene)
+    for k, variant in enumerate(_variants(error, doc, base)):
+        values = _merge(base, {key: v for key, v in variant.items() if key != "label"})
+        where = f"runs[{k}] ({variant.get('label', '')})." if doc.get("runs") else ""
+        _validate_run(error, where, values, doc["check"]["kind"], robots)
         runs.append(
             Run(
                 label=str(variant.get("label", path.stem)),
@@ -149,311 +358,13 @@ def plan(path, *, quick: bool = False) -> Scenario:
                 duration=float(values["duration"]),
                 controller={"robot": values["robot"], **values["controller"]},
                 initial_joint_positions=values["initial_joint_positions"],
-                scene=scene,
+                scene=str(_scene_path(values["scene"])) if values["scene"] else "",
                 events=sorted(values["events"], key=lambda e: e["at"]),
                 values=values["values"],
+                waypoints=values["waypoints"],
             )
         )
     return Scenario(
         name=str(doc.get("name", path.stem)), title=str(doc.get("title", path.stem)),
-        path=path, check=check, runs=runs,
+        path=path, check=doc["check"], runs=runs,
     )  # fmt: skip
-
-
-# --- measurements from a run's bag ----------------------------------------------------------
-
-
-@dataclass
-class Trace:
-    """A run's recorded signals on the state's time base (header stamps, simulated seconds)."""
-
-    t: np.ndarray  # (N,) [s]
-    q: np.ndarray  # (N, n) [rad]
-    tau: np.ndarray  # (N, n) commanded [N m]
-    tip: np.ndarray  # (N, 3) measured tip position [m], base frame
-    target: np.ndarray  # (N, 3) desired tip position (setpoint_cp answering the same state)
-    push: np.ndarray  # (N, 3) applied force at the tip [N]
-    contact: np.ndarray  # (N, 3) contact force the scene puts on the tip [N]
-    tip_velocity: np.ndarray  # (N, 3) [m/s]
-    objects: dict  # name -> (N, 3) positions
-
-    @property
-    def error(self) -> np.ndarray:
-        return self.tip - self.target
-
-
-def _at(stamps_from, values, stamps_to, fill=np.nan):
-    """Values at exactly the given stamps (matched to the microsecond)."""
-    index = {round(s * 1e6): k for k, s in enumerate(stamps_from)}
-    out = np.full((len(stamps_to), values.shape[1]), fill)
-    for k, s in enumerate(stamps_to):
-        j = index.get(round(s * 1e6))
-        if j is not None:
-            out[k] = values[j]
-    return out
-
-
-def trace(bag_path, arm: str) -> Trace:
-    bag = read_bag(bag_path)
-    ns = f"/{arm}"
-    js = bag.topic(f"{ns}/measured_js")
-    t = js.stamp
-    cp = bag.topic(f"{ns}/measured_cp")
-    tip = _at(cp.stamp, cp.position, t)
-    target = np.full_like(tip, np.nan)
-    if f"{ns}/setpoint_cp" in bag.topics and bag.topics[f"{ns}/setpoint_cp"].count:
-        sp = bag.topic(f"{ns}/setpoint_cp")
-        target = _at(sp.stamp, sp.position, t)
-    jf = bag.topic(f"{ns}/servo_jf")
-    tau = _at(jf.stamp, jf.effort, t)
-    push = np.zeros((len(t), 3))
-    if bag.topics.get(f"{ns}/sim/applied_wrench") and bag.topics[f"{ns}/sim/applied_wrench"].count:
-        w = bag.topic(f"{ns}/sim/applied_wrench")
-        # Applied at its stamp when stamped ahead (scheduled), else when it arrived (log time).
-        applied = np.maximum(w.stamp, w.t)
-        order = np.argsort(applied, kind="stable")
-        applied, force = applied[order], w.force[order]
-        k = np.searchsorted(applied, t, side="right") - 1
-        push = np.where((k >= 0)[:, None], force[np.maximum(k, 0)], 0.0)
-    cf = bag.topic(f"{ns}/spatial/measured_cf")
-    contact = _at(cf.stamp, cf.force, t, fill=0.0)
-    cv = bag.topic(f"{ns}/measured_cv")
-    velocity = _at(cv.stamp, cv.linear, t)
-    objects = {}
-    for topic in bag.topics:
-        if topic.startswith("/sim/") and topic.endswith("/measured_cp"):
-            obj = bag.topic(topic)
-            objects[topic.split("/")[2]] = _at(obj.stamp, obj.position, t)
-    return Trace(t, js.position, tau, tip, target, push, contact, velocity, objects)
-
-
-def resisting_force(robot, q: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """(N, 3) force [N] the controller applies at the tip: F = J^T+ (tau - g), per sample."""
-    out = np.zeros((len(q), 3))
-    for k in range(len(q)):
-        J = robot.jacobian(q[k])
-        F = np.linalg.lstsq(J.T, tau[k] - robot.gravity(q[k]), rcond=None)[0]
-        out[k] = F[:3]
-    return out
-
-
-# --- checks ---------------------------------------------------------------------------------
-
-
-def _window(tr: Trace, t0: float, t1: float) -> np.ndarray:
-    return (tr.t >= tr.t[0] + t0) & (tr.t <= tr.t[0] + t1)
-
-
-def _event_time(run: Run, kind: str, index: int = 0) -> float:
-    times = [e["at"] for e in run.events if kind in e]
-    return float(times[index])
-
-
-def check_hold(scenario, runs, traces):
-    limit = float(scenario.check["max_drift"])
-    drifts = [float(np.max(np.abs(tr.q - tr.q[0]))) for tr in traces]
-    rows = [{"run": r.label, "max_drift_rad": d} for r, d in zip(runs, drifts, strict=True)]
-    return max(drifts) < limit, {"max_drift_rad": max(drifts), "limit_rad": limit}, rows
-
-
-def check_tracking(scenario, runs, traces):
-    c = scenario.check
-    rows, ok = [], True
-    for run, tr in zip(runs, traces, strict=True):
-        e = np.linalg.norm(tr.error, axis=1)
-        e = e[np.isfinite(e)]
-        rms, worst = float(np.sqrt(np.mean(e**2))), float(np.max(e))
-        ok &= rms < c["rms_max"] and worst < c["max_max"]
-        rows.append({"run": run.label, "rms_error_m": rms, "max_error_m": worst})
-    return ok, {"rms_max_m": c["rms_max"], "max_max_m": c["max_max"]}, rows
-
-
-def check_disturbance(scenario, runs, traces):
-    c = scenario.check
-    axis = "xyz".index(c.get("axis", "y"))
-    rows, ok = [], True
-    for run, tr in zip(runs, traces, strict=True):
-        t_on, t_off = _event_time(run, "push", 0), _event_time(run, "push", 1)
-        dev = tr.error[:, axis]
-        after = _window(tr, t_on, run.duration)
-        t_rel = tr.t - tr.t[0]
-        sign = np.sign(np.nanmean(dev[_window(tr, t_on, t_off)]))
-        peak = float(np.nanmax(sign * dev[after]))
-        post = _window(tr, t_off, run.duration)
-        overshoot = float(max(0.0, np.nanmax(-sign * dev[post]))) / peak
-        outside = post & (np.abs(dev) > c["band"])
-        last_out = t_rel[outside].max() if outside.any() else t_off
-        settling = float(last_out - t_off)
-        ok &= overshoot < c["overshoot_max"] and settling <= c["settling_max"]
-        rows.append({
-            "run": run.label, "peak_deviation_m": peak, "overshoot_ratio": overshoot,
-            "settling_time_s": settling,
-        })  # fmt: skip
-    return ok, {k: c[k] for k in ("overshoot_max", "settling_max", "band")}, rows
-
-
-def check_stiffness(scenario, runs, traces):
-    c = scenario.check
-    axis = "xyz".index(c.get("axis", "y"))
-    robot = load(runs[0].robot)
-    rows, ok = [], True
-    products = []
-    for run, tr in zip(runs, traces, strict=True):
-        K = float(run.controller["stiffness"][axis])
-        steady = _window(tr, run.duration - c.get("steady", 0.5), run.duration)
-        steady &= np.all(np.isfinite(tr.tau), axis=1)  # states answered before the stop
-        d = float(np.nanmean(tr.error[steady, axis]))
-        F = float(
-            np.mean(resisting_force(robot, tr.q[steady][::10], tr.tau[steady][::10])[:, axis])
-        )
-        ratio = abs(F) / (K * abs(d))
-        ok &= abs(ratio - 1) < c["tolerance"]
-        products.append(K * abs(d))
-        rows.append({
-            "run": run.label, "stiffness_n_per_m": K, "deflection_m": d, "resisting_force_n": F,
-            "force_over_k_deflection": ratio,
-        })  # fmt: skip
-    spread = max(products) / min(products) - 1
-    ok &= spread < c["tolerance"]
-    return ok, {"tolerance": c["tolerance"], "k_times_deflection_spread": spread}, rows
-
-
-def check_selective(scenario, runs, traces):
-    c = scenario.check
-    rows, ok = [], True
-    for run, tr in zip(runs, traces, strict=True):
-        t_on, t_off = _event_time(run, "push", 0), _event_time(run, "push", 1)
-        during = _window(tr, t_on, t_off + 0.05)
-        peaks = np.nanmax(np.abs(tr.error[during]), axis=0)
-        later = _window(tr, t_off + c["return_time"], t_off + c["return_time"] + 0.05)
-        xy_back = float(np.nanmax(np.abs(tr.error[later][:, :2])))
-        z_off = float(np.nanmin(np.abs(tr.error[later][:, 2])))
-        ratio = float(peaks[2] / max(peaks[0], peaks[1]))
-        ok &= ratio >= c["ratio_min"] and xy_back < c["band"] and z_off > c["band"]
-        rows.append({
-            "run": run.label, "peak_deflection_m": peaks.tolist(), "z_over_xy": ratio,
-            "xy_after_m": xy_back, "z_after_m": z_off,
-        })  # fmt: skip
-    return ok, {k: c[k] for k in ("ratio_min", "band", "return_time")}, rows
-
-
-def check_gain_sweep(scenario, runs, traces):
-    c = scenario.check
-    rows = []
-    for run, tr in zip(runs, traces, strict=True):
-        final = tr.target[np.all(np.isfinite(tr.target), axis=1)][-1]  # the line's end
-        far = np.linalg.norm(tr.tip - final, axis=1) > c["band"]
-        t_rel = tr.t - tr.t[0]
-        completion = float(t_rel[far].max()) if far.any() else 0.0
-        v = tr.tip_velocity
-        width = int(c.get("smoothing", 50))
-        kernel = np.ones(width) / width
-        smooth = np.column_stack([np.convolve(v[:, i], kernel, mode="same") for i in range(3)])
-        noise = np.linalg.norm(v - smooth, axis=1)[width:-width]
-        rows.append({
-            "run": run.label, "stiffness_n_per_m": float(run.controller["stiffness"][0]),
-            "completion_time_s": completion, "peak_velocity_noise_m_s": float(noise.max()),
-        })  # fmt: skip
-    rows.sort(key=lambda r: r["stiffness_n_per_m"])
-    times = [r["completion_time_s"] for r in rows]
-    ok = all(a > b for a, b in zip(times, times[1:], strict=False))
-    return ok, {"completion_time_decreasing": ok}, rows
-
-
-def check_obstacle(scenario, runs, traces):
-    c = scenario.check
-    rows, ok = [], True
-    for run, tr in zip(runs, traces, strict=True):
-        box = tr.objects[c.get("object", "box")]
-        moved = float(np.nanmax(np.linalg.norm(box - box[0], axis=1)))
-        row = {"run": run.label, "mode": run.controller["mode"], "object_moved_m": moved}
-        if run.controller["mode"] == "impedance":
-            axis = int(np.argmax(np.abs(run.controller.get("trajectory_direction", [1, 0, 0]))))
-            K = float(run.controller["stiffness"][axis])
-            touching = np.linalg.norm(tr.contact, axis=1) > c.get("contact_min", 0.1)
-            force = np.linalg.norm(tr.contact[touching], axis=1)
-            bound = 1.1 * K * np.abs(tr.error[touching, axis])
-            speed = (
-                np.linalg.norm(np.gradient(tr.target[touching], axis=0), axis=1)
-                / np.gradient(tr.t)[touching]
-            )
-            resting = speed < c.get("target_speed_max", 0.002)
-            excess = float(np.max(force[resting] - bound[resting])) if resting.any() else math.inf
-            row.update(
-                contact_force_max_n=float(force.max()) if force.size else 0.0,
-                force_minus_bound_n=excess,
-            )
-            ok &= moved < c["impedance_moved_max"] and excess <= 0.0
-        else:
-            ok &= moved > c["baseline_moved_min"]
-        rows.append(row)
-    return ok, {k: c[k] for k in ("impedance_moved_max", "baseline_moved_min")}, rows
-
-
-def evaluate(scenario: Scenario, traces: list[Trace]) -> dict:
-    """Verdict and numbers of a scenario from its runs' traces (in `scenario.runs` order)."""
-    check = globals()[f"check_{scenario.check['kind']}"]
-    passed, limits, rows = check(scenario, scenario.runs, traces)
-    return {
-        "scenario": scenario.name,
-        "title": scenario.title,
-        "passed": bool(passed),
-        "criteria": limits,
-        "runs": rows,
-    }
-
-
-def figure(scenario: Scenario, traces: list[Trace], path) -> Path:
-    """One PNG per scenario: the signal its claim is about, per run, over the force applied."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    kind = scenario.check["kind"]
-    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), height_ratios=(3, 1))
-    axis = "xyz".index(scenario.check.get("axis", "y"))
-    for run, tr in zip(scenario.runs, traces, strict=True):
-        t = tr.t - tr.t[0]
-        label = run.label
-        if kind == "hold":
-            top.plot(t, np.max(np.abs(tr.q - tr.q[0]), axis=1), label=label)
-            top.set_ylabel("max |q - q0| [rad]")
-        elif kind == "tracking":
-            top.plot(t, 1e3 * np.linalg.norm(tr.error, axis=1), label=label)
-            top.set_ylabel("|p - p_d| [mm]")
-        elif kind in ("disturbance", "stiffness"):
-            top.plot(t, 1e3 * tr.error[:, axis], label=label)
-            top.set_ylabel(f"{'xyz'[axis]} - {'xyz'[axis]}_d [mm]")
-        elif kind == "selective":
-            for i, name in enumerate("xyz"):
-                top.plot(t, 1e3 * tr.error[:, i], label=f"{label} {name}")
-            top.set_ylabel("p - p_d [mm]")
-        elif kind == "gain_sweep":
-            top.plot(t, 1e3 * (tr.tip[:, 0] - tr.tip[0, 0]), label=f"{label} tip")
-            top.plot(t, 1e3 * (tr.target[:, 0] - tr.target[0, 0]), "k:", lw=0.8)
-            top.set_ylabel("x - x(0) [mm]")
-        elif kind == "obstacle":
-            d = int(np.argmax(np.abs(run.controller.get("trajectory_direction", [1, 0, 0]))))
-            top.plot(t, 1e3 * (tr.tip[:, d] - tr.tip[0, d]), label=f"{label} tip")
-            top.plot(t, 1e3 * (tr.target[:, d] - tr.target[0, d]), ":", label=f"{label} target")
-            for name, p in tr.objects.items():
-                if np.nanmax(np.abs(p - p[0])) < 1e-4:
-                    continue  # static scenery (the table)
-                top.plot(t, 1e3 * (p[:, d] - p[0, d]), "--", label=f"{label} {name}")
-            top.set_ylabel(f"{'xyz'[d]} - {'xyz'[d]}(0) [mm]")
-        bottom.plot(t, np.linalg.norm(tr.push, axis=1), label=f"{label} push")
-        if np.any(tr.contact):
-            bottom.plot(t, np.linalg.norm(tr.contact, axis=1), label=f"{label} contact")
-    top.set_title("\n".join(textwrap.wrap(scenario.title, 85)), fontsize=10)
-    top.grid(True, alpha=0.3)
-    if len(scenario.runs) <= 6 or kind != "hold":
-        top.legend(fontsize=7, ncol=2)
-    bottom.set_ylabel("|force| [N]")
-    bottom.set_xlabel("simulated time [s]")
-    bottom.grid(True, alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
