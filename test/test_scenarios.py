@@ -5,6 +5,7 @@ and on real runs of a controller that differs from the one claimed (10 % stiffer
 damped, no damping)."""
 
 import copy
+import os
 import subprocess
 
 import numpy as np
@@ -211,3 +212,32 @@ def test_every_shipped_scenario_is_valid():
     for path in scenarios.scenario_paths():
         for quick in (False, True):
             assert scenarios.plan(path, quick=quick).runs
+
+
+# --- ROS domains -----------------------------------------------------------------------------
+
+
+def test_domains_start_at_the_users_id_and_stay_valid(monkeypatch):
+    from dvrk_impedance.experiments.runner import VALID_DOMAINS, Domains
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", "42")
+    assert Domains().take(3) == [42, 43, 44]
+    assert Domains(100).take(4) == [100, 101, 215, 216]
+    assert Domains(232).take(2) == [232, 0]
+    monkeypatch.delenv("ROS_DOMAIN_ID")
+    assert Domains()() == 0
+    assert all(d in VALID_DOMAINS for d in Domains(7).take(500))
+
+
+@pytest.mark.parametrize("value", ["184", "-1", "seven"])
+def test_dvrk_run_refuses_an_invalid_domain_without_remapping_it(value):
+    out = subprocess.run(
+        [*executable("dvrk-run"), "disturbance_mtm"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "ROS_DOMAIN_ID": value},
+    )
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert f"ROS_DOMAIN_ID {value!r}" in out.stderr or f"ROS_DOMAIN_ID {value} " in out.stderr
+    assert "Traceback" not in out.stderr and "run 1/1" not in out.stdout

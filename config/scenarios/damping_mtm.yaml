@@ -21,5 +21,5 @@ runs:
 check:
   kind: damping
   axis: y
-  tolerance: 0.03  # |measured - predicted| overshoot ratio
+  tolerance: 0.005  # |measured - predicted| overshoot ratio
   band: 0.0005  # [m]

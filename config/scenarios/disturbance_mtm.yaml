@@ -19,6 +19,6 @@ events:
 check:
   kind: disturbance
   axis: y
-  overshoot_max: 0.05  # of the peak deviation
+  overshoot_max: 0.012  # of the peak deviation: zeta 1.0 gives 0.0071, zeta 0.8 0.0172
   settling_max: 1.0  # [s] after the push, to within the band
   band: 0.0005  # [m]

@@ -6,7 +6,7 @@
 name: gain_sweep
 title: Three loops of a 5 cm stroke, the target turning when the tip reaches each end - completion time falls as stiffness grows (paper - about 5 s to 2.5 s)
 robot: mtm
-duration: 8.0
+duration: 7.0
 controller:
   mode: impedance
   use_feedforward: false
@@ -16,11 +16,14 @@ waypoints:
   band: 0.002  # [m]: an end is reached within this
   loops: 3
 runs:
-  - {label: K10, controller: {stiffness: [10.0, 10.0, 10.0, 0.2, 0.2, 0.2]}}
-  - {label: K20, controller: {stiffness: [20.0, 20.0, 20.0, 0.2, 0.2, 0.2]}}
-  - {label: K40, controller: {stiffness: [40.0, 40.0, 40.0, 0.2, 0.2, 0.2]}}
+  - {label: K35, controller: {stiffness: [35.0, 35.0, 35.0, 0.2, 0.2, 0.2]}}
+  - {label: K70, controller: {stiffness: [70.0, 70.0, 70.0, 0.2, 0.2, 0.2]}}
+  - {label: K140, controller: {stiffness: [140.0, 140.0, 140.0, 0.2, 0.2, 0.2]}}
 check:
   kind: gain_sweep
   band: 0.002  # [m]
   speedup_min: 1.5  # softest completion time over the stiffest
   smoothing: 50  # samples of the moving average the velocity noise is measured against
+quick:
+  duration: 3.0
+  waypoints: {loops: 1}

@@ -102,10 +102,15 @@ def resisting_force(robot, q: np.ndarray, tau: np.ndarray) -> np.ndarray:
     return out
 
 
-def task_inertia(robot, q: np.ndarray) -> np.ndarray:
-    """Lambda = (J M^-1 J^T)^-1 (6, 6) at q, from the Pinocchio model [kg; kg m^2]."""
+def task_inertia(robot, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Lambda, D_joints) at q from the Pinocchio model: the task inertia
+    Lambda = (J M^-1 J^T)^-1 [kg; kg m^2] and the task damping the joints' own viscous damping
+    B adds, Jbar^T B Jbar with Jbar = M^-1 J^T Lambda the dynamically consistent inverse."""
     J = robot.jacobian(q)
-    return np.linalg.inv(J @ np.linalg.solve(robot.mass_matrix(q), J.T))
+    MinvJT = np.linalg.solve(robot.mass_matrix(q), J.T)
+    Lambda = np.linalg.inv(J @ MinvJT)
+    Jbar = MinvJT @ Lambda
+    return Lambda, Jbar.T @ np.diag(robot.damping) @ Jbar
 
 
 # --- checks ---------------------------------------------------------------------------------
@@ -195,12 +200,13 @@ def check_stiffness(scenario, runs, traces):
     return ok, {"tolerance": c["tolerance"], "k_times_deflection_spread": spread}, rows
 
 
-def predicted_pulse(robot, run, tr: Trace, axis: int, band: float) -> dict:
-    """The pulse response :func:`metrics.pulse_response` would measure on a linear arm:
-    Lambda e'' + D e' + K e = F, Lambda the Pinocchio task inertia at the first state, D the
-    controller's diagonal design 2 zeta sqrt(Lambda_ii K_ii), with the run's pushes. Returns
-    its figures for the full 6-D model and for the pushed axis alone (m = Lambda_ii)."""
-    Lambda = task_inertia(robot, tr.q[0])
+def predicted_response(robot, run, tr: Trace, axis: int) -> dict:
+    """The response of a linear arm to the run's pushes: Lambda e'' + D e' + K e = F, Lambda
+    the Pinocchio task inertia at the first state, D the controller's diagonal design
+    2 zeta sqrt(Lambda_ii K_ii) plus what the joints' viscous damping adds. Returns the time
+    base, e on ``axis`` for the full 6-D model and for that axis alone (m = Lambda_ii and the
+    controller's damping only: exactly zeta), and m."""
+    Lambda, D_joints = task_inertia(robot, tr.q[0])
     K = np.array(run.controller["stiffness"], dtype=float)
     zeta = float(run.controller.get("damping_ratio", 1.0))
     D = 2 * zeta * np.sqrt(np.diag(Lambda) * K)
@@ -208,18 +214,30 @@ def predicted_pulse(robot, run, tr: Trace, axis: int, band: float) -> dict:
         (float(e["at"]), (list(e["push"]) + [0.0] * 6)[:6]) for e in run.events if "push" in e
     ]
     t = np.arange(len(tr.t)) * float(np.median(np.diff(tr.t)))  # the states' even grid
-    full = metrics.second_order_response(Lambda, np.diag(D), np.diag(K), pushes, t)[:, axis]
+    full = metrics.second_order_response(Lambda, np.diag(D) + D_joints, np.diag(K), pushes, t)
     i = axis
     one = [(at, f[i : i + 1]) for at, f in pushes]
     single = metrics.second_order_response(
         Lambda[i : i + 1, i : i + 1], np.diag(D[i : i + 1]), np.diag(K[i : i + 1]), one, t
-    )[:, 0]
-    t_on, t_off = _push_times(run)[:2]
+    )
     return {
+        "t": t,
+        "full": full[:, i],
+        "axis": single[:, 0],
         "mass_kg": float(Lambda[i, i]),
         "omega_n_rad_s": math.sqrt(K[i] / Lambda[i, i]),
-        "full": metrics.pulse_response(t, full, t_on, t_off, band=band),
-        "axis": metrics.pulse_response(t, single, t_on, t_off, band=band),
+    }
+
+
+def predicted_pulse(robot, run, tr: Trace, axis: int, band: float) -> dict:
+    """What :func:`metrics.pulse_response` measures on :func:`predicted_response`."""
+    theory = predicted_response(robot, run, tr, axis)
+    t_on, t_off = _push_times(run)[:2]
+    return {
+        "mass_kg": theory["mass_kg"],
+        "omega_n_rad_s": theory["omega_n_rad_s"],
+        "full": metrics.pulse_response(theory["t"], theory["full"], t_on, t_off, band=band),
+        "axis": metrics.pulse_response(theory["t"], theory["axis"], t_on, t_off, band=band),
     }
 
 
@@ -361,4 +379,5 @@ def evaluate(scenario, traces: list[Trace]) -> dict:
         "passed": bool(passed),
         "criteria": limits,
         "runs": rows,
+        "paper": getattr(scenario, "paper", ""),
     }

@@ -150,7 +150,14 @@ def _signal(kind: str, check: dict, run, tr, ax) -> str:
         return "|p - p_d| [mm]"
     if kind in ("disturbance", "stiffness", "damping"):
         a = "xyz".index(check.get("axis", "y"))
-        ax.plot(t, 1e3 * tr.error[:, a], label=label)
+        (line,) = ax.plot(t, 1e3 * tr.error[:, a], label=f"{label} measured")
+        if kind == "damping":
+            from dvrk_impedance.experiments.checks import predicted_response
+            from dvrk_impedance.model.robot import load
+
+            theory = predicted_response(load(run.robot), run, tr, a)
+            ax.plot(theory["t"], 1e3 * theory["full"], ":", color=line.get_color(),
+                    label=f"{label} second-order model")  # fmt: skip
         return f"{'xyz'[a]} - {'xyz'[a]}_d [mm]"
     if kind == "selective":
         for i, name in enumerate("xyz"):

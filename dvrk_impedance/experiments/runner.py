@@ -135,6 +135,21 @@ def _describe(domains: list[int]) -> str:
     return ", ".join(map(str, domains))
 
 
+def _sim_args(run, bag: Path) -> list[str]:
+    args = ["--ros-args", "-p", f"robot:={run.robot}", "-p", "mode:=lockstep"]
+    args += ["-p", f"record:={bag}"]
+    if run.scene:
+        args += ["-p", f"scene:={run.scene}"]
+    pushes = [e for e in run.events if "push" in e]
+    if pushes:  # laid out before the start: they land on their exact step
+        schedule = [x for e in pushes for x in [e["at"], *(list(e["push"]) + [0.0] * 3)[:6]]]
+        args += ["-p", f"wrench_schedule:={[float(x) for x in schedule]}"]
+    if run.initial_joint_positions:
+        q0 = [float(x) for x in run.initial_joint_positions]
+        args += ["-p", f"initial_joint_positions:={q0}"]
+    return args
+
+
 def run_scenario(
     scenario: scenarios.Scenario,
     out: Path,
@@ -162,26 +177,7 @@ def run_scenario(
     for k, (run, domain) in enumerate(zip(scenario.runs, run_domains, strict=True)):
         bag = (bags_dir / f"{scenario.name}_{run.label}_{stamp}.mcap").resolve()
         env_run = dict(env, ROS_DOMAIN_ID=str(domain))
-        sim_args = [
-            "--ros-args",
-            "-p",
-            f"robot:={run.robot}",
-            "-p",
-            "mode:=lockstep",
-            "-p",
-            f"record:={bag}",
-        ]
-        if run.scene:
-            sim_args += ["-p", f"scene:={run.scene}"]
-        pushes = [e for e in run.events if "push" in e]
-        if pushes:  # laid out before the start: they land on their exact step
-            schedule = [x for e in pushes for x in [e["at"], *(list(e["push"]) + [0.0] * 3)[:6]]]
-            sim_args += ["-p", f"wrench_schedule:={[float(x) for x in schedule]}"]
-        if run.initial_joint_positions:
-            sim_args += [
-                "-p",
-                f"initial_joint_positions:={[float(x) for x in run.initial_joint_positions]}",
-            ]
+        sim_args = _sim_args(run, bag)
         params = _params_file(work / f"{run.label}_controller.yaml", run.controller)
         ctl_args = ["--ros-args", "--params-file", str(params), "-p", "use_sim_time:=true"]
         log(f"  run {k + 1}/{len(scenario.runs)} {run.label}: {run.duration:g} s simulated")
@@ -189,7 +185,7 @@ def run_scenario(
         sim = Process("dvrk-sim", sim_args, env_run, work / f"{run.label}_sim.log")
         ctl = Process("dvrk-controller", ctl_args, env_run, work / f"{run.label}_controller.log")
         try:
-            conductor.conduct((sim, ctl), timeout=120 + 20 * run.duration)
+            conductor.conduct((sim, ctl), timeout=120 + 60 * run.duration)
         finally:
             conductor.close()
             codes = ctl.stop(), sim.stop()
@@ -244,6 +240,8 @@ def verdict(result: dict) -> str:
 
 def results_table(results: list[dict], out: Path) -> Path:
     lines = [
+        "# Results of `dvrk-run --all`",
+        "",
         "| scenario | claim | verdict | measured | figure |",
         "| --- | --- | --- | --- | --- |",
     ]
@@ -262,6 +260,10 @@ def results_table(results: list[dict], out: Path) -> Path:
         verdict = "pass" if r["passed"] else "FAIL"
         row = [r["scenario"], r["title"], verdict, measured, f"![{r['scenario']}]({figure})"]
         lines.append("| " + " | ".join(row) + " |")
+    papers = [r for r in results if r.get("paper")]
+    if papers:
+        lines += ["", "## Against the original work", ""]
+        lines += [f"- **{r['scenario']}**: {r['paper']}" for r in papers]
     path = out / "RESULTS.md"
     path.write_text("\n".join(lines) + "\n")
     return path

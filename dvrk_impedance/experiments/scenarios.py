@@ -50,7 +50,7 @@ PUSHES_NEEDED = {"disturbance": 2, "damping": 2, "selective": 2, "stiffness": 1}
 RUN_KEYS = {
     "robot", "duration", "controller", "initial_joint_positions", "scene", "events", "waypoints"
 }  # fmt: skip
-TOP_KEYS = RUN_KEYS | {"name", "title", "check", "runs", "quick", "random_configurations"}
+TOP_KEYS = RUN_KEYS | {"name", "title", "paper", "check", "runs", "quick", "random_configurations"}
 
 
 class ScenarioError(ValueError):
@@ -83,6 +83,7 @@ class Scenario:
     path: Path
     check: dict
     runs: list[Run]
+    paper: str = ""  # what the original work reports, and how the rerun compares
 
 
 def _merge(base: dict, override: dict) -> dict:
@@ -329,7 +330,7 @@ def plan(path, *, quick: bool = False) -> Scenario:
     unknown = sorted(set(doc) - TOP_KEYS)
     if unknown:
         error(unknown[0], f"unknown key (a scenario takes {sorted(TOP_KEYS)})")
-    for key in ("name", "title"):
+    for key in ("name", "title", "paper"):
         if key in doc and not isinstance(doc[key], str):
             error(key, f"expected a string, got {doc[key]!r}")
     if "check" not in doc:
@@ -366,5 +367,5 @@ def plan(path, *, quick: bool = False) -> Scenario:
         )
     return Scenario(
         name=str(doc.get("name", path.stem)), title=str(doc.get("title", path.stem)),
-        path=path, check=doc["check"], runs=runs,
+        path=path, check=doc["check"], runs=runs, paper=" ".join(str(doc.get("paper", "")).split()),
     )  # fmt: skip
