@@ -5,6 +5,17 @@
 # as the stiffness rises.
 name: gain_sweep
 title: Three loops of a 5 cm stroke, the target turning when the tip reaches each end - completion time falls as stiffness grows (paper - about 5 s to 2.5 s)
+paper: >-
+  The paper reports about 5 s for the three loops at low stiffness, falling to about 2.5 s as
+  the stiffness rises. Here about 5.6 s at K = 35 N/m, 3.9 s at 70 and 2.8 s at 140: the same
+  halving over a fourfold stiffness, as a critically damped arm gives, whose stroke time goes
+  as 1 / omega_n = sqrt(Lambda_xx / K) (Lambda_xx about 1.1 kg at this pose). Where they
+  differ: the paper gives neither its stiffness values nor how close to an end counts as
+  reached, so K and the 2 mm band are ours, chosen to land in the paper's range; the times
+  also carry the few milliseconds (at most about 25) dvrk-run takes to see the tip arrive,
+  which are wall-clock, so reruns differ by a few hundredths of a second. On a clock-driven
+  line (gain_sweep_timed, K = 100, 300, 900 N/m) completion only moves by the tip's lag,
+  7.20 to 6.82 s: the target's timetable dominates, and the paper's effect cannot show.
 robot: mtm
 duration: 7.0
 controller:

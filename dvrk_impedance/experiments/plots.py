@@ -164,8 +164,9 @@ def _signal(kind: str, check: dict, run, tr, ax) -> str:
             ax.plot(t, 1e3 * tr.error[:, i], label=f"{label} {name}")
         return "p - p_d [mm]"
     d = int(np.argmax(np.abs(run.controller.get("trajectory_direction", [1, 0, 0]))))
-    ax.plot(t, 1e3 * (tr.tip[:, d] - tr.tip[0, d]), label=f"{label} tip")
-    ax.plot(t, 1e3 * (tr.target[:, d] - tr.target[0, d]), ":", label=f"{label} target")
+    (line,) = ax.plot(t, 1e3 * (tr.tip[:, d] - tr.tip[0, d]), label=f"{label} tip")
+    target = 1e3 * (tr.target[:, d] - tr.target[0, d])
+    ax.plot(t, target, ":", color=line.get_color(), label=f"{label} target")
     for name, p in tr.objects.items():
         if np.nanmax(np.abs(p - p[0])) >= 1e-4:  # the moving objects, not the static table
             ax.plot(t, 1e3 * (p[:, d] - p[0, d]), "--", label=f"{label} {name}")
