@@ -1,6 +1,7 @@
-# The arm resists in proportion to its stiffness: K = 100, 200, 400 N/m along y, same push.
+# Hooke's law, judged on the simulator's side: K = 100, 200, 400 N/m along y, the same push;
+# the push it applied over K times the deflection of its measured tip must be 1 within 5 %.
 name: stiffness_sweep
-title: Under the same 1 N push along y, K times the deflection is the resisting force (K = 100, 200, 400 N/m)
+title: Under the same 1 N push along y, the push the simulator applied is K times the deflection of its measured tip (K = 100, 200, 400 N/m)
 robot: mtm
 duration: 4.0
 controller:
