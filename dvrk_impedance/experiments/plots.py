@@ -148,7 +148,14 @@ def _signal(kind: str, check: dict, run, tr, ax) -> str:
     if kind == "tracking":
         ax.plot(t, 1e3 * np.linalg.norm(tr.error, axis=1), label=label)
         return "|p - p_d| [mm]"
-    if kind in ("disturbance", "stiffness", "damping"):
+    if kind == "stiffness":  # what the check uses: the simulator's tip and push
+        a = "xyz".index(check.get("axis", "y"))
+        (line,) = ax.plot(t, 1e3 * (tr.tip[:, a] - tr.tip[0, a]), label=f"{label} measured_cp")
+        K = float(run.values.get("stiffness", run.controller["stiffness"][a]))
+        ax.plot(t, 1e3 * tr.push[:, a] / K, "--", color=line.get_color(), lw=0.8,
+                label=f"{label} push / K")  # fmt: skip
+        return f"{'xyz'[a]} - {'xyz'[a]}(0) [mm]"
+    if kind in ("disturbance", "damping"):
         a = "xyz".index(check.get("axis", "y"))
         (line,) = ax.plot(t, 1e3 * tr.error[:, a], label=f"{label} measured")
         if kind == "damping":
