@@ -2,7 +2,7 @@
 says `quick`) runs the simulator and the controller as processes over DDS and must pass its
 own criteria. The checks themselves are shown able to fail: on traces that break the claim,
 and on real runs of a controller that differs from the one claimed (10 % stiffer, less
-damped, no damping)."""
+damped, no damping, its gravity model 10 % off)."""
 
 import copy
 import os
@@ -129,10 +129,17 @@ def test_disturbance_check_fails_an_underdamped_controller(zeta, tmp_path):
     assert result["runs"][0]["overshoot_ratio"] > result["criteria"]["overshoot_max"]
 
 
-def test_hold_check_fails_without_gravity_compensation(tmp_path):
-    scenario = _single("gravity_hold", "mtm_q0", use_gravity_compensation=False)
+def test_hold_check_fails_a_controller_with_gravity_scaled(tmp_path):
+    # The controller's model of the MTM with gravity 10 % weak; the simulator's is the real one.
+    from dvrk_impedance.model.robot import robot_path
+
+    text = robot_path("mtm").read_text()
+    assert "gravity: {x: 0.0, y: 0.0, z: -9.81}" in text
+    weak = tmp_path / "mtm_weak_gravity.yaml"
+    weak.write_text(text.replace("z: -9.81}", "z: -8.829}"))
+    scenario = _single("gravity_hold", "mtm_q0", robot=str(weak), arm="MTMR")
     result = _run(scenario, tmp_path)
-    assert not result["passed"] and result["runs"][0]["max_drift_rad"] > 0.01, result
+    assert not result["passed"] and result["runs"][0]["max_drift_rad"] > 0.001, result
 
 
 def test_stiffness_check_fails_a_deflection_against_the_push():
