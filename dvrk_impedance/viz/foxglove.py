@@ -16,8 +16,7 @@ from types import SimpleNamespace as Msg
 
 import numpy as np
 
-from dvrk_impedance.bags import BagError, BagWriter, cdr, message_definition
-from dvrk_impedance.bags.reader import SEPARATOR
+from dvrk_impedance.bags import BagWriter, cdr
 from dvrk_impedance.viz.tf import TF_TYPE, LinkFrames, quat_of_matrix, stamp
 from dvrk_impedance.viz.urdf import urdf
 
@@ -35,22 +34,9 @@ DEFAULT_RATE = 100.0  # [Hz] of /tf and markers: the dVRK's state topic rate
 CUBE, ADD = 1, 0  # visualization_msgs/Marker type and action
 
 
-def tf_definition() -> str:
-    """rosbag2 schema text of tf2_msgs/TFMessage: from the installed package if there is
-    one, else written out (the message is one line over geometry_msgs/TransformStamped)."""
-    try:
-        return message_definition(TF_TYPE)
-    except BagError:
-        inner = message_definition("geometry_msgs/msg/TransformStamped")
-        return (
-            "geometry_msgs/TransformStamped[] transforms\n"
-            f"\n{SEPARATOR}\nMSG: geometry_msgs/TransformStamped\n{inner}"
-        )
-
-
 def add_topics(writer: BagWriter, *, markers: bool = True) -> None:
     """Register /tf, /robot_description (latched) and (with markers) /sim/markers."""
-    writer.add_topic(TF_TOPIC, TF_TYPE, definition=tf_definition())
+    writer.add_topic(TF_TOPIC, TF_TYPE)
     writer.add_topic(DESCRIPTION_TOPIC, TOPICS[DESCRIPTION_TOPIC], LATCHED_QOS)
     if markers:
         writer.add_topic(MARKERS_TOPIC, MARKER_TYPE)
