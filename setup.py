@@ -18,6 +18,7 @@ EXECUTABLES = [
     ("controller", "dvrk-controller", "dvrk_impedance.ros.controller_node:main"),
     ("gains", "dvrk-gains", "dvrk_impedance.ros.gains:main"),
     ("run", "dvrk-run", "dvrk_impedance.experiments.runner:main"),
+    ("sweep", "dvrk-sweep", "dvrk_impedance.experiments.sweep:main"),
 ]
 
 

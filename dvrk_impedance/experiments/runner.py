@@ -33,6 +33,7 @@ from dvrk_impedance.control.core import SPECS
 from dvrk_impedance.experiments import metrics as analysis
 from dvrk_impedance.experiments import scenarios
 from dvrk_impedance.experiments.analyze import format_report
+from dvrk_impedance.experiments.inprocess import run_inprocess
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
 MODULES = {
@@ -44,6 +45,9 @@ MODULES = {
     "dvrk-analyze": "dvrk_impedance.experiments.analyze",
     "dvrk-run": "dvrk_impedance.experiments.runner",
 }
+
+
+ENGINES = ("dds", "inprocess")
 
 
 def executable(name: str) -> list[str]:
@@ -183,6 +187,55 @@ def default_domains():
     return lambda: (start + next(counter) - 1) % 100 + 1
 
 
+def domains_for(index: int, per_point: int = 4):
+    """Domains for the `index`-th of several scenarios running at once (a sweep's points):
+    disjoint blocks of `per_point` consecutive domains, cycling within each block."""
+    start = int(os.environ.get("ROS_DOMAIN_ID", os.getpid() % 90 + 1))
+    counter = iter(range(10**6))
+    return lambda: (start + index * per_point + next(counter) % per_point - 1) % 100 + 1
+
+
+def run_dds(run: scenarios.Run, bag: Path, work: Path, env: dict, domain: int) -> None:
+    """One run as the nodes run it: simulator and controller processes over DDS, lockstep."""
+    env_run = dict(env, ROS_DOMAIN_ID=str(domain))
+    sim_args = [
+        "--ros-args",
+        "-p",
+        f"robot:={run.robot}",
+        "-p",
+        "mode:=lockstep",
+        "-p",
+        f"record:={bag}",
+    ]
+    if run.scene:
+        sim_args += ["-p", f"scene:={run.scene}"]
+    pushes = [e for e in run.events if "push" in e]
+    if pushes:  # laid out before the start: they land on their exact step
+        schedule = [x for e in pushes for x in [e["at"], *(list(e["push"]) + [0.0] * 6)[:6]]]
+        sim_args += ["-p", f"wrench_schedule:={[float(x) for x in schedule]}"]
+    if run.initial_joint_positions:
+        sim_args += [
+            "-p",
+            f"initial_joint_positions:={[float(x) for x in run.initial_joint_positions]}",
+        ]
+    params = _params_file(work / f"{run.label}_controller.yaml", run.controller)
+    ctl_args = ["--ros-args", "--params-file", str(params), "-p", "use_sim_time:=true"]
+    conductor = Conductor(domain, run)
+    sim = Process("dvrk-sim", sim_args, env_run, work / f"{run.label}_sim.log")
+    ctl = Process("dvrk-controller", ctl_args, env_run, work / f"{run.label}_controller.log")
+    try:
+        conductor.conduct((sim, ctl), timeout=120 + 20 * run.duration)
+    finally:
+        conductor.close()
+        codes = ctl.stop(), sim.stop()
+    if conductor.refused:
+        raise scenarios.ScenarioError(
+            f"run {run.label}: the controller refused {conductor.refused}"
+        )
+    if codes != (0, 0):
+        raise RuntimeError(f"run {run.label}: controller and simulator exited with {codes}")
+
+
 def run_scenario(
     scenario: scenarios.Scenario,
     out: Path,
@@ -190,8 +243,12 @@ def run_scenario(
     domains=None,
     bags_dir: Path | None = None,
     log=print,
+    engine: str = "dds",
 ) -> dict:
-    """Run every run of a scenario, evaluate it, write its figure; returns the result dict."""
+    """Run every run of a scenario, evaluate it, write its figure; returns the result dict.
+    `engine`: "dds" (the nodes as processes, in lockstep) or "inprocess" (one process)."""
+    if engine not in ENGINES:
+        raise scenarios.ScenarioError(f"engine must be one of {ENGINES}, got {engine!r}")
     domains = domains or default_domains()
     bags_dir = bags_dir or Path("bags")
     bags_dir.mkdir(parents=True, exist_ok=True)
@@ -203,46 +260,12 @@ def run_scenario(
     bags = []
     t_start = time.monotonic()
     for k, run in enumerate(scenario.runs):
-        domain = domains()
         bag = (bags_dir / f"{scenario.name}_{run.label}_{stamp}.mcap").resolve()
-        env_run = dict(env, ROS_DOMAIN_ID=str(domain))
-        sim_args = [
-            "--ros-args",
-            "-p",
-            f"robot:={run.robot}",
-            "-p",
-            "mode:=lockstep",
-            "-p",
-            f"record:={bag}",
-        ]
-        if run.scene:
-            sim_args += ["-p", f"scene:={run.scene}"]
-        pushes = [e for e in run.events if "push" in e]
-        if pushes:  # laid out before the start: they land on their exact step
-            schedule = [x for e in pushes for x in [e["at"], *(list(e["push"]) + [0.0] * 6)[:6]]]
-            sim_args += ["-p", f"wrench_schedule:={[float(x) for x in schedule]}"]
-        if run.initial_joint_positions:
-            sim_args += [
-                "-p",
-                f"initial_joint_positions:={[float(x) for x in run.initial_joint_positions]}",
-            ]
-        params = _params_file(work / f"{run.label}_controller.yaml", run.controller)
-        ctl_args = ["--ros-args", "--params-file", str(params), "-p", "use_sim_time:=true"]
         log(f"  run {k + 1}/{len(scenario.runs)} {run.label}: {run.duration:g} s simulated")
-        conductor = Conductor(domain, run)
-        sim = Process("dvrk-sim", sim_args, env_run, work / f"{run.label}_sim.log")
-        ctl = Process("dvrk-controller", ctl_args, env_run, work / f"{run.label}_controller.log")
-        try:
-            conductor.conduct((sim, ctl), timeout=120 + 20 * run.duration)
-        finally:
-            conductor.close()
-            codes = ctl.stop(), sim.stop()
-        if conductor.refused:
-            raise scenarios.ScenarioError(
-                f"run {run.label}: the controller refused {conductor.refused}"
-            )
-        if codes != (0, 0):
-            raise RuntimeError(f"run {run.label}: controller and simulator exited with {codes}")
+        if engine == "inprocess":
+            run_inprocess(run, bag, typed=typed)
+        else:
+            run_dds(run, bag, work, env, domains())
         bags.append(bag)
     traces = [scenarios.trace(bag, run.arm) for run, bag in zip(scenario.runs, bags, strict=True)]
     result = scenarios.evaluate(scenario, traces)
@@ -322,6 +345,12 @@ def main(argv=None) -> int:
         "--bags", default="bags", help="folder for the recorded runs (default bags/)"
     )
     parser.add_argument("--quick", action="store_true", help="the shortened runs of the test suite")
+    parser.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="dds",
+        help="dds: simulator and controller nodes over DDS (default); inprocess: one process",
+    )
     args = parser.parse_args(argv)
     if not args.all and not args.scenario:
         parser.error("give a SCENARIO or --all")
@@ -338,7 +367,9 @@ def main(argv=None) -> int:
     for scenario in plans:
         print(f"{scenario.name}: {scenario.title} ({len(scenario.runs)} runs)")
         try:
-            result = run_scenario(scenario, out, domains=domains, bags_dir=Path(args.bags))
+            result = run_scenario(
+                scenario, out, domains=domains, bags_dir=Path(args.bags), engine=args.engine
+            )
         except (scenarios.ScenarioError, RuntimeError, TimeoutError) as exc:
             print(f"dvrk-run: {scenario.name}: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT if isinstance(exc, scenarios.ScenarioError) else EXIT_FAILED

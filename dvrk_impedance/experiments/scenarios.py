@@ -89,6 +89,11 @@ def plan(path, *, quick: bool = False) -> Scenario:
         doc = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{path}: not YAML: {exc}") from None
+    return plan_document(doc, path=path, quick=quick)
+
+
+def plan_document(doc, *, path: Path, quick: bool = False) -> Scenario:
+    """A scenario document (as read from `path`, or made by a sweep) into its runs."""
     if not isinstance(doc, dict):
         raise ScenarioError(f"{path}: expected a mapping")
     if quick:

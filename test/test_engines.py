@@ -1,0 +1,90 @@
+"""The in-process engine against the DDS engine: the same scenario run both ways records the
+same bag, message for message (keyed by stamp), positions and efforts bit-identical; and a
+sweep on Dask runs its points in parallel and gives the same table twice."""
+
+import numpy as np
+from conftest import new_domain
+
+from dvrk_impedance.bags import read_bag
+from dvrk_impedance.experiments import scenarios, sweep
+from dvrk_impedance.experiments.runner import run_scenario
+
+
+def _short_disturbance(duration=1.6):
+    scenario = scenarios.plan("disturbance_mtm")
+    scenario.runs[0].duration = duration
+    return scenario
+
+
+def _by_stamp(bag, topic, fields):
+    """stamp -> tuple of the fields' rows, the first message of each stamp (a lockstep
+    simulator may publish its first state again until a controller answers it)."""
+    data = bag.topic(topic)
+    out = {}
+    for k, stamp in enumerate(np.round(data.stamp * 1e9).astype(np.int64)):
+        out.setdefault(int(stamp), tuple(getattr(data, f)[k] for f in fields))
+    return out
+
+
+def test_inprocess_bag_equals_dds_bag(tmp_path):
+    scenario = _short_disturbance()
+    results = {}
+    for engine in ("dds", "inprocess"):
+        results[engine] = run_scenario(
+            scenario, tmp_path / engine, domains=new_domain, bags_dir=tmp_path / engine,
+            log=lambda _: None, engine=engine,
+        )  # fmt: skip
+    dds, inproc = (read_bag(results[e]["bags"][0]) for e in ("dds", "inprocess"))
+    for topic, info in inproc.topics.items():
+        assert topic in dds.topics and dds.topics[topic].msg_type == info.msg_type, topic
+    end = round(scenario.runs[0].duration * 1e9)
+    for topic, fields in {
+        "/MTMR/measured_js": ("position", "velocity", "effort"),
+        "/MTMR/servo_jf": ("effort",),
+        "/MTMR/measured_cp": ("position", "orientation"),
+        "/MTMR/setpoint_cp": ("position", "orientation"),
+    }.items():
+        a, b = _by_stamp(dds, topic, fields), _by_stamp(inproc, topic, fields)
+        stamps = sorted(s for s in b if s <= end)
+        assert len(stamps) > 1000 and all(s in a for s in stamps), topic
+        for s in stamps:
+            for x, y in zip(a[s], b[s], strict=True):
+                assert np.array_equal(x, y), f"{topic} at {s * 1e-9:.3f} s: {x} != {y}"
+    # The push the simulator applied is recorded alike: same stamps, same wrench.
+    pa, pb = dds.topic("/MTMR/sim/applied_wrench"), inproc.topic("/MTMR/sim/applied_wrench")
+    assert np.array_equal(pa.stamp, pb.stamp) and np.array_equal(pa.force, pb.force)
+    assert results["dds"]["runs"] == results["inprocess"]["runs"]
+
+
+def test_sweep_runs_points_in_parallel_and_repeats(tmp_path):
+    path = tmp_path / "tiny.yaml"
+    path.write_text(
+        "name: tiny\nscenario: disturbance_mtm\n"
+        "grid:\n  controller.damping_ratio: [0.6, 1.0]\n  duration: [1.6]\n"
+        "metrics: [overshoot_ratio, settling_time_s]\n"
+    )
+    plan = sweep.load_sweep(str(path))
+    tables = []
+    for k in range(2):
+        out = tmp_path / f"out{k}"
+        results = sweep.run_sweep(plan, out, workers=2, engine="inprocess", progress=False)
+        md, _ = sweep.write_table(plan, results, out)
+        assert sweep.write_figure(plan, results, out).stat().st_size > 10_000
+        tables.append(md.read_text())
+        overshoot = [r["metrics"]["overshoot_ratio"] for r in results]
+        # Less damping, more overshoot: the sweep measures what it varies.
+        assert overshoot[0] > 0.02 > overshoot[1]
+    assert tables[0] == tables[1]
+
+
+def test_sweep_file_errors_name_the_key(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text(
+        "scenario: disturbance_mtm\ngrid:\n  controller.damping_ratio: []\nmetrics: [x]\n"
+    )
+    try:
+        sweep.load_sweep(str(path))
+    except scenarios.ScenarioError as exc:
+        assert "grid.controller.damping_ratio" in str(exc) and str(path) in str(exc)
+    else:
+        raise AssertionError("an empty grid list was accepted")
