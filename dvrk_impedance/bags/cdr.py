@@ -22,6 +22,7 @@ class _Buffer:
     def __init__(self):
         self.parts = [ENCAPSULATION]
         self.pos = 0
+        self.doubles_at: list[tuple[int, int]] = []  # (payload offset, count) of each float64 run
 
     def align(self, n: int) -> None:
         pad = -self.pos % n
@@ -45,13 +46,16 @@ class _Buffer:
     def doubles(self, values) -> None:
         """Fixed-size run of float64 (a struct of doubles or a fixed array)."""
         self.align(8)
-        self.raw(np.asarray(values, dtype="<f8").tobytes())
+        data = np.asarray(values, dtype="<f8").tobytes()
+        self.doubles_at.append((self.pos, len(data) // 8))
+        self.raw(data)
 
     def double_sequence(self, values) -> None:
         data = np.asarray(values, dtype="<f8").tobytes()
         self.uint32(len(data) // 8)
         if data:
             self.align(8)
+            self.doubles_at.append((self.pos, len(data) // 8))
             self.raw(data)
 
     def header(self, header) -> None:
@@ -122,3 +126,27 @@ def serialize(msg, msg_type: str | None = None) -> bytes:
     buffer = _Buffer()
     WRITERS[msg_type or message_type(msg)](buffer, msg)
     return buffer.bytes()
+
+
+class Template:
+    """The CDR bytes of a stamped message whose layout never changes (same names, same array
+    lengths, same frame): per message only the stamp and the float64 runs are rewritten in
+    place, in the order the message lays them out (JointState: position, velocity, effort;
+    PoseStamped: position and orientation x, y, z, w as one run of 7)."""
+
+    def __init__(self, msg, msg_type: str):
+        buffer = _Buffer()
+        WRITERS[msg_type](buffer, msg)
+        self._bytes = bytearray(buffer.bytes())
+        offset = len(ENCAPSULATION)
+        self._runs = [
+            np.frombuffer(self._bytes, dtype="<f8", count=n, offset=offset + pos)
+            for pos, n in buffer.doubles_at
+        ]
+
+    def fill(self, t_ns: int, *runs) -> bytes:
+        """The message at time `t_ns` [ns] with these float64 runs."""
+        struct.pack_into("<iI", self._bytes, len(ENCAPSULATION), *divmod(t_ns, 1_000_000_000))
+        for view, values in zip(self._runs, runs, strict=True):
+            view[:] = values
+        return bytes(self._bytes)

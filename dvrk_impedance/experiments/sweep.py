@@ -8,9 +8,9 @@ default, or an existing cluster given by its scheduler address. The result is on
 (Markdown and CSV) of metric against parameters and one figure, metric against the sweep's
 `x` parameter, one line per value of `series`.
 
-    dvrk-sweep damping_mtm                       # shipped config/sweeps/damping_mtm.yaml
-    dvrk-sweep my_sweep.yaml --workers 2 --out out
-    dvrk-sweep damping_mtm --scheduler tcp://10.0.0.5:8786
+    dvrk-sweep damping_stiffness_mtm            # config/sweeps/damping_stiffness_mtm.yaml
+    dvrk-sweep my_sweep.yaml --workers 2 --engine inprocess --out out
+    dvrk-sweep damping_stiffness_mtm --scheduler tcp://scheduler-host:8786
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import copy
 import csv
 import itertools
 import json
+import logging
 import os
 import sys
 import time
@@ -184,7 +185,11 @@ def run_sweep(
     else:
         os.environ.update(SINGLE_THREAD_ENV)  # inherited by the worker processes
         cluster = LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
         )
         client = Client(cluster)
     try:

@@ -1,7 +1,7 @@
 # Overshoot and settling of the MTM disturbance run against the damping ratio, at two
 # stiffness levels: the second-order picture (overshoot falls to zero at zeta = 1, settling is
 # fastest near it) measured on the simulated arm.
-name: damping_mtm
+name: damping_stiffness_mtm
 title: MTM pushed 2 N along y - overshoot and settling against damping ratio and stiffness
 scenario: disturbance_mtm
 grid:
