@@ -172,7 +172,7 @@ def run_sweep(
     *,
     workers: int = 2,
     scheduler: str | None = None,
-    engine: str = "dds",
+    engine: str = "inprocess",
     progress=True,
 ) -> list[dict]:
     """Every point on Dask, in grid order; progress on stderr."""
@@ -286,7 +286,9 @@ def main(argv=None) -> int:
     group.add_argument("--workers", type=int, default=2, help="LocalCluster workers (default 2)")
     group.add_argument("--scheduler", help="address of an existing Dask scheduler")
     parser.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out)")
-    parser.add_argument("--engine", default="dds", help="dds (default) or inprocess")
+    parser.add_argument(
+        "--engine", default="inprocess", help="inprocess (default: fast) or dds (the nodes)"
+    )
     args = parser.parse_args(argv)
     try:
         sweep = load_sweep(args.sweep)
