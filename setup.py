@@ -20,6 +20,7 @@ EXECUTABLES = [
     ("gains", "dvrk-gains", "dvrk_impedance.ros.gains:main"),
     ("run", "dvrk-run", "dvrk_impedance.experiments.runner:main"),
     ("render", "dvrk-render", "dvrk_impedance.viz.render:main"),
+    ("sweep", "dvrk-sweep", "dvrk_impedance.experiments.sweep:main"),
 ]
 
 

@@ -38,7 +38,9 @@ from dvrk_impedance.errors import EXIT_BAD_INPUT, EXIT_FAILED
 from dvrk_impedance.experiments import checks, plots, scenarios
 from dvrk_impedance.experiments.analyze import format_summary, summarize
 from dvrk_impedance.experiments.conductor import Conductor, typed
+from dvrk_impedance.experiments.inprocess import run_inprocess
 
+ENGINES = ("dds", "inprocess")
 MODULES = {
     "dvrk-sim": "sim_bridge.sim_node",
     "dvrk-controller": "dvrk_impedance.ros.controller_node",
@@ -150,6 +152,27 @@ def _sim_args(run, bag: Path) -> list[str]:
     return args
 
 
+def run_dds(run: scenarios.Run, bag: Path, work: Path, env: dict, domain: int) -> None:
+    """One run as the nodes run it: simulator and controller processes over DDS, lockstep."""
+    env_run = dict(env, ROS_DOMAIN_ID=str(domain))
+    params = _params_file(work / f"{run.label}_controller.yaml", run.controller)
+    ctl_args = ["--ros-args", "--params-file", str(params), "-p", "use_sim_time:=true"]
+    conductor = Conductor(domain, run)
+    sim = Process("dvrk-sim", _sim_args(run, bag), env_run, work / f"{run.label}_sim.log")
+    ctl = Process("dvrk-controller", ctl_args, env_run, work / f"{run.label}_controller.log")
+    try:
+        conductor.conduct((sim, ctl), timeout=120 + 60 * run.duration)
+    finally:
+        conductor.close()
+        codes = ctl.stop(), sim.stop()
+    if conductor.refused:
+        raise scenarios.ScenarioError(
+            f"run {run.label}: the controller refused {conductor.refused}"
+        )
+    if codes != (0, 0):
+        raise RuntimeError(f"run {run.label}: controller and simulator exited with {codes}")
+
+
 def run_scenario(
     scenario: scenarios.Scenario,
     out: Path,
@@ -157,12 +180,16 @@ def run_scenario(
     domains=None,
     bags_dir: Path | None = None,
     log=print,
+    engine: str = "dds",
+    keyframes: bool = True,
 ) -> dict:
     """Run every run of a scenario, evaluate it, write its figure; returns the result dict.
 
     domains: a callable giving each run's ROS domain (default: :class:`Domains` from
-    ROS_DOMAIN_ID)."""
-    domains = domains or Domains()
+    ROS_DOMAIN_ID). engine: "dds" (the nodes as processes over DDS, in lockstep) or
+    "inprocess" (the same world and controller core in this process, no DDS)."""
+    if engine not in ENGINES:
+        raise scenarios.ScenarioError(f"engine must be one of {ENGINES}, got {engine!r}")
     bags_dir = bags_dir or Path("bags")
     bags_dir.mkdir(parents=True, exist_ok=True)
     work = out / scenario.name
@@ -172,29 +199,18 @@ def run_scenario(
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     bags = []
     t_start = time.monotonic()
-    run_domains = [domains() for _ in scenario.runs]
-    log(f"  ROS domains: {_describe(run_domains)}")
-    for k, (run, domain) in enumerate(zip(scenario.runs, run_domains, strict=True)):
+    run_domains = []
+    if engine == "dds":
+        domains = domains or Domains()
+        run_domains = [domains() for _ in scenario.runs]
+        log(f"  ROS domains: {_describe(run_domains)}")
+    for k, run in enumerate(scenario.runs):
         bag = (bags_dir / f"{scenario.name}_{run.label}_{stamp}.mcap").resolve()
-        env_run = dict(env, ROS_DOMAIN_ID=str(domain))
-        sim_args = _sim_args(run, bag)
-        params = _params_file(work / f"{run.label}_controller.yaml", run.controller)
-        ctl_args = ["--ros-args", "--params-file", str(params), "-p", "use_sim_time:=true"]
         log(f"  run {k + 1}/{len(scenario.runs)} {run.label}: {run.duration:g} s simulated")
-        conductor = Conductor(domain, run)
-        sim = Process("dvrk-sim", sim_args, env_run, work / f"{run.label}_sim.log")
-        ctl = Process("dvrk-controller", ctl_args, env_run, work / f"{run.label}_controller.log")
-        try:
-            conductor.conduct((sim, ctl), timeout=120 + 60 * run.duration)
-        finally:
-            conductor.close()
-            codes = ctl.stop(), sim.stop()
-        if conductor.refused:
-            raise scenarios.ScenarioError(
-                f"run {run.label}: the controller refused {conductor.refused}"
-            )
-        if codes != (0, 0):
-            raise RuntimeError(f"run {run.label}: controller and simulator exited with {codes}")
+        if engine == "inprocess":
+            run_inprocess(run, bag, typed=typed)
+        else:
+            run_dds(run, bag, work, env, run_domains[k])
         bags.append(bag)
     traces = [checks.trace(bag, run.arm) for run, bag in zip(scenario.runs, bags, strict=True)]
     result = checks.evaluate(scenario, traces)
@@ -203,9 +219,10 @@ def run_scenario(
     result["wall_time_s"] = time.monotonic() - t_start
     figure = plots.scenario_figure(scenario, traces, work / f"{scenario.name}.png")
     result["figure"] = str(figure)
-    from dvrk_impedance.viz.render import scenario_strips  # MuJoCo's GL only when drawing
+    if keyframes:
+        from dvrk_impedance.viz.render import scenario_strips  # MuJoCo's GL only when drawing
 
-    result["keyframes"] = scenario_strips(scenario.runs, bags, work, log=log)
+        result["keyframes"] = scenario_strips(scenario.runs, bags, work, log=log)
     if len(bags) == 1:  # a single run gets the bag's summary and analysis plots too
         bag = read_bag(bags[0])
         # The bag's summary (topics, counts, rates) only: the scenario's check, not
@@ -287,6 +304,12 @@ def main(argv=None) -> int:
         "--bags", default="bags", help="folder for the recorded runs (default bags/)"
     )
     parser.add_argument("--quick", action="store_true", help="the shortened runs of the test suite")
+    parser.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="dds",
+        help="dds: simulator and controller nodes over DDS (default); inprocess: one process",
+    )
     args = parser.parse_args(argv)
     if not args.all and not args.scenario:
         parser.error("give a SCENARIO or --all")
@@ -303,7 +326,9 @@ def main(argv=None) -> int:
     for scenario in plans:
         print(f"{scenario.name}: {scenario.title} ({len(scenario.runs)} runs)")
         try:
-            result = run_scenario(scenario, out, domains=domains, bags_dir=Path(args.bags))
+            result = run_scenario(
+                scenario, out, domains=domains, bags_dir=Path(args.bags), engine=args.engine
+            )
         except (scenarios.ScenarioError, RuntimeError, TimeoutError) as exc:
             print(f"dvrk-run: {scenario.name}: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT if isinstance(exc, scenarios.ScenarioError) else EXIT_FAILED

@@ -280,6 +280,10 @@ def _load(path: Path, quick: bool) -> dict:
         doc = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{path}: not YAML: {exc}") from None
+    return _with_quick(doc, path, quick)
+
+
+def _with_quick(doc, path: Path, quick: bool) -> dict:
     if not isinstance(doc, dict):
         raise ScenarioError(f"{path}: expected a mapping")
     if quick:
@@ -322,7 +326,12 @@ def plan(path, *, quick: bool = False) -> Scenario:
     """Read and validate a scenario file into its runs (with `quick` overrides for the test
     suite). Raises ScenarioError naming the file and the key of the first problem."""
     path = find(str(path))
-    doc = _load(path, quick)
+    return plan_document(_load(path, quick), path=path)
+
+
+def plan_document(doc, *, path: Path, quick: bool = False) -> Scenario:
+    """A scenario document (as read from `path`, or made by a sweep) validated into its runs."""
+    doc = _with_quick(doc, path, quick)
 
     def error(key, problem):
         raise ScenarioError(f"{path}: {key}: {problem}")

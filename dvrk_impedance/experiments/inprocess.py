@@ -1,0 +1,181 @@
+"""The in-process engine: one scenario run with the World and the controller core stepped in
+this process, as ros2_control runs a controller inside the hardware loop. No DDS.
+
+Each control period does what the two nodes do over DDS in lockstep, in the same order and
+with the same numbers: the world's state is recorded as the simulator publishes it, the
+controller core answers it with the effort the controller node would send (same stamp, same
+dt), the simulator's clamp, push schedule and step follow. The bag has the simulator's topics,
+types and stamps, written straight to MCAP through the same CDR writer, so `dvrk-analyze`, the
+scenario checks and `dvrk-render` read it as they read a DDS run's bag; positions and efforts
+are bit-identical to the DDS engine's for the same run (tested).
+
+Gain changes (`set` events) apply at the first control period at or after their time; over DDS
+they apply when the parameter service answers, a period or two later.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pinocchio as pin
+
+from dvrk_impedance.bags import BagWriter
+from dvrk_impedance.bags.cdr import Template
+from dvrk_impedance.control.core import Controller
+from dvrk_impedance.model.robot import load
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+POSE = "geometry_msgs/msg/PoseStamped"
+TWIST = "geometry_msgs/msg/TwistStamped"
+WRENCH = "geometry_msgs/msg/WrenchStamped"
+
+
+def _shell(frame_id: str, msg_type: str, names=()):
+    """A message shell the CDR writer reads, attribute for attribute the ROS type's."""
+    v = SimpleNamespace
+    header = v(stamp=v(sec=0, nanosec=0), frame_id=frame_id)
+    xyz = dict(x=0.0, y=0.0, z=0.0)
+    if msg_type == JOINT_STATE:
+        n = len(names)
+        return v(header=header, name=list(names), position=[0.0] * n, velocity=[0.0] * n,
+                 effort=[0.0] * n)  # fmt: skip
+    if msg_type == POSE:
+        return v(header=header, pose=v(position=v(**xyz), orientation=v(**xyz, w=1.0)))
+    if msg_type == TWIST:
+        return v(header=header, twist=v(linear=v(**xyz), angular=v(**xyz)))
+    return v(header=header, wrench=v(force=v(**xyz), torque=v(**xyz)))
+
+
+class _Waypoints:
+    """The conductor's waypoints (experiments.conductor.Waypoints), applied in the loop: the
+    target at one waypoint until the tip is within `band` of it, then at the next."""
+
+    def __init__(self, spec: dict):
+        self.offsets = np.array(spec["offsets"], dtype=float)
+        self.band, self.left = float(spec["band"]), int(spec.get("loops", 1)) * len(self.offsets)
+        self.delay = float(spec.get("delay", 0.0))
+        self.oMstart, self.goal, self.k = None, None, 0
+
+    def advance(self, t: float, oMtip: np.ndarray, controller) -> None:
+        if self.oMstart is None:
+            self.oMstart = oMtip.copy()
+        if self.left == 0 or t < self.delay:
+            return
+        if self.goal is not None:
+            if np.linalg.norm(oMtip[:3, 3] - self.goal) > self.band:
+                return
+            self.left -= 1
+            if self.left == 0:
+                return
+        self.goal = self.oMstart[:3, 3] + self.offsets[self.k % len(self.offsets)]
+        self.k += 1
+        oMd = self.oMstart.copy()
+        oMd[:3, 3] = self.goal
+        controller.servo_cp(oMd)
+
+
+def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
+    """Run one scenario `Run` (see experiments.scenarios) and record it to `bag_path`;
+    returns the message counts per topic. `typed(name, value)` converts a `set` event's values
+    as the parameter service would (the runner's)."""
+    from sim_bridge.sim_node import _quaternion, load_scene
+    from sim_bridge.world import World
+
+    robot = load(run.robot)
+    world = World(
+        robot,
+        scene=load_scene(run.scene),
+        initial_joint_positions=run.initial_joint_positions or None,
+    )
+    controller = Controller(robot, dict(run.controller))
+    frame, ns = f"{run.arm}_base", f"/{run.arm}"
+    names = list(world.joint_names)
+    topics = {  # topic -> (type, template), in the simulator's publishing order
+        f"{ns}/measured_cp": POSE,
+        f"{ns}/measured_cv": TWIST,
+        f"{ns}/spatial/measured_cf": WRENCH,
+        **{f"/sim/{name}/measured_cp": POSE for name in world.objects},
+        f"{ns}/measured_js": JOINT_STATE,
+        f"{ns}/servo_jf": JOINT_STATE,
+        f"{ns}/setpoint_cp": POSE,
+        f"{ns}/sim/applied_wrench": WRENCH,
+    }
+    template = {
+        topic: Template(_shell(frame, kind, names), kind)
+        for topic, kind in topics.items()
+        if topic != f"{ns}/servo_jf"
+    }
+    # servo_jf carries efforts only (empty position and velocity), as the controller sends it.
+    jf = _shell(frame, JOINT_STATE, names)
+    jf.position = jf.velocity = []
+    template[f"{ns}/servo_jf"] = Template(jf, JOINT_STATE)
+    objects = [f"/sim/{name}/measured_cp" for name in world.objects]
+    pushes = sorted(
+        (round(float(e["at"]) * 1e9), (list(e["push"]) + [0.0] * 6)[:6])
+        for e in run.events
+        if "push" in e
+    )
+    pushes = [(at, world.check_wrench(w)) for at, w in pushes]
+    gains = [e for e in run.events if "set" in e]
+    waypoints = _Waypoints(run.waypoints) if run.waypoints else None
+    end_ns = round(run.duration * 1e9)
+    quat = np.zeros(4)
+    pose = np.zeros(7)
+
+    def pose_run(T, wxyz=True):
+        pose[:3] = T[:3, 3]
+        if wxyz:  # the simulator's conversion (MuJoCo's), reordered to x, y, z, w
+            w, x, y, z = _quaternion(T[:3, :3], quat)
+            pose[3:] = (x, y, z, w)
+        else:  # the controller node's (Pinocchio's)
+            pose[3:] = pin.Quaternion(T[:3, :3]).coeffs()
+        return pose
+
+    with BagWriter(bag_path) as bag:
+        for topic, kind in topics.items():
+            bag.add_topic(topic, kind)
+
+        def write(topic, t_ns, *runs, stamp_ns=None):
+            data = template[topic].fill(t_ns if stamp_ns is None else stamp_ns, *runs)
+            bag.write(topic, data, t_ns)
+
+        last_ns = None
+        while True:
+            t_ns = world.time_ns
+            # The simulator's state, in its publishing order (measured_js last).
+            oMtip = world.measured_cp()
+            write(f"{ns}/measured_cp", t_ns, pose_run(oMtip))
+            write(f"{ns}/measured_cv", t_ns, world.measured_cv())
+            write(f"{ns}/spatial/measured_cf", t_ns, world.measured_cf())
+            for topic, T_obj in zip(objects, world.object_poses().values(), strict=True):
+                write(topic, t_ns, pose_run(T_obj))
+            q, v, effort = world.measured_js()
+            q, v = q.copy(), v.copy()
+            write(f"{ns}/measured_js", t_ns, q, v, effort)
+            if t_ns >= end_ns:
+                break
+            if waypoints is not None:
+                waypoints.advance(t_ns * 1e-9, oMtip, controller)
+            # The controller node's answer, stamped like the state it answers.
+            while gains and t_ns >= round(float(gains[0]["at"]) * 1e9):
+                changes = gains.pop(0)["set"]
+                controller.configure({k: typed(k, x) if typed else x for k, x in changes.items()})
+            dt = controller.dt
+            if last_ns is not None and t_ns > last_ns:
+                dt = (t_ns - last_ns) * 1e-9
+            last_ns = t_ns
+            tau = controller.update(t_ns * 1e-9, q, v, dt=min(dt, 0.1))
+            write(f"{ns}/servo_jf", t_ns, tau)
+            write(f"{ns}/setpoint_cp", t_ns, pose_run(controller.target.oMd, wxyz=False))
+            # The simulator's step: clamp, due pushes, one control period.
+            command, _ = world.check_effort(world.by_name(names, tau))
+            while pushes and pushes[0][0] <= t_ns:
+                at, wrench = pushes.pop(0)
+                world.set_applied_wrench(wrench)
+                write(f"{ns}/sim/applied_wrench", t_ns, wrench, stamp_ns=at)
+            world.set_effort(command)
+            if not world.step():
+                raise RuntimeError(f"run {run.label}: {world.instability}")
+        return dict(bag.message_counts)
