@@ -14,49 +14,26 @@ from __future__ import annotations
 
 import argparse
 import gc
-import importlib.util
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from dvrk_impedance.control.laws import (  # noqa: E402
-    CartesianImpedance,
-    CartesianTarget,
-    ComputedTorque,
-    GravityCompensation,
-    JointPD,
-    JointTarget,
-    PDBaseline,
-    task_inertia,
-)
+from dvrk_impedance.control.impedance import CartesianImpedance
+from dvrk_impedance.control.laws import ComputedTorque, GravityCompensation, JointPD, PDBaseline
+from dvrk_impedance.control.targets import CartesianTarget, JointTarget
+from dvrk_impedance.control.task_space import task_inertia
+from dvrk_impedance.model.robot import load
 
 TARGET_US = 25.0
-ROBOT_FILES = {"mtm": "mtm.yaml", "kuka": "kuka_lbr.yaml"}
+ROBOTS = ("mtm", "kuka")
 # Working poses [rad] (the descriptions' zero pose is singular for the LBR)
 POSES = {
     "mtm": [0.1, 0.2, 0.1, 0.2, 0.3, 0.1, 0.2],
     "kuka": [0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0],
 }
 OMEGA = {"mtm": 15.0, "kuka": 30.0}  # [rad/s] K = Lambda_ii omega^2, as in the tests
-
-
-def load(name):
-    """(robot, label): the shipped description, else the test stand-in."""
-    path = ROOT / "config" / "robots" / ROBOT_FILES[name]
-    if path.exists():
-        from dvrk_impedance.model import robot as description
-
-        return description.load(str(path)), name
-    spec = importlib.util.spec_from_file_location("test_control", ROOT / "test/test_control.py")
-    tc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tc)
-    return tc.load_robot(name)[0], f"{name}(stand-in)"
 
 
 # --------------------------------------------------------------------------------------------
@@ -199,13 +176,10 @@ def cases(robot, name):
     gc_law = GravityCompensation(robot)
     pd_law = JointPD(robot, Kp_j, Kd_j)
     ct_law = ComputedTorque(robot, 400.0, 40.0)
-    imp = CartesianImpedance(robot, K, zeta=1.0, D_null=D_null, K_null=K_null, q_null=q0)
-    modal = CartesianImpedance(
-        robot, K, zeta=1.0, D_null=D_null, K_null=K_null, q_null=q0, damping_design="modal"
-    )
-    shaped = CartesianImpedance(
-        robot, K, zeta=1.0, M_d=2.0 * Lam_ii, D_null=D_null, K_null=K_null, q_null=q0
-    )
+    null_gains = dict(nullspace_damping=D_null, nullspace_stiffness=K_null, q_null=q0)
+    imp = CartesianImpedance(robot, K, damping_ratio=1.0, **null_gains)
+    modal = CartesianImpedance(robot, K, damping_ratio=1.0, damping_design="modal", **null_gains)
+    shaped = CartesianImpedance(robot, K, damping_ratio=1.0, inertia=2.0 * Lam_ii, **null_gains)
     Kp_c = 20.0 * K
     Kd_c = 2.0 * np.sqrt(Lam_ii * Kp_c)
     base = PDBaseline(robot, Kp_c, Kd_c, joint_damping=D_null)
@@ -259,7 +233,7 @@ def cases(robot, name):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=3000)
-    ap.add_argument("--robots", nargs="+", default=["mtm", "kuka"], choices=list(ROBOT_FILES))
+    ap.add_argument("--robots", nargs="+", default=["mtm", "kuka"], choices=ROBOTS)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(0)
     ok = True
@@ -267,7 +241,7 @@ def main(argv=None):
     header = f"{'robot':<16}{'law':<33}{'median':>8}{'p99':>8}{'ref med':>9}{'ratio':>7}  same"
     print(header + "\n" + "-" * len(header))
     for name in args.robots:
-        robot, label = load(name)
+        robot, label = load(name), name
         cart = states_for(robot, name, args.cycles, rng)
         joint = states_for(robot, name, args.cycles, rng, joint=True)
         med, p99, _ = time_cycles(lambda q, v, t, r=robot: r.compute(q, v), cart)
@@ -287,7 +261,10 @@ def main(argv=None):
     print("\n[us] per cycle, robot.compute included; ratio = reference / law.")
     if verdict is not None:
         status = "OK" if verdict <= TARGET_US else "OVER"
-        print(f"MTM impedance median {verdict:.1f} us (target <= {TARGET_US:.0f} us): {status}")
+        print(
+            f"MTM impedance median {verdict:.1f} us, target <= {TARGET_US:.0f} us, "
+            f"ratio {verdict / TARGET_US:.2f}: {status}"
+        )
     if not ok:
         print("MISMATCH: an optimised law and its reference disagree")
     return 0 if ok else 1

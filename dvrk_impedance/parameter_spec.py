@@ -333,8 +333,10 @@ def help_text(prog: str, summary: str, specs: Sequence[Spec], variants: Sequence
         "parameters (name: type = default [unit] bounds):",
     ]
     for s in specs:
-        unit = f" [{s.unit}]" if s.unit else ""
-        bounds = f" {s.bounds_text()}" if s.bounds_text() else ""
+        mixed = isinstance(s.minimum, tuple) or isinstance(s.maximum, tuple)
+        unit = f" [{s.unit}]" if s.unit and not mixed else ""
+        text = s.bounds_text()
+        bounds = f", one of {text}" if s.choices else (f" in {text}" if text else "")
         ro = " (read-only)" if s.read_only else ""
         length = f" ({s.length})" if s.length is not None else ""
         lines.append(

@@ -15,23 +15,17 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dvrk_impedance.control.laws import (
-    CartesianImpedance,
-    CartesianTarget,
-    ComputedTorque,
+from dvrk_impedance.control.impedance import CartesianImpedance
+from dvrk_impedance.control.laws import ComputedTorque, GravityCompensation, JointPD, PDBaseline
+from dvrk_impedance.control.limits import (
     EffortClamp,
     GainFilter,
-    GravityCompensation,
-    JointPD,
-    JointTarget,
-    PDBaseline,
     TorqueLimits,
     TorqueRateLimiter,
-    modal_damping,
-    pose_error,
-    task_inertia,
     validate_gain,
 )
+from dvrk_impedance.control.targets import CartesianTarget, JointTarget
+from dvrk_impedance.control.task_space import modal_damping, pose_error, task_inertia
 
 ROOT = Path(__file__).resolve().parents[1]
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -43,7 +37,7 @@ LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class _Terms:
-    __slots__ = ("g", "M", "h", "oMee", "J", "Jdot_v")
+    __slots__ = ("g", "M", "h", "c", "oMee", "J", "Jdot_v")
 
 
 class StandInRobot:
@@ -87,6 +81,7 @@ class StandInRobot:
         t.M = np.triu(d.M) + np.triu(d.M, 1).T
         t.h = d.nle.copy()
         t.g = d.g.copy()
+        t.c = t.h - t.g
         t.oMee = pin.updateFramePlacement(m, d, f).homogeneous  # before J: it uses oMf
         t.J = pin.getFrameJacobian(m, d, f, LWA)
         pin.forwardKinematics(m, d, q, v, self._zero)
@@ -286,7 +281,7 @@ def test_static_deflection_is_F_over_K(arm, shaped):
     robot, q0 = arm.robot, arm.q0
     # Shaped: M_d = 2 Lambda_ii, so the push must be measured (F_ext) to get the same F / K.
     Md = arm.Lam_ii * 2.0 if shaped else None
-    law = CartesianImpedance(robot, arm.K, zeta=1.0, M_d=Md, D_null=arm.D_null)
+    law = CartesianImpedance(robot, arm.K, damping_ratio=1.0, inertia=Md, nullspace_damping=arm.D_null)
     _, v, hist = simulate(
         robot, law, q0, hold_target(robot, q0), T=1.0, F_push=arm.push, measure=shaped
     )
@@ -307,7 +302,7 @@ def test_step_response_critically_damped_shaped(arm):
     robot, q0 = arm.robot, arm.q0
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += STEP
-    law = CartesianImpedance(robot, arm.K, zeta=1.0, M_d=arm.Lam_ii, D_null=arm.D_null)
+    law = CartesianImpedance(robot, arm.K, damping_ratio=1.0, inertia=arm.Lam_ii, nullspace_damping=arm.D_null)
     _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=1.0)
     assert _overshoot(hist, range(3)) < 0.02
     assert np.all(np.abs(hist[-1, :3]) < 0.01 * np.abs(STEP)), "did not converge"
@@ -317,7 +312,7 @@ def test_step_response_critically_damped_shaped(arm):
 def test_step_response_critically_damped_single_axis(arm, design):
     """M_d = Lambda, zeta = 1: a 5 mm step along x, y or z overshoots < 2% on that axis."""
     robot, q0 = arm.robot, arm.q0
-    law = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null, damping_design=design)
+    law = CartesianImpedance(robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null, damping_design=design)
     for i in range(3):
         oMd = robot.forward_kinematics(q0).copy()
         oMd[i, 3] += 0.005
@@ -337,7 +332,7 @@ def test_step_response_modal_multi_axis(arm):
     robot, q0 = arm.robot, arm.q0
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += STEP
-    law = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null, damping_design="modal")
+    law = CartesianImpedance(robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null, damping_design="modal")
     _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=1.0)
     assert _overshoot(hist, range(3)) < 0.02
     assert np.all(np.abs(hist[-1, :3]) < 0.01 * np.abs(STEP)), "did not converge"
@@ -352,9 +347,9 @@ def test_modal_damping_decouples(arm):
     np.testing.assert_allclose(Q.T @ D @ Q, np.diag(2 * 0.7 * np.sqrt(w2)), atol=1e-8)
     np.testing.assert_allclose(D, D.T, atol=1e-10)
     # The law uses the same D (modal design, M_d = Lambda).
-    law = CartesianImpedance(robot, arm.K, zeta=0.7, damping_design="modal")
+    law = CartesianImpedance(robot, arm.K, damping_ratio=0.7, damping_design="modal")
     law.torque(q0, np.zeros(robot.nv), hold_target(robot, q0))
-    np.testing.assert_allclose(law.D, D, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(law.damping, D, rtol=1e-8, atol=1e-10)
 
 
 def _generalized_eigh(K, Lam):
@@ -369,7 +364,7 @@ def test_step_response_underdamped_overshoots(arm):
     robot, q0 = arm.robot, arm.q0
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += [0.0, 0.0, 0.005]
-    law = CartesianImpedance(robot, arm.K, zeta=0.3, D_null=arm.D_null)
+    law = CartesianImpedance(robot, arm.K, damping_ratio=0.3, nullspace_damping=arm.D_null)
     _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=0.3)
     assert _overshoot(hist, [2]) > 0.1
 
@@ -382,7 +377,7 @@ def test_anisotropic_stiffness(arm):
     K[:3] = [4.0 * k, 4.0 * k, k / 4.0]
     f = np.mean(np.abs(arm.push[:3]))
     F = np.array([f, f, f, 0.0, 0.0, 0.0])
-    law = CartesianImpedance(robot, K, zeta=1.0, D_null=arm.D_null)
+    law = CartesianImpedance(robot, K, damping_ratio=1.0, nullspace_damping=arm.D_null)
     _, _, hist = simulate(robot, law, q0, hold_target(robot, q0), T=1.0, F_push=F)
     e = np.abs(hist[-1, :3])
     assert e[2] >= 10.0 * max(e[0], e[1])
@@ -393,7 +388,7 @@ def test_pd_baseline_does_not_comply(arm):
     """The stiff PD baseline barely yields to the push the impedance law gives way to."""
     robot, q0 = arm.robot, arm.q0
     target = hold_target(robot, q0)
-    imp = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null)
+    imp = CartesianImpedance(robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null)
     Kp = 20.0 * arm.K
     Kd = 2.0 * np.sqrt(arm.Lam_ii * Kp)
     base = PDBaseline(robot, Kp, Kd, joint_damping=arm.D_null)
@@ -433,7 +428,7 @@ def test_orientation_stiffness_restores_rotation(arm):
     robot, q0 = arm.robot, arm.q0
     F = arm.push.copy()
     F[:3] = 0.0
-    law = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null)
+    law = CartesianImpedance(robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null)
     _, _, hist = simulate(robot, law, q0, hold_target(robot, q0), T=1.0, F_push=F)
     np.testing.assert_allclose(hist[-1, 3:], F[3:] / arm.K[3:], rtol=0.02)
     assert np.max(np.abs(hist[-1, :3])) < 1e-6
@@ -450,9 +445,9 @@ def test_nullspace_torque_produces_no_task_force(kuka):
     q = kuka.q0 + np.array([0.2, -0.1, 0.3, 0.1, -0.2, 0.1, 0.2])
     v = np.linspace(-0.2, 0.3, robot.nv)
     target = hold_target(robot, q)
-    kw = dict(zeta=1.0, use_gravity_compensation=False)
+    kw = dict(damping_ratio=1.0, use_gravity_compensation=False)
     plain = CartesianImpedance(robot, kuka.K, **kw)
-    posture = CartesianImpedance(robot, kuka.K, K_null=30.0, D_null=2.0, **kw)
+    posture = CartesianImpedance(robot, kuka.K, nullspace_stiffness=30.0, nullspace_damping=2.0, **kw)
     posture.set_posture(q + 0.5)
     tau_ns = posture.torque(q, v, target) - plain.torque(q, v, target)
     assert np.linalg.norm(tau_ns) > 1.0  # the posture term is really there
@@ -474,7 +469,7 @@ def test_nullspace_posture_moves_joints_not_tip(kuka):
     target = hold_target(robot, q0)
     M = robot.mass_matrix(q0)
     Kn = 25.0 * np.diag(M)  # ~5 rad/s self-motion
-    law = CartesianImpedance(robot, kuka.K, zeta=1.0, K_null=Kn, D_null=kuka.D_null)
+    law = CartesianImpedance(robot, kuka.K, damping_ratio=1.0, nullspace_stiffness=Kn, nullspace_damping=kuka.D_null)
     law.set_posture(q0 + np.array([0.4, 0.0, 0.4, 0.0, 0.0, 0.0, 0.0]))
     qs = rk4(robot, law, q0, target, T=0.3, dt=2e-3)
     p0 = target.oMd[:3, 3]
@@ -523,7 +518,7 @@ def test_joint_pd_and_computed_torque_track(arm):
     robot, q0 = arm.robot, arm.q0
     q_d = q0 + 0.05
     n = robot.nv
-    ct = ComputedTorque(robot, Kp=400.0, Kd=40.0)
+    ct = ComputedTorque(robot, stiffness=400.0, damping=40.0)
     tgt = JointTarget(q_d)
     q, v = q0.copy(), np.zeros(n)
     for _ in range(1000):
@@ -532,10 +527,10 @@ def test_joint_pd_and_computed_torque_track(arm):
         q += 1e-3 * v
     np.testing.assert_allclose(q, q_d, atol=1e-4)
     Kp = 0.2 * np.minimum(robot.effort_limits, 100.0)  # [N m/rad], well inside the limits
-    pd = JointPD(robot, Kp=Kp, Kd=1.0)
+    pd = JointPD(robot, stiffness=Kp, damping=1.0)
     expected = Kp * (q_d - q0) + robot.gravity(q0)
     np.testing.assert_allclose(pd.torque(q0, np.zeros(n), tgt), expected, rtol=1e-12)
-    pd_nog = JointPD(robot, Kp=Kp, Kd=1.0, use_gravity_compensation=False)
+    pd_nog = JointPD(robot, stiffness=Kp, damping=1.0, use_gravity_compensation=False)
     np.testing.assert_allclose(pd_nog.torque(q0, np.zeros(n), tgt), Kp * (q_d - q0))
 
 
@@ -556,23 +551,23 @@ def test_joint_pd_and_computed_torque_track(arm):
 )
 def test_gain_validation_is_atomic(kuka, bad, fragment):
     K0 = [500.0, 500.0, 500.0, 30.0, 30.0, 30.0]
-    law = CartesianImpedance(kuka.robot, K0, zeta=0.7, K_null=5.0)
+    law = CartesianImpedance(kuka.robot, K0, damping_ratio=0.7, nullspace_stiffness=5.0)
     before = {k: v.copy() for k, v in law.gains().items()}
     with pytest.raises(ValueError) as err:
         # Valid K_null and zeta first, invalid K: nothing may change.
-        law.set_gains(K_null=50.0, zeta=1.0, K=bad)
+        law.set_gains(nullspace_stiffness=50.0, damping_ratio=1.0, stiffness=bad)
     msg = str(err.value)
-    assert "gain K" in msg and fragment in msg and "6 finite values >= 0" in msg
+    assert "gain stiffness" in msg and fragment in msg and "6 finite values >= 0" in msg
     after = law.gains()
     assert before.keys() == after.keys()
     for k in before:
         np.testing.assert_array_equal(before[k], after[k])
-    with pytest.raises(ValueError, match="gain D_null"):
-        law.set_gains(K=[1.0] * 6, D_null=[1.0] * 3)
-    np.testing.assert_array_equal(law.gains()["K"], K0)
-    with pytest.raises(ValueError, match="gain M_d"):
-        law.set_gains(M_d=[1.0, 1.0, 0.0, 1.0, 1.0, 1.0])  # inertia must be > 0
-    with pytest.raises(ValueError, match="gain K"):
+    with pytest.raises(ValueError, match="gain nullspace_damping"):
+        law.set_gains(stiffness=[1.0] * 6, nullspace_damping=[1.0] * 3)
+    np.testing.assert_array_equal(law.gains()["stiffness"], K0)
+    with pytest.raises(ValueError, match="gain inertia"):
+        law.set_gains(inertia=[1.0, 1.0, 0.0, 1.0, 1.0, 1.0])  # inertia must be > 0
+    with pytest.raises(ValueError, match="gain stiffness"):
         CartesianImpedance(kuka.robot, [1.0] * 7)
     assert validate_gain("zeta", 0.5, 6, allow_scalar=True).tolist() == [0.5] * 6
     with pytest.raises(ValueError, match="gain K"):
@@ -599,17 +594,17 @@ def test_stiffness_change_mid_run_is_smooth(kuka):
     q = q0 + np.array([0.0, 0.02, 0.0, -0.02, 0.0, 0.0, 0.0])
     v = np.zeros(robot.nv)
     Ks = [200.0, 200.0, 200.0, 20.0, 20.0, 20.0]
-    smooth = CartesianImpedance(robot, Ks, zeta=1.0, gain_time_constant=0.1)
-    instant = CartesianImpedance(robot, Ks, zeta=1.0)
+    smooth = CartesianImpedance(robot, Ks, damping_ratio=1.0, gain_time_constant=0.1)
+    instant = CartesianImpedance(robot, Ks, damping_ratio=1.0)
     tau0 = smooth.torque(q, v, target)
     K_new = [800.0, 800.0, 800.0, 20.0, 20.0, 20.0]
-    smooth.set_gains(K=K_new)
-    instant.set_gains(K=K_new)
+    smooth.set_gains(stiffness=K_new)
+    instant.set_gains(stiffness=K_new)
     jump_instant = np.linalg.norm(instant.torque(q, v, target) - tau0)
     taus = [smooth.torque(q, v, target) for _ in range(2500)]
     jumps = np.linalg.norm(np.diff([tau0, *taus], axis=0), axis=1)
     assert np.max(jumps) < 0.02 * jump_instant
-    np.testing.assert_allclose(smooth.gains()["K"], K_new)
+    np.testing.assert_allclose(smooth.gains()["stiffness"], K_new)
     np.testing.assert_allclose(taus[-1], instant.torque(q, v, target), rtol=1e-6)
 
 
@@ -638,7 +633,7 @@ def test_clamp_respects_effort_limits(arm):
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += [0.5, 0.5, 0.5]  # huge error: the raw law would exceed the limits
     K = arm.K * 1e4
-    law = CartesianImpedance(robot, K, zeta=1.0, max_torque_rate=1e5)
+    law = CartesianImpedance(robot, K, damping_ratio=1.0, max_torque_rate=1e5)
     law.reset(np.zeros(robot.nv))
     lim = np.asarray(robot.effort_limits, dtype=float)
     prev = np.zeros(robot.nv)
@@ -679,9 +674,9 @@ def test_damping_modes(kuka):
     Lam = task_inertia(robot.mass_matrix(q), robot.jacobian(q))
     D = 2 * 0.8 * np.sqrt(np.diag(Lam) * K)
     kw = dict(use_gravity_compensation=False, use_feedforward=False)
-    a = CartesianImpedance(robot, K, zeta=0.8, **kw).torque(q, v, target)
-    b = CartesianImpedance(robot, K, D=D, **kw).torque(q, v, target)
+    a = CartesianImpedance(robot, K, damping_ratio=0.8, **kw).torque(q, v, target)
+    b = CartesianImpedance(robot, K, damping=D, **kw).torque(q, v, target)
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(b, -robot.jacobian(q).T @ (D * (robot.jacobian(q) @ v)))
-    with pytest.raises(ValueError, match="D and zeta"):
-        CartesianImpedance(robot, K, D=D, zeta=1.0)
+    with pytest.raises(ValueError, match="damping and damping_ratio"):
+        CartesianImpedance(robot, K, damping=D, damping_ratio=1.0)

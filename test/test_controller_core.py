@@ -32,7 +32,7 @@ def test_rejected_change_changes_nothing(mtm):
         with pytest.raises(ValueError):
             c.configure(bad)
         assert c.params == before
-    assert np.allclose(c.laws["impedance"].gains()["K"], before["stiffness"])
+    assert np.allclose(c.laws["impedance"].gains()["stiffness"], before["stiffness"])
 
 
 def test_mode_switch_is_rate_limited(mtm):
@@ -74,4 +74,4 @@ def test_modal_damping_design_is_a_live_choice(mtm):
     law = c.laws["impedance"]
     assert law.damping_design == "modal"
     c.update(0.0, mtm.home, np.zeros(7))
-    assert law.D.shape == (6, 6)  # a full damping matrix, one per mode of Lambda
+    assert law.damping.shape == (6, 6)  # a full damping matrix, one per mode of Lambda

@@ -88,6 +88,7 @@ def test_help_lists_every_parameter_and_the_ros_arguments():
     text = out.getvalue()
     assert text.startswith("usage: p") and "--params-file" in text and "does things" in text
     assert "stiffness: double array (6) = [200, 200, 200, 0.2, 0.2, 0.2]" in text
-    assert "mode: string = a a / b (read-only)" in text
+    assert "mode: string = a, one of a / b (read-only)" in text
+    assert "speed: double = 0.05 [m/s] in (0, 2]" in text
     assert cli(["--ros-args", "-p", "x:=1"], prog="p", summary="", specs=SPECS) is None
     assert cli(["--ros-args", "-h"], prog="p", summary="", specs=SPECS) is None  # rclpy's -h

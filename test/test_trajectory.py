@@ -8,7 +8,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dvrk_impedance.control.laws import CartesianTarget
+from dvrk_impedance.control.targets import CartesianTarget
 from dvrk_impedance.control.trajectory import Circle, Hold, Line, SmoothProfile
 
 

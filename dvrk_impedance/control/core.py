@@ -1,123 +1,33 @@
 """The controller's pure core: parameters in, joint torques out, no ROS.
 
-`PARAMETERS` is the one table of the controller's parameters (name, default, description,
-read-only): the node declares them from it, validation and the README come from it too.
-`Controller` holds the laws of `dvrk_impedance.control.laws`, the Cartesian target and the safety
-stage; `configure()` applies a set of parameter changes atomically (all or none) and
-`update()` runs one control cycle.
+`Controller` holds the laws (`dvrk_impedance.control.laws`, `.impedance`), the Cartesian
+target and the safety stage; `configure()` applies a set of parameter changes atomically (all
+or none), checked against the one parameter table (`dvrk_impedance.control.parameters`, whose
+`rebuilds` says what a change rebuilds), and `update()` runs one control cycle.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 
-from dvrk_impedance.control import laws as control
 from dvrk_impedance.control import trajectory
-from dvrk_impedance.control.laws import CartesianTarget, JointTarget
-
-MODES = ("gravity", "joint_pd", "computed_torque", "impedance", "pd_baseline")
-TRAJECTORIES = ("hold", "line", "circle")
-
-
-@dataclass(frozen=True)
-class ParameterSpec:
-    name: str
-    default: object
-    description: str
-    read_only: bool = False
-
-
-PARAMETERS = (
-    ParameterSpec("robot", "mtm", "robot description: mtm, kuka or a path to an ADF file", True),
-    ParameterSpec("arm", "", "topic namespace; empty: MTMR for the MTM, KUKA for the KUKA", True),
-    ParameterSpec("mode", "gravity", "control law: " + " | ".join(MODES)),
-    ParameterSpec(
-        "stiffness",
-        [200.0, 200.0, 200.0, 0.2, 0.2, 0.2],
-        "impedance K (6): [N/m] x3, [N m/rad] x3, base frame",
-    ),
-    ParameterSpec(
-        "damping", [], "impedance D (6): [N s/m] x3, [N m s/rad] x3; empty: from damping_ratio"
-    ),
-    ParameterSpec(
-        "damping_ratio", 1.0, "zeta: D = 2 zeta sqrt(Lambda K), or sqrt(M_d K) with inertia"
-    ),
-    ParameterSpec(
-        "inertia", [], "desired inertia M_d (6): [kg] x3, [kg m^2] x3; empty: M_d = Lambda"
-    ),
-    ParameterSpec("nullspace_stiffness", 0.0, "posture stiffness for redundant arms [N m/rad]"),
-    ParameterSpec("nullspace_damping", 0.0, "posture damping for redundant arms [N m s/rad]"),
-    ParameterSpec("use_measured_wrench", False, "feed spatial/measured_cf to the law as F_ext"),
-    ParameterSpec(
-        "joint_stiffness",
-        [],
-        "joint_pd [N m/rad] / computed_torque [1/s^2] gains (n); empty: defaults",
-    ),
-    ParameterSpec(
-        "joint_damping",
-        [],
-        "joint_pd [N m s/rad] / computed_torque [1/s] gains (n); empty: defaults",
-    ),
-    ParameterSpec(
-        "baseline_stiffness",
-        [3000.0, 3000.0, 3000.0, 1.0, 1.0, 1.0],
-        "pd_baseline Kp (6): [N/m] x3, [N m/rad] x3",
-    ),
-    ParameterSpec(
-        "baseline_damping",
-        [60.0, 60.0, 60.0, 0.02, 0.02, 0.02],
-        "pd_baseline Kd (6): [N s/m] x3, [N m s/rad] x3",
-    ),
-    ParameterSpec(
-        "use_gravity_compensation",
-        True,
-        "add g(q); false when the arm adds its own (a dVRK with use_gravity_compensation)",
-    ),
-    ParameterSpec(
-        "damping_design",
-        "diagonal",
-        "with M_d = Lambda: diagonal (2 zeta sqrt(Lambda_ii K_ii)) or modal (every mode damped)",
-    ),
-    ParameterSpec(
-        "use_feedforward",
-        True,
-        "impedance: cancel target acceleration and task Coriolis; false: the paper's plain law",
-    ),
-    ParameterSpec("max_torque_rate", 1000.0, "torque-rate limit per joint [N m/s]; 0: none"),
-    ParameterSpec("gain_time_constant", 0.05, "first-order filter on gain changes [s]", True),
-    ParameterSpec(
-        "trajectory", "hold", "target: " + " | ".join(TRAJECTORIES) + " (from the pose at start)"
-    ),
-    ParameterSpec("trajectory_direction", [1.0, 0.0, 0.0], "line direction (3), base frame"),
-    ParameterSpec("trajectory_extent", 0.1, "line length [m]"),
-    ParameterSpec("trajectory_speed", 0.05, "cruise speed [m/s]"),
-    ParameterSpec("trajectory_loops", 1, "back-and-forth loops (line) or turns (circle)"),
-    ParameterSpec("trajectory_radius", 0.03, "circle radius [m]"),
-    ParameterSpec("trajectory_normal", [0.0, 0.0, 1.0], "circle plane normal (3), base frame"),
-    ParameterSpec("trajectory_acceleration", 0.5, "peak acceleration of start/stop ramps [m/s^2]"),
-    ParameterSpec("trajectory_delay", 0.0, "hold the start pose this long before moving [s]"),
-    ParameterSpec(
-        "stale_timeout", 0.05, "no measured_js for this long (node clock) stops commanding [s]"
-    ),
-    ParameterSpec(
-        "stale_wall_timeout", 1.0, "same, in wall time, when running on simulated time [s]"
-    ),
+from dvrk_impedance.control.impedance import CartesianImpedance
+from dvrk_impedance.control.laws import ComputedTorque, GravityCompensation, JointPD, PDBaseline
+from dvrk_impedance.control.parameters import (
+    GAINS,
+    LAWS,
+    MODE,
+    MODES,
+    PARAMETERS,
+    SPECS,
+    TRAJECTORIES,
+    TRAJECTORY,
+    robot_key,
 )
-SPECS = {p.name: p for p in PARAMETERS}
+from dvrk_impedance.control.targets import CartesianTarget, JointTarget
+from dvrk_impedance.parameter_spec import check_all
+from dvrk_impedance.parameter_spec import defaults as spec_defaults
 
-# Defaults that depend on the robot (the table's are the MTM's).
-ROBOT_DEFAULTS = {
-    "kuka": {
-        "stiffness": [1500.0, 1500.0, 1500.0, 100.0, 100.0, 100.0],
-        "nullspace_stiffness": 20.0,
-        "nullspace_damping": 2.0,
-        "baseline_stiffness": [20000.0, 20000.0, 20000.0, 500.0, 500.0, 500.0],
-        "baseline_damping": [800.0, 800.0, 800.0, 20.0, 20.0, 20.0],
-    },
-}
 JOINT_GAINS = {  # joint_pd: the dVRK's PID gains; computed_torque: 20 rad/s, critical
     "joint_pd": {
         "mtm": (
@@ -133,26 +43,11 @@ JOINT_GAINS = {  # joint_pd: the dVRK's PID gains; computed_torque: 20 rad/s, cr
 }
 
 
-def robot_key(robot: str) -> str:
-    return {"kuka_lbr": "kuka"}.get(robot, robot)
-
-
 def default_parameters(robot: str = "mtm") -> dict:
     """Parameter name -> default for this robot."""
-    values = {p.name: p.default for p in PARAMETERS}
+    values = spec_defaults(PARAMETERS, robot_key(robot))
     values["robot"] = robot
-    values.update(ROBOT_DEFAULTS.get(robot_key(robot), {}))
     return values
-
-
-def _number(name, value, *, minimum=0.0, strict=False, integer=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name}: expected a finite number, got {value!r}")
-    if integer and int(value) != value:
-        raise ValueError(f"{name}: expected an integer, got {value!r}")
-    if value < minimum or (strict and value == minimum):
-        raise ValueError(f"{name}: expected {'>' if strict else '>='} {minimum}, got {value!r}")
-    return int(value) if integer else float(value)
 
 
 class Controller:
@@ -172,7 +67,6 @@ class Controller:
         self.laws = {}
         self.target_generator = None
         self.t0 = None  # time of the trajectory's start [s]
-        self.oMstart = None
         self.joint_hold = None
         self.tau = np.zeros(self.n)
         self.target = None
@@ -182,74 +76,22 @@ class Controller:
     # --- configuration --------------------------------------------------------------------
 
     def _joint_gains(self, mode, values):
+        """(stiffness, damping) of a joint law: the parameters, or the robot's defaults."""
         Kp, Kd = values["joint_stiffness"], values["joint_damping"]
         table = JOINT_GAINS[mode]
         default = table.get(robot_key(str(values["robot"])), table.get("*", (50.0, 5.0)))
         return (Kp if len(Kp) else default[0]), (Kd if len(Kd) else default[1])
 
-    def _check(self, values: dict) -> dict:
-        """Validate a full parameter set; returns the normalised values or raises ValueError."""
-        v = dict(values)
-        if v["mode"] not in MODES:
-            raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {v['mode']!r}")
-        designs = control.CartesianImpedance.DAMPING_DESIGNS
-        if v["damping_design"] not in designs:
-            raise ValueError(
-                f"damping_design: expected one of {', '.join(designs)}, got {v['damping_design']!r}"
-            )
-        if v["trajectory"] not in TRAJECTORIES:
-            raise ValueError(
-                f"trajectory: expected one of {', '.join(TRAJECTORIES)}, got {v['trajectory']!r}"
-            )
-        for name in (
-            "damping_ratio",
-            "nullspace_stiffness",
-            "nullspace_damping",
-            "max_torque_rate",
-            "gain_time_constant",
-            "trajectory_delay",
-            "stale_timeout",
-            "stale_wall_timeout",
-        ):
-            v[name] = _number(name, v[name])  # fmt: skip
-        for name in (
-            "trajectory_extent",
-            "trajectory_speed",
-            "trajectory_radius",
-            "trajectory_acceleration",
-        ):
-            v[name] = _number(name, v[name], strict=True)
-        v["trajectory_loops"] = _number(
-            "trajectory_loops", v["trajectory_loops"], minimum=1, integer=True
-        )
-        for name in ("trajectory_direction", "trajectory_normal"):
-            vec = np.array(v[name], dtype=float) if len(v[name]) == 3 else None
-            if vec is None or not np.all(np.isfinite(vec)) or np.linalg.norm(vec) < 1e-9:
-                raise ValueError(
-                    f"{name}: expected a non-zero finite 3-vector, got {list(v[name])!r}"
-                )
-        control.validate_gain("stiffness", v["stiffness"], 6)
-        if len(v["damping"]):
-            control.validate_gain("damping", v["damping"], 6)
-        if len(v["inertia"]):
-            control.validate_gain("inertia", v["inertia"], 6, positive=True)
-        control.validate_gain("baseline_stiffness", v["baseline_stiffness"], 6)
-        control.validate_gain("baseline_damping", v["baseline_damping"], 6)
-        for mode in ("joint_pd", "computed_torque"):
-            Kp, Kd = self._joint_gains(mode, v)
-            control.validate_gain("joint_stiffness", Kp, self.n, allow_scalar=True)
-            control.validate_gain("joint_damping", Kd, self.n, allow_scalar=True)
-        return v
-
-    def _impedance_gains(self, v):
-        damping = list(v["damping"])
+    @staticmethod
+    def _impedance_gains(v):
+        damping = list(v["damping"]) or None
         return dict(
-            K=v["stiffness"],
-            D=damping if damping else None,
-            zeta=None if damping else v["damping_ratio"],
-            M_d=list(v["inertia"]) or None,
-            K_null=v["nullspace_stiffness"],
-            D_null=v["nullspace_damping"],
+            stiffness=v["stiffness"],
+            damping=damping,
+            damping_ratio=None if damping else v["damping_ratio"],
+            inertia=list(v["inertia"]) or None,
+            nullspace_stiffness=v["nullspace_stiffness"],
+            nullspace_damping=v["nullspace_damping"],
         )
 
     def _build_laws(self, v):
@@ -257,86 +99,71 @@ class Controller:
             dt=self.dt,
             max_torque_rate=v["max_torque_rate"] or None,
             gain_time_constant=v["gain_time_constant"],
+            use_gravity_compensation=bool(v["use_gravity_compensation"]),
         )
-        gc = bool(v["use_gravity_compensation"])
-        Kp_pd, Kd_pd = self._joint_gains("joint_pd", v)
-        Kp_ct, Kd_ct = self._joint_gains("computed_torque", v)
-        gains = self._impedance_gains(v)
         return {
-            "gravity": control.GravityCompensation(
+            "gravity": GravityCompensation(
                 self.robot, dt=self.dt, max_torque_rate=common["max_torque_rate"]
             ),
-            "joint_pd": control.JointPD(
-                self.robot, Kp_pd, Kd_pd, use_gravity_compensation=gc, **common
+            "joint_pd": JointPD(self.robot, *self._joint_gains("joint_pd", v), **common),
+            "computed_torque": ComputedTorque(
+                self.robot, *self._joint_gains("computed_torque", v), **common
             ),
-            "computed_torque": control.ComputedTorque(
-                self.robot, Kp_ct, Kd_ct, use_gravity_compensation=gc, **common
-            ),
-            "impedance": control.CartesianImpedance(
+            "impedance": CartesianImpedance(
                 self.robot,
-                gains.pop("K"),
-                **gains,
-                use_gravity_compensation=gc,
+                **self._impedance_gains(v),
                 use_feedforward=bool(v["use_feedforward"]),
                 damping_design=v["damping_design"],
                 **common,
             ),
-            "pd_baseline": control.PDBaseline(
-                self.robot,
-                v["baseline_stiffness"],
-                v["baseline_damping"],
-                use_gravity_compensation=gc,
-                **common,
+            "pd_baseline": PDBaseline(
+                self.robot, v["baseline_stiffness"], v["baseline_damping"], **common
             ),
         }
+
+    def _set_gains(self, v):
+        """Send (validated) gains to the live laws, through their filters."""
+        self.laws["impedance"].set_gains(**self._impedance_gains(v))
+        self.laws["pd_baseline"].set_gains(
+            stiffness=v["baseline_stiffness"], damping=v["baseline_damping"]
+        )
+        for mode in ("joint_pd", "computed_torque"):
+            Kp, Kd = self._joint_gains(mode, v)
+            self.laws[mode].set_gains(stiffness=Kp, damping=Kd)
 
     def configure(self, changes: dict, *, initial: bool = False) -> None:
         """Apply parameter changes atomically: on ValueError nothing changed.
 
-        Gain changes go through the laws' first-order filters (no torque jump); a new
-        mode starts from the last torque through the rate limiter; a new trajectory starts
-        from the current target pose at the next cycle.
+        Each value is checked once, against its entry in PARAMETERS (type, length, bounds);
+        what the change then does follows the entry's `rebuilds`: LAWS rebuilds the laws
+        (they start from the last torque through the rate limiter), GAINS goes through the
+        live laws' first-order filters (no torque jump), MODE switches the law (from the last
+        torque), TRAJECTORY restarts the target from the current one at the next cycle.
         """
         for name in changes:
-            if name not in SPECS:
+            spec = SPECS.get(name)
+            if spec is None:
                 raise ValueError(f"{name}: no such parameter")
-            if SPECS[name].read_only and not initial and changes[name] != self.params.get(name):
+            if spec.read_only and not initial and changes[name] != self.params.get(name):
                 raise ValueError(f"{name}: read-only (set it at start-up)")
-        values = self._check({**self.params, **changes})
-        rebuild = initial or any(
-            values[k] != self.params.get(k)
-            for k in (
-                "max_torque_rate",
-                "gain_time_constant",
-                "use_gravity_compensation",
-                "use_feedforward",
-                "damping_design",
-            )
-        )
-        if rebuild:
-            laws = self._build_laws(values)  # validates every law's gains
+        checked = check_all(PARAMETERS, changes, {"joints": self.n})
+        values = {**self.params, **checked}
+        changed = {k for k in checked if initial or checked[k] != self.params.get(k)}
+        kinds = {SPECS[k].rebuilds for k in changed}
+        if initial or LAWS in kinds:
+            laws = self._build_laws(values)  # nothing live is touched until all are built
             if not initial:
                 for law in laws.values():
                     law.reset(self.tau.copy())
-        else:
-            laws = self.laws
-            # Constructing throw-away laws validates without touching the live ones.
-            self._build_laws(values)
-            imp = laws["impedance"]
-            imp.set_gains(**self._impedance_gains(values))
-            laws["pd_baseline"].set_gains(
-                Kp=values["baseline_stiffness"], Kd=values["baseline_damping"]
-            )
-            for mode in ("joint_pd", "computed_torque"):
-                Kp, Kd = self._joint_gains(mode, values)
-                laws[mode].set_gains(Kp=Kp, Kd=Kd)
-        old = self.params
-        self.params, self.laws = values, laws
-        if values["mode"] != old.get("mode") and not initial:
+            self.laws = laws
+        elif GAINS in kinds:
+            self._set_gains(values)
+        old_mode = self.params.get("mode")
+        self.params = values
+        if MODE in kinds and not initial and values["mode"] != old_mode:
             self.laws[values["mode"]].reset(self.tau.copy())
             self.joint_hold = None
-        trajectory_keys = [k for k in values if k.startswith("trajectory")]
-        if initial or any(values[k] != old.get(k) for k in trajectory_keys):
+        if initial or TRAJECTORY in kinds:
             self.target_generator = None  # rebuilt from the current target at the next cycle
 
     # --- targets --------------------------------------------------------------------------
@@ -363,6 +190,12 @@ class Controller:
             raise ValueError(f"servo_cp: expected a finite (4, 4) pose, got {oMd!r}")
         self.target_generator = trajectory.Hold(oMd)
         self.t0 = None
+
+    def restart_target(self) -> None:
+        """Start the trajectory again from the next measured pose (e.g. the arm's clock went
+        back: a simulator reset)."""
+        self.target = None
+        self.target_generator = None
 
     def set_measured_wrench(self, wrench) -> None:
         """Latest measured wrench (6,) [N; N m] at the tip in the base frame. The simulator
@@ -401,10 +234,11 @@ class Controller:
 
 __all__ = [
     "PARAMETERS",
+    "SPECS",
     "MODES",
     "TRAJECTORIES",
-    "Controller",
-    "ParameterSpec",
-    "default_parameters",
     "CartesianTarget",
+    "Controller",
+    "default_parameters",
+    "robot_key",
 ]

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from dvrk_impedance.control.laws import CartesianTarget
+from dvrk_impedance.control.targets import CartesianTarget
 
 __all__ = ["Circle", "Hold", "Line", "SmoothProfile"]
 

@@ -65,6 +65,7 @@ class Terms:
     """Everything one control cycle needs, for the actuated joints (n of them).
 
     g: (n,) gravity torque [N m]; M: (n,n) joint-space inertia; h: (n,) C(q,v) v + g;
+    c: (n,) C(q,v) v, the Coriolis and centrifugal torque alone (h - g) [N m];
     oMee: (4,4) end-effector pose in the base frame; J: (6,n) [linear; angular] Jacobian at
     the end-effector origin, base axes; Jdot_v: (6,) Jdot v, same frame.
     """
@@ -75,6 +76,7 @@ class Terms:
     oMee: np.ndarray
     J: np.ndarray
     Jdot_v: np.ndarray
+    c: np.ndarray
 
 
 def _se3(T: np.ndarray) -> pin.SE3:
@@ -466,13 +468,15 @@ class Robot:
     def compute(self, q, v) -> Terms:
         """All the terms of one control cycle in one pass over the model."""
         if self._dm is None:
+            g, h = self.gravity(q), self.nonlinear_effects(q, v)
             return Terms(
-                g=self.gravity(q),
+                g=g,
                 M=self.mass_matrix(q),
-                h=self.nonlinear_effects(q, v),
+                h=h,
                 oMee=self.forward_kinematics(q),
                 J=self.jacobian(q),
                 Jdot_v=self.ee_bias_acceleration(q, v),
+                c=h - g,
             )
         model, data, ee = self._dm, self._dd, self._ee_direct
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
@@ -484,7 +488,7 @@ class Robot:
         M = pin.crba(model, data, q).copy()
         h = pin.nonLinearEffects(model, data, q, v).copy()
         g = pin.computeGeneralizedGravity(model, data, q).copy()
-        return Terms(g=g, M=M, h=h, oMee=oMee, J=J, Jdot_v=Jdot_v)
+        return Terms(g=g, M=M, h=h, oMee=oMee, J=J, Jdot_v=Jdot_v, c=h - g)
 
     def mujoco_model(self, *, scene=None, timestep: float = 0.001):
         """A `mujoco.MjModel` of the whole mechanism (loops as equality constraints)."""

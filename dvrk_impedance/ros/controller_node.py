@@ -7,8 +7,10 @@ Answers every /<arm>/measured_js with a /<arm>/servo_jf stamped like it (a simul
 lockstep matches on the stamp), and publishes /<arm>/setpoint_cp (the desired pose) and
 /<arm>/error, /<arm>/warning. Reads /<arm>/spatial/measured_cf (external wrench, when
 use_measured_wrench) and /<arm>/servo_cp (a new pose to hold). Parameters are the table of
-`dvrk_impedance.control.core.PARAMETERS`; changes are validated atomically (a rejected change
-says why) and take effect at the next cycle, gains through a first-order filter. With no
+`dvrk_impedance.control.parameters.PARAMETERS` (`dvrk-controller --help` lists them,
+`--params-template [ROBOT]` prints a params file of their defaults); changes are validated
+atomically (a rejected change says why) and take effect at the next cycle, gains through a
+first-order filter. With no
 measured_js for `stale_timeout` of the node's clock (or `stale_wall_timeout` of wall time on
 simulated time) it stops commanding and says so on /<arm>/error.
 
@@ -25,31 +27,21 @@ import numpy as np
 import pinocchio as pin
 import rclpy
 from geometry_msgs.msg import PoseStamped, WrenchStamped
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from dvrk_impedance.control.core import PARAMETERS, Controller, default_parameters, robot_key
+from dvrk_impedance.control.core import Controller
+from dvrk_impedance.control.parameters import PARAMETERS, ROBOTS, SPECS, robot_key
 from dvrk_impedance.model.robot import DescriptionError, default_arm, load
+from dvrk_impedance.parameter_spec import cli
+from dvrk_impedance.ros.declare import declare
 
 STALE_CHECK_PERIOD = 0.01  # [s, wall]
-
-
-def _parameter_type(value):
-    if isinstance(value, bool):
-        return Parameter.Type.BOOL
-    if isinstance(value, int):
-        return Parameter.Type.INTEGER
-    if isinstance(value, float):
-        return Parameter.Type.DOUBLE
-    if isinstance(value, str):
-        return Parameter.Type.STRING
-    return Parameter.Type.DOUBLE_ARRAY
 
 
 def pose_to_matrix(pose) -> np.ndarray:
@@ -73,21 +65,9 @@ def matrix_to_pose(T: np.ndarray, pose) -> None:
 class ControllerNode(Node):
     def __init__(self):
         super().__init__("dvrk_controller")
-        robot_param = self.declare_parameter(
-            "robot",
-            "mtm",
-            ParameterDescriptor(description=PARAMETERS[0].description, read_only=True),
-        ).value
-        defaults = default_parameters(robot_key(robot_param))
+        robot_param = declare(self, [SPECS["robot"]])["robot"]
         values = {"robot": robot_param}
-        for spec in PARAMETERS[1:]:
-            default = defaults[spec.name]
-            descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
-            if isinstance(default, list) and not default:  # an empty list carries no type
-                param = self.declare_parameter(spec.name, Parameter.Type.DOUBLE_ARRAY, descriptor)
-            else:
-                param = self.declare_parameter(spec.name, default, descriptor)
-            values[spec.name] = self._value(param.value, default)
+        values.update(declare(self, PARAMETERS[1:], robot_key(robot_param)))
         self.robot = load(robot_param)
         self.arm = values["arm"] or default_arm(robot_param, self.robot)
         self.controller = Controller(self.robot, values)
@@ -123,31 +103,25 @@ class ControllerNode(Node):
             f"trajectory {values['trajectory']}"
         )
 
-    @staticmethod
-    def _value(value, default):
-        if value is None:
-            return []
-        if isinstance(default, list):
-            return [float(x) for x in value]
-        return value
+    def report_error(self, text: str) -> None:
+        """Log an error and publish it on /<arm>/error."""
+        self.get_logger().error(text)
+        self.error_pub.publish(String(data=text))
 
-    def _report(self, publisher, text):
-        (self.get_logger().error if publisher is self.error_pub else self.get_logger().warning)(
-            text
-        )
-        publisher.publish(String(data=text))
+    def report_warning(self, text: str) -> None:
+        """Log a warning and publish it on /<arm>/warning."""
+        self.get_logger().warning(text)
+        self.warning_pub.publish(String(data=text))
 
     def _on_parameters(self, params):
-        specs = {s.name: s for s in PARAMETERS}
-        changes = {
-            p.name: self._value(p.value, specs[p.name].default) for p in params if p.name in specs
-        }
+        changes = {p.name: p.value for p in params if p.name in SPECS}
         try:
-            self.controller.configure(changes)
+            self.controller.configure(changes)  # converts and checks against PARAMETERS
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         if changes:
-            self.get_logger().info("set " + ", ".join(f"{k}={v}" for k, v in changes.items()))
+            params = self.controller.params
+            self.get_logger().info("set " + ", ".join(f"{k}={params[k]}" for k in changes))
         return SetParametersResult(successful=True)
 
     def _on_measured_cf(self, msg):
@@ -158,7 +132,7 @@ class ControllerNode(Node):
         try:
             self.controller.servo_cp(pose_to_matrix(msg.pose))
         except ValueError as exc:
-            self._report(self.warning_pub, f"servo_cp rejected: {exc}")
+            self.report_warning(f"servo_cp rejected: {exc}")
 
     def _order(self, names):
         """Index from measured_js order to ours; None when already ours (the usual case)."""
@@ -190,12 +164,11 @@ class ControllerNode(Node):
             if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
                 raise ValueError("non-finite position or velocity")
         except ValueError as exc:
-            self._report(self.warning_pub, f"measured_js ignored: {exc}")
+            self.report_warning(f"measured_js ignored: {exc}")
             return
         if self._last_stamp_ns is not None and stamp_ns < self._last_stamp_ns:
             # The arm's clock went back (simulator reset): restart from the measured pose.
-            self.controller.target = None
-            self.controller.target_generator = None
+            self.controller.restart_target()
         dt = self.controller.dt
         if self._last_stamp_ns is not None and stamp_ns > self._last_stamp_ns:
             dt = (stamp_ns - self._last_stamp_ns) * 1e-9
@@ -227,13 +200,17 @@ class ControllerNode(Node):
         ):
             self._stale = True
             age = wall_age if on_sim_time else clock_age
-            self._report(
-                self.error_pub,
-                f"no measured_js for {age * 1e3:.0f} ms: stopped commanding /{self.arm}/servo_jf",
+            self.report_error(
+                f"no measured_js for {age * 1e3:.0f} ms: stopped commanding /{self.arm}/servo_jf"
             )
 
 
 def main(args=None) -> int:
+    argv = sys.argv[1:] if args is None else list(args)[1:]
+    summary = (__doc__ or "").split("\n\n")[0]
+    code = cli(argv, prog="dvrk-controller", summary=summary, specs=PARAMETERS, variants=ROBOTS)
+    if code is not None:
+        return code
     rclpy.init(args=args)
     try:
         node = ControllerNode()
@@ -253,7 +230,7 @@ def main(args=None) -> int:
                 if not rclpy.ok():
                     break
                 try:
-                    node._report(node.error_pub, f"dropped a message rclpy could not take: {exc}")
+                    node.report_error(f"dropped a message rclpy could not take: {exc}")
                 except Exception:  # noqa: BLE001 - the context went down meanwhile
                     break
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,10 +1,12 @@
-"""dvrk-gains NODE name:=value ...: set parameters on a running node through the standard
-SetParameters service (there is no `ros2 param` here) and print what the node answered.
+"""dvrk-gains NODE [name:=value ... | name ...]: set parameters on a running node through the
+standard SetParameters service (there is no `ros2 param` here) and print what it answered.
 
 Values are YAML: `stiffness:=[400, 400, 400, 20, 20, 20]`, `mode:=impedance`,
-`damping_ratio:=1`. Each value is converted to the type the node declared for it (an integer
-written for a double parameter is sent as a double). With no assignment, prints the values.
-All assignments go in one atomic request: the node accepts all of them or none.
+`damping_ratio:=1`, `damping:=[]`. Each value is converted to the type the node declared for
+it (its parameter descriptor, which the node fills from its parameter table), so an integer
+written for a double is sent as a double. Names alone print those parameters' values; nothing
+after NODE prints every parameter. All assignments go in one atomic request: the node accepts
+all of them or none, and says why it refused. ROS arguments go after --ros-args.
 """
 
 from __future__ import annotations
@@ -13,18 +15,18 @@ import argparse
 import sys
 
 import yaml
-from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 
-_FIELDS = {
-    ParameterType.PARAMETER_BOOL: "bool_value",
-    ParameterType.PARAMETER_INTEGER: "integer_value",
-    ParameterType.PARAMETER_DOUBLE: "double_value",
-    ParameterType.PARAMETER_STRING: "string_value",
-    ParameterType.PARAMETER_BOOL_ARRAY: "bool_array_value",
-    ParameterType.PARAMETER_INTEGER_ARRAY: "integer_array_value",
-    ParameterType.PARAMETER_DOUBLE_ARRAY: "double_array_value",
-    ParameterType.PARAMETER_STRING_ARRAY: "string_array_value",
-}
+
+def _numbers(value):
+    """YAML 1.1 reads 1e300 (no dot) as text: read such text as the number it is."""
+    if isinstance(value, list):
+        return [_numbers(v) for v in value]
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
 
 
 def parse_assignment(text: str) -> tuple[str, object]:
@@ -33,126 +35,133 @@ def parse_assignment(text: str) -> tuple[str, object]:
     if not sep or not name:
         raise ValueError(f"expected name:=value, got {text!r}")
     try:
-        return name, yaml.safe_load(raw)
+        return name, _numbers(yaml.safe_load(raw))
     except yaml.YAMLError as exc:
         raise ValueError(f"{name}: cannot read value {raw!r}: {exc}") from None
 
 
-def to_parameter_value(name: str, value, declared: int) -> ParameterValue:
-    """A ParameterValue of the declared type, or ValueError naming the parameter."""
-    pv = ParameterValue(type=declared)
-    try:
-        if declared == ParameterType.PARAMETER_DOUBLE:
-            if isinstance(value, bool):
-                raise TypeError
-            pv.double_value = float(value)
-        elif declared == ParameterType.PARAMETER_INTEGER:
-            if isinstance(value, bool) or float(value) != int(value):
-                raise TypeError
-            pv.integer_value = int(value)
-        elif declared == ParameterType.PARAMETER_BOOL:
-            if not isinstance(value, bool):
-                raise TypeError
-            pv.bool_value = value
-        elif declared == ParameterType.PARAMETER_STRING:
-            pv.string_value = str(value)
-        elif declared == ParameterType.PARAMETER_DOUBLE_ARRAY:
-            values = [] if value is None else list(value)
-            if any(isinstance(v, bool) for v in values):
-                raise TypeError
-            pv.double_array_value = [float(v) for v in values]
-        elif declared == ParameterType.PARAMETER_INTEGER_ARRAY:
-            pv.integer_array_value = [int(v) for v in ([] if value is None else value)]
-        elif declared == ParameterType.PARAMETER_STRING_ARRAY:
-            pv.string_array_value = [str(v) for v in ([] if value is None else value)]
-        elif declared == ParameterType.PARAMETER_BOOL_ARRAY:
-            pv.bool_array_value = [bool(v) for v in ([] if value is None else value)]
-        else:
-            raise ValueError(f"{name}: the node has no such parameter")
-    except (TypeError, ValueError) as exc:
-        if "no such parameter" in str(exc):
-            raise
-        kind = _FIELDS[declared].replace("_value", "").replace("_", " ")
-        raise ValueError(f"{name}: expected a {kind}, got {value!r}") from None
-    return pv
+class Remote:
+    """The parameter services of one node, called from our own node."""
 
+    def __init__(self, node, target: str, timeout: float):
+        self.node, self.target, self.timeout = node, target, timeout
 
-def from_parameter_value(pv: ParameterValue):
-    field = _FIELDS.get(pv.type)
-    if field is None:
-        return None
-    value = getattr(pv, field)
-    return list(value) if field.endswith("array_value") else value
+    def call(self, srv_type, suffix, request):
+        import rclpy
+
+        name = f"{self.target}/{suffix}"
+        client = self.node.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=self.timeout):
+            raise TimeoutError(f"no node {self.target} answers {name} within {self.timeout} s")
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(self.node, future, timeout_sec=self.timeout)
+        if not future.done():
+            raise TimeoutError(f"{name} did not answer within {self.timeout} s")
+        return future.result()
+
+    def names(self) -> list[str]:
+        from rcl_interfaces.srv import ListParameters
+
+        return list(
+            self.call(ListParameters, "list_parameters", ListParameters.Request()).result.names
+        )
+
+    def check_known(self, names) -> None:
+        known = self.names()
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise ValueError(
+                f"{self.target} has no parameter {', '.join(unknown)} (it has: {', '.join(known)})"
+            )
+
+    def values(self, names):
+        from rcl_interfaces.srv import GetParameters
+
+        from dvrk_impedance.ros.declare import from_parameter_value
+
+        values = self.call(GetParameters, "get_parameters", GetParameters.Request(names=names))
+        if len(values.values) != len(names):
+            raise ValueError(
+                f"{self.target} returned {len(values.values)} values for {len(names)} names"
+            )
+        return [from_parameter_value(pv) for pv in values.values]
+
+    def types(self, names):
+        from rcl_interfaces.srv import DescribeParameters
+
+        from dvrk_impedance.parameter_spec import Type
+
+        request = DescribeParameters.Request(names=names)
+        descriptors = self.call(DescribeParameters, "describe_parameters", request).descriptors
+        known = {int(t) for t in Type}
+        types = []
+        for name, d in zip(names, descriptors, strict=True):
+            if d.type not in known:
+                raise ValueError(f"{self.target}: parameter {name} has no declared type")
+            types.append(Type(d.type))
+        return types
+
+    def set_atomically(self, assignments):
+        from rcl_interfaces.msg import Parameter
+        from rcl_interfaces.srv import SetParametersAtomically
+
+        from dvrk_impedance.ros.declare import to_parameter_value
+
+        names = [n for n, _ in assignments]
+        types = self.types(names)
+        params = [
+            Parameter(name=n, value=to_parameter_value(n, t, v))
+            for (n, v), t in zip(assignments, types, strict=True)
+        ]
+        request = SetParametersAtomically.Request(parameters=params)
+        return self.call(SetParametersAtomically, "set_parameters_atomically", request).result
 
 
 def main(argv=None) -> int:
     import rclpy
-    from rcl_interfaces.srv import (
-        GetParameters,
-        GetParameterTypes,
-        ListParameters,
-        SetParametersAtomically,
-    )
 
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # ROS arguments only after --ros-args: rclpy would read name:=value as a remap rule.
+    split = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    own, ros = argv[:split], argv[split:]
     parser = argparse.ArgumentParser(
         prog="dvrk-gains", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("node", help="node name, e.g. dvrk_controller or /MTMR/dvrk_controller")
-    parser.add_argument("assignments", nargs="*", metavar="name:=value")
+    parser.add_argument(
+        "assignments", nargs="*", metavar="name:=value | name", help="set, or print one value"
+    )
     parser.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the node")
-    args = parser.parse_args(argv)
+    args = parser.parse_args(own)
+    shown = [a for a in args.assignments if ":=" not in a]
     try:
-        assignments = [parse_assignment(a) for a in args.assignments]
+        assignments = [parse_assignment(a) for a in args.assignments if ":=" in a]
+        if shown and assignments:
+            raise ValueError("give names to print or name:=value to set, not both")
     except ValueError as exc:
         print(f"dvrk-gains: {exc}", file=sys.stderr)
         return 2
-    node_name = args.node if args.node.startswith("/") else f"/{args.node}"
+    target = args.node if args.node.startswith("/") else f"/{args.node}"
 
-    rclpy.init()
+    rclpy.init(args=["dvrk-gains", *ros])
     node = rclpy.create_node("dvrk_gains")
-
-    def call(srv_type, suffix, request):
-        client = node.create_client(srv_type, f"{node_name}/{suffix}")
-        if not client.wait_for_service(timeout_sec=args.timeout):
-            raise TimeoutError(
-                f"no node {node_name} answers {node_name}/{suffix} within {args.timeout} s"
-            )
-        future = client.call_async(request)
-        rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
-        if not future.done():
-            raise TimeoutError(f"{node_name}/{suffix} did not answer within {args.timeout} s")
-        return future.result()
-
+    remote = Remote(node, target, args.timeout)
     try:
         if not assignments:
-            names = call(ListParameters, "list_parameters", ListParameters.Request()).result.names
-            values = call(
-                GetParameters, "get_parameters", GetParameters.Request(names=names)
-            ).values
-            for name, pv in zip(names, values, strict=True):
-                print(f"{name}: {from_parameter_value(pv)}")
+            if shown:
+                remote.check_known(shown)
+            names = shown or remote.names()
+            for name, value in zip(names, remote.values(names), strict=True):
+                print(f"{name}: {value}")
             return 0
-        names = [n for n, _ in assignments]
-        types = call(
-            GetParameterTypes, "get_parameter_types", GetParameterTypes.Request(names=names)
-        ).types
-        params = [
-            Parameter(name=n, value=to_parameter_value(n, v, t))
-            for (n, v), t in zip(assignments, types, strict=True)
-        ]
-        result = call(
-            SetParametersAtomically,
-            "set_parameters_atomically",
-            SetParametersAtomically.Request(parameters=params),
-        ).result
+        remote.check_known([n for n, _ in assignments])
+        result = remote.set_atomically(assignments)
         if not result.successful:
-            print(
-                f"dvrk-gains: {node_name} rejected {', '.join(names)}: {result.reason}",
-                file=sys.stderr,
-            )
+            names = ", ".join(n for n, _ in assignments)
+            print(f"dvrk-gains: {target} rejected {names}: {result.reason}", file=sys.stderr)
             return 1
         for n, v in assignments:
-            print(f"{node_name}: {n} = {v}")
+            print(f"{target}: {n} = {v}")
         return 0
     except (TimeoutError, ValueError) as exc:
         print(f"dvrk-gains: {exc}", file=sys.stderr)
