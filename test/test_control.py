@@ -281,7 +281,9 @@ def test_static_deflection_is_F_over_K(arm, shaped):
     robot, q0 = arm.robot, arm.q0
     # Shaped: M_d = 2 Lambda_ii, so the push must be measured (F_ext) to get the same F / K.
     Md = arm.Lam_ii * 2.0 if shaped else None
-    law = CartesianImpedance(robot, arm.K, damping_ratio=1.0, inertia=Md, nullspace_damping=arm.D_null)
+    law = CartesianImpedance(
+        robot, arm.K, damping_ratio=1.0, inertia=Md, nullspace_damping=arm.D_null
+    )
     _, v, hist = simulate(
         robot, law, q0, hold_target(robot, q0), T=1.0, F_push=arm.push, measure=shaped
     )
@@ -302,7 +304,9 @@ def test_step_response_critically_damped_shaped(arm):
     robot, q0 = arm.robot, arm.q0
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += STEP
-    law = CartesianImpedance(robot, arm.K, damping_ratio=1.0, inertia=arm.Lam_ii, nullspace_damping=arm.D_null)
+    law = CartesianImpedance(
+        robot, arm.K, damping_ratio=1.0, inertia=arm.Lam_ii, nullspace_damping=arm.D_null
+    )
     _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=1.0)
     assert _overshoot(hist, range(3)) < 0.02
     assert np.all(np.abs(hist[-1, :3]) < 0.01 * np.abs(STEP)), "did not converge"
@@ -312,7 +316,9 @@ def test_step_response_critically_damped_shaped(arm):
 def test_step_response_critically_damped_single_axis(arm, design):
     """M_d = Lambda, zeta = 1: a 5 mm step along x, y or z overshoots < 2% on that axis."""
     robot, q0 = arm.robot, arm.q0
-    law = CartesianImpedance(robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null, damping_design=design)
+    law = CartesianImpedance(
+        robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null, damping_design=design
+    )
     for i in range(3):
         oMd = robot.forward_kinematics(q0).copy()
         oMd[i, 3] += 0.005
@@ -332,7 +338,9 @@ def test_step_response_modal_multi_axis(arm):
     robot, q0 = arm.robot, arm.q0
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += STEP
-    law = CartesianImpedance(robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null, damping_design="modal")
+    law = CartesianImpedance(
+        robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null, damping_design="modal"
+    )
     _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=1.0)
     assert _overshoot(hist, range(3)) < 0.02
     assert np.all(np.abs(hist[-1, :3]) < 0.01 * np.abs(STEP)), "did not converge"
@@ -447,7 +455,9 @@ def test_nullspace_torque_produces_no_task_force(kuka):
     target = hold_target(robot, q)
     kw = dict(damping_ratio=1.0, use_gravity_compensation=False)
     plain = CartesianImpedance(robot, kuka.K, **kw)
-    posture = CartesianImpedance(robot, kuka.K, nullspace_stiffness=30.0, nullspace_damping=2.0, **kw)
+    posture = CartesianImpedance(
+        robot, kuka.K, nullspace_stiffness=30.0, nullspace_damping=2.0, **kw
+    )
     posture.set_posture(q + 0.5)
     tau_ns = posture.torque(q, v, target) - plain.torque(q, v, target)
     assert np.linalg.norm(tau_ns) > 1.0  # the posture term is really there
@@ -469,7 +479,9 @@ def test_nullspace_posture_moves_joints_not_tip(kuka):
     target = hold_target(robot, q0)
     M = robot.mass_matrix(q0)
     Kn = 25.0 * np.diag(M)  # ~5 rad/s self-motion
-    law = CartesianImpedance(robot, kuka.K, damping_ratio=1.0, nullspace_stiffness=Kn, nullspace_damping=kuka.D_null)
+    law = CartesianImpedance(
+        robot, kuka.K, damping_ratio=1.0, nullspace_stiffness=Kn, nullspace_damping=kuka.D_null
+    )
     law.set_posture(q0 + np.array([0.4, 0.0, 0.4, 0.0, 0.0, 0.0, 0.0]))
     qs = rk4(robot, law, q0, target, T=0.3, dt=2e-3)
     p0 = target.oMd[:3, 3]

@@ -1,4 +1,5 @@
-"""The controller's pure core: parameter changes are all-or-nothing, and documented."""
+"""The controller's pure core: parameter changes are all-or-nothing, bounded and documented;
+in the MuJoCo world it holds, complies, and fails its checks when the law is broken."""
 
 from pathlib import Path
 
@@ -6,7 +7,10 @@ import numpy as np
 import pytest
 
 from dvrk_impedance.control.core import PARAMETERS, Controller
+from dvrk_impedance.control.impedance import CartesianImpedance
 from dvrk_impedance.model.robot import load
+from dvrk_impedance.parameter_spec import markdown_table
+from sim_bridge.world import World
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,3 +79,125 @@ def test_modal_damping_design_is_a_live_choice(mtm):
     assert law.damping_design == "modal"
     c.update(0.0, mtm.home, np.zeros(7))
     assert law.damping.shape == (6, 6)  # a full damping matrix, one per mode of Lambda
+
+
+def test_the_readme_table_is_the_generated_one():
+    """README's controller parameter table is `python -m dvrk_impedance.control.parameters
+    --markdown`, units and bounds included: regenerate it when the table changes."""
+    table = markdown_table(PARAMETERS, ("kuka",))
+    assert table in (ROOT / "README.md").read_text(), "README table out of date"
+
+
+def test_gains_have_upper_bounds(mtm):
+    c = Controller(mtm, {"mode": "impedance"})
+    before = dict(c.params)
+    for bad, reason in (
+        ({"stiffness": [1e300, 200.0, 200.0, 0.2, 0.2, 0.2]}, "stiffness[0]: expected <= 100000"),
+        ({"damping_ratio": 1e6}, "damping_ratio: expected <= 10"),
+        ({"joint_stiffness": [1e9] * 7}, "joint_stiffness[0]: expected <= 100000"),
+        ({"trajectory_speed": 50.0}, "trajectory_speed: expected <= 2 m/s"),
+    ):
+        with pytest.raises(ValueError) as err:
+            c.configure(bad)
+        assert reason in str(err.value) and "upper bound" in str(err.value)
+        assert c.params == before
+    with pytest.raises(ValueError, match="stiffness"):
+        Controller(mtm, {"stiffness": [1e300] * 6})
+
+
+# --------------------------------------------------------------------------------------------
+# The core stepping the MuJoCo world in process: what the arm does, read from the world
+# --------------------------------------------------------------------------------------------
+
+PUSH = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])  # [N] along y at the tip
+
+
+def run_in_world(controller, T, push_until=None):
+    """Tip displacement (steps, 3) [m] from its start, from the world's state, under the
+    controller at 1 kHz; PUSH applied from t = 0 until push_until [s]."""
+    world = World(load("mtm"))
+    x0 = world.measured_cp()[:3, 3].copy()
+    tips = np.empty((int(round(T / world.control_period)), 3))
+    if push_until is not None:
+        world.set_applied_wrench(PUSH)
+    for k in range(len(tips)):
+        if push_until is not None and world.time >= push_until:
+            world.set_applied_wrench(np.zeros(6))
+            push_until = None
+        q, v, _ = world.measured_js()
+        world.set_effort(controller.update(world.time, q, v))
+        assert world.step(), world.instability
+        tips[k] = world.measured_cp()[:3, 3] - x0
+    return tips
+
+
+def check_hold(controller):
+    """Impedance hold, no push: the tip stays within 0.05 mm for 1 s."""
+    tips = run_in_world(controller, 1.0)
+    sag = np.max(np.linalg.norm(tips, axis=1))
+    assert sag < 5e-5, f"the hold sags {sag * 1e3:.2f} mm"
+
+
+def check_push(controller):
+    """1 N along y for 1 s deflects the tip by F / K (5%); released, it returns critically
+    damped: no overshoot past the start beyond 5% of the deflection, back within 10% in 0.5 s."""
+    K = controller.params["stiffness"][1]
+    tips = run_in_world(controller, 1.5, push_until=1.0)
+    deflection = tips[999, 1]
+    assert abs(deflection - PUSH[1] / K) < 0.05 * PUSH[1] / K, f"deflection {deflection} m"
+    after = tips[1000:, 1]
+    assert after.min() > -0.05 * deflection, f"overshoot {-after.min() / deflection:.0%}"
+    assert abs(after[-1]) < 0.1 * deflection, f"still {after[-1] / deflection:.0%} away"
+
+
+def impedance(robot):
+    return Controller(robot, {"mode": "impedance"})
+
+
+def test_impedance_holds_and_complies_in_the_world():
+    check_hold(impedance(load("mtm")))
+    check_push(impedance(load("mtm")))
+
+
+def test_a_wrong_gravity_model_makes_the_hold_sag(monkeypatch):
+    """Gravity enters once, from the gravity model: with g(q) halved (C v and M left true)
+    nothing else puts it back, and the tip sinks, as measured by the world."""
+    robot = load("mtm")
+    true_compute = robot.compute
+
+    def half_gravity(q, v):
+        terms = true_compute(q, v)
+        terms.g = 0.5 * terms.g
+        return terms
+
+    monkeypatch.setattr(robot, "compute", half_gravity)
+    tips = run_in_world(impedance(robot), 1.0)
+    assert np.linalg.norm(tips[-1]) > 1e-3, tips[-1]  # ~3.8 mm; the true model: < 0.05 mm
+    assert tips[-1, 2] < -1e-3  # down: the missing half of g(q) no longer holds it up
+    with pytest.raises(AssertionError, match="sags"):
+        check_hold(impedance(robot))
+
+
+def test_a_flipped_stiffness_fails_the_push_check(monkeypatch):
+    refresh = CartesianImpedance._refresh
+
+    def flipped(self):
+        refresh(self)
+        self._stiffness = -self._stiffness
+        self._W_stiffness *= -1.0
+
+    monkeypatch.setattr(CartesianImpedance, "_refresh", flipped)
+    with pytest.raises(AssertionError, match="deflection"):
+        check_push(impedance(load("mtm")))
+
+
+def test_dropping_the_damping_fails_the_push_check(monkeypatch):
+    refresh = CartesianImpedance._refresh
+
+    def undamped(self):
+        refresh(self)
+        self._c_ratio = np.zeros(6)  # D_ii = sqrt(Lambda_ii c): no task damping
+
+    monkeypatch.setattr(CartesianImpedance, "_refresh", undamped)
+    with pytest.raises(AssertionError, match="deflection|overshoot"):  # rings: not settled
+        check_push(impedance(load("mtm")))
