@@ -17,6 +17,7 @@ from ros_testing import Peer, console_script, stamp_seconds
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from dvrk_impedance.control.parameters import PARAMETERS
 from dvrk_impedance.model.robot import load
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -160,3 +161,88 @@ def test_stale_state_stops_commanding_and_says_so(start_node, peer):
     peer.spin_until(lambda: watch.errors, 10.0, "the controller's stale-state error", (ctl,))
     assert "no measured_js" in watch.errors[0] and "stopped commanding" in watch.errors[0]
     assert len(watch.commands) == n_commands
+
+
+def gains(ros_domain, *args, timeout=60.0):
+    """dvrk-gains on this test's domain (no simulator: nothing needs spinning meanwhile)."""
+    return subprocess.run(
+        [*console_script("dvrk-gains"), "/dvrk_controller", *args, "--timeout", "30"],
+        env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)},
+        capture_output=True, text=True, timeout=timeout,
+    )  # fmt: skip
+
+
+def listed(result):
+    """name -> value text of a dvrk-gains listing."""
+    return dict(line.split(": ", 1) for line in result.stdout.splitlines() if ": " in line)
+
+
+def test_gains_lists_and_sets_every_parameter(start_node, ros_domain):
+    ctl = start_node("dvrk-controller", robot="mtm", mode="impedance")
+    listing = gains(ros_domain)
+    assert listing.returncode == 0, listing.stderr
+    values = listed(listing)
+    missing = [p.name for p in PARAMETERS if p.name not in values]
+    assert not missing, (missing, listing.stdout)
+    assert (
+        values["damping"] == "[]" and values["stiffness"] == "[200.0, 200.0, 200.0, 0.2, 0.2, 0.2]"
+    )
+    assert "remap" not in listing.stderr.lower(), listing.stderr  # name:=value is ours only
+
+    # The parameters declared without a value (empty lists) exist and take their type.
+    change = gains(
+        ros_domain,
+        "damping:=[20, 20, 20, 0.01, 0.01, 0.01]",
+        "inertia:=[1, 1, 1, 0.01, 0.01, 0.01]",
+        "joint_stiffness:=[50, 50, 50, 1, 1, 1, 1]",
+        "joint_damping:=[5, 5, 5, 0.1, 0.1, 0.1, 0.1]",
+        "damping_ratio:=1",  # an integer for a double: sent as a double
+    )
+    assert change.returncode == 0, change.stderr
+    assert "remap" not in change.stderr.lower(), change.stderr
+    back = listed(gains(ros_domain, "damping", "inertia", "joint_stiffness", "joint_damping"))
+    assert back == {
+        "damping": "[20.0, 20.0, 20.0, 0.01, 0.01, 0.01]",
+        "inertia": "[1.0, 1.0, 1.0, 0.01, 0.01, 0.01]",
+        "joint_stiffness": "[50.0, 50.0, 50.0, 1.0, 1.0, 1.0, 1.0]",
+        "joint_damping": "[5.0, 5.0, 5.0, 0.1, 0.1, 0.1, 0.1]",
+    }, back
+    assert gains(ros_domain, "damping:=[]").returncode == 0  # back to damping_ratio
+
+    unknown = gains(ros_domain, "stifness:=[1, 1, 1, 1, 1, 1]")
+    assert unknown.returncode == 1 and "has no parameter stifness" in unknown.stderr, unknown
+    huge = gains(ros_domain, "stiffness:=[1e300, 200, 200, 0.2, 0.2, 0.2]")
+    assert huge.returncode == 1, huge
+    assert "stiffness[0]: expected <= 100000 N/m (upper bound)" in huge.stderr, huge.stderr
+    assert listed(gains(ros_domain, "stiffness"))["stiffness"].startswith("[200.0")
+    assert ctl.running()
+
+
+def test_help_answers_without_a_node_and_the_template_starts_one(start_node, ros_domain, tmp_path):
+    started = time.monotonic()
+    for flag in ("--help", "-h"):
+        usage = subprocess.run(
+            [*console_script("dvrk-controller"), flag], capture_output=True, text=True, timeout=60
+        )
+        assert usage.returncode == 0, usage.stderr
+        assert usage.stdout.startswith("usage: dvrk-controller"), usage.stdout
+        assert "--params-file" in usage.stdout and "[INFO]" not in usage.stdout + usage.stderr
+        for p in PARAMETERS:
+            assert f"  {p.name}: " in usage.stdout, p.name
+    assert "stiffness: double array (6) = [200, 200, 200, 0.2, 0.2, 0.2] in [0, 100000]" in (
+        usage.stdout
+    )
+    assert time.monotonic() - started < 30.0
+    template = subprocess.run(
+        [*console_script("dvrk-controller"), "--params-template", "kuka"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert template.returncode == 0, template.stderr
+    path = tmp_path / "kuka.yaml"
+    path.write_text(template.stdout)
+    ctl = start_node("dvrk-controller", "--ros-args", "--params-file", str(path))
+    values = listed(gains(ros_domain))
+    assert values["robot"] == "kuka", values
+    assert values["stiffness"] == "[1500.0, 1500.0, 1500.0, 100.0, 100.0, 100.0]"
+    assert values["nullspace_stiffness"] == "20.0" and values["damping"] == "[]"
+    assert ctl.running(), ctl.output()
