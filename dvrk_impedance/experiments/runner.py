@@ -33,6 +33,7 @@ from dvrk_impedance.control.core import SPECS
 from dvrk_impedance.experiments import metrics as analysis
 from dvrk_impedance.experiments import scenarios
 from dvrk_impedance.experiments.analyze import format_report
+from dvrk_impedance.parameter_spec import convert
 
 EXIT_FAILED, EXIT_BAD_INPUT = 1, 2
 MODULES = {
@@ -61,22 +62,18 @@ def executable(name: str) -> list[str]:
 
 def typed(name: str, value):
     """A controller parameter value of the type its table entry declares (ints for doubles
-    would be refused by rclpy)."""
-    default = SPECS[name].default
-    if isinstance(default, bool):
-        return bool(value)
-    if isinstance(default, float):
-        return float(value)
-    if isinstance(default, list):
-        return [float(v) for v in value]
-    return value
+    would be refused by rclpy); ValueError naming the parameter."""
+    return convert(name, SPECS[name].type, value)
 
 
 def _params_file(path: Path, params: dict) -> Path:
     unknown = sorted(set(params) - set(SPECS))
     if unknown:
         raise scenarios.ScenarioError(f"unknown controller parameters {unknown}")
-    values = {k: typed(k, v) for k, v in params.items() if not (isinstance(v, list) and not v)}
+    try:
+        values = {k: typed(k, v) for k, v in params.items()}
+    except ValueError as exc:
+        raise scenarios.ScenarioError(f"controller parameters: {exc}") from None
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}, sort_keys=False))
     return path
 
