@@ -246,3 +246,18 @@ def test_help_answers_without_a_node_and_the_template_starts_one(start_node, ros
     assert values["stiffness"] == "[1500.0, 1500.0, 1500.0, 100.0, 100.0, 100.0]"
     assert values["nullspace_stiffness"] == "20.0" and values["damping"] == "[]"
     assert ctl.running(), ctl.output()
+
+
+def test_out_of_bounds_at_start_up_is_refused_with_the_reason(ros_domain):
+    for arg, reason in (
+        ("damping_ratio:=50.0", "damping_ratio: expected <= 10 (upper bound), got 50.0"),
+        ("stiffness:=[1.0e+300, 1.0, 1.0, 1.0, 1.0, 1.0]", "stiffness[0]: expected <= 100000"),
+        ("damping_ratio:=1", "damping_ratio: expected a double"),
+    ):
+        run = subprocess.run(
+            [*console_script("dvrk-controller"), "--ros-args", "-p", arg],
+            env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)},
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        assert run.returncode == 2 and reason in run.stderr, (arg, run.stderr)
+        assert "Traceback" not in run.stderr, run.stderr

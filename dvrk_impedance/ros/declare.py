@@ -4,6 +4,7 @@ messages to and from Python values (the one conversion, `parameter_spec.convert`
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 
 from rcl_interfaces.msg import (
@@ -13,7 +14,7 @@ from rcl_interfaces.msg import (
     ParameterType,
     ParameterValue,
 )
-from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.parameter import Parameter
 
 from dvrk_impedance.parameter_spec import Spec, Type, convert
@@ -73,8 +74,21 @@ def declare(node, specs: Sequence[Spec], variant: str | None = None) -> dict:
             raise ValueError(
                 f"{spec.name}: expected a {spec.type.label} (e.g. {default!r}): {exc}"
             ) from None
+        except InvalidParameterValueException as exc:  # outside the descriptor's range
+            raise ValueError(_range_reason(spec, str(exc))) from None
         values[spec.name] = convert(spec.name, spec.type, param.value)
     return values
+
+
+def _range_reason(spec: Spec, message: str) -> str:
+    """Our own reason (with the unit and bound) for a value rclpy refused as out of range;
+    rclpy's message carries the value as text only."""
+    found = re.search(r"Invalid parameter value \((.*?)\) for parameter", message)
+    try:
+        spec.check(float(found.group(1)) if found else None)
+    except (TypeError, ValueError) as reason:
+        return str(reason)
+    return f"{spec.name}: {message}"
 
 
 def to_parameter_value(name: str, kind: Type, value) -> ParameterValue:
