@@ -241,9 +241,7 @@ class CartesianImpedance(Law):
         self._Kn, self._Dn = Kn, Dn
 
     def _posture_torque(self, q, v):
-        """tau_0 = K_null (q_null - q) - D_null v (n,), or None when off."""
-        if not self._null_on:
-            return None
+        """tau_0 = K_null (q_null - q) - D_null v (n,) (nullspace on)."""
         q_null = self.q_null
         if q_null is None:
             self.q_null = q_null = np.array(q, dtype=float)
@@ -282,7 +280,7 @@ class CartesianImpedance(Law):
 
         # u: task acceleration (per unit Lambda) the law adds; J M^-1 b is the acceleration the
         # joint torques b would cause and that the law cancels (Coriolis, nullspace torque).
-        tau0 = self._posture_torque(q, v)
+        tau0 = self._posture_torque(q, v) if self._null_on else None
         u = self._u
         if self.use_feedforward:
             MinvJT.T.dot(terms.c if tau0 is None else terms.c - tau0, out=u)  # b = C v - tau_0
