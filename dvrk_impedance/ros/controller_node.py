@@ -20,6 +20,7 @@ use_gravity_compensation:=false when the arm adds its own.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 
@@ -236,8 +237,12 @@ def main(args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+        # A KeyboardInterrupt landing during clean-up must neither skip freeing the
+        # shared-memory transport nor turn a requested stop into an exit by signal.
+        with contextlib.suppress(KeyboardInterrupt):
+            node.destroy_node()
+        with contextlib.suppress(KeyboardInterrupt):
+            rclpy.try_shutdown()
     return 0
 
 
