@@ -1,214 +1,28 @@
 """Control laws against rigid-body simulation (no ROS).
 
-Robots: the shipped descriptions (config/robots/{mtm,kuka_lbr}.yaml) when present, else
-Pinocchio stand-ins with the same interface (a 6-DoF sample arm and a 7-DoF LBR-like chain).
+Robots: `control_arms` (the shipped descriptions, or Pinocchio stand-ins).
 """
 
 from __future__ import annotations
 
 import math
-import os
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
+from control_arms import hold_target, make_arm, rk4, simulate
 
-from dvrk_impedance.control.laws import (
-    CartesianImpedance,
-    CartesianTarget,
-    ComputedTorque,
+from dvrk_impedance.control.impedance import CartesianImpedance
+from dvrk_impedance.control.laws import ComputedTorque, GravityCompensation, JointPD, PDBaseline
+from dvrk_impedance.control.limits import (
     EffortClamp,
     GainFilter,
-    GravityCompensation,
-    JointPD,
-    JointTarget,
-    PDBaseline,
     TorqueLimits,
     TorqueRateLimiter,
-    modal_damping,
-    pose_error,
-    task_inertia,
     validate_gain,
 )
-
-ROOT = Path(__file__).resolve().parents[1]
-LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-# --------------------------------------------------------------------------------------------
-# Stand-in robots (same interface as dvrk_impedance.model.robot.Robot)
-# --------------------------------------------------------------------------------------------
-
-
-class _Terms:
-    __slots__ = ("g", "M", "h", "oMee", "J", "Jdot_v")
-
-
-class StandInRobot:
-    """Pinocchio model + end-effector frame exposing the description's Robot interface."""
-
-    def __init__(self, model, frame):
-        self.model, self.data = model, model.createData()
-        self.ee_frame = model.getFrameId(frame)
-        self.nv = model.nv
-        self.joint_names = [model.names[i] for i in range(1, model.njoints)]
-        self.joint_limits = np.column_stack([model.lowerPositionLimit, model.upperPositionLimit])
-        self.effort_limits = np.array(model.effortLimit, dtype=float)
-        self._zero = np.zeros(model.nv)
-
-    def gravity(self, q):
-        return pin.computeGeneralizedGravity(self.model, self.data, q).copy()
-
-    def mass_matrix(self, q):
-        M = pin.crba(self.model, self.data, q)
-        return np.triu(M) + np.triu(M, 1).T
-
-    def nonlinear_effects(self, q, v):
-        return pin.nonLinearEffects(self.model, self.data, q, v).copy()
-
-    def forward_kinematics(self, q):
-        pin.forwardKinematics(self.model, self.data, q)
-        return pin.updateFramePlacement(self.model, self.data, self.ee_frame).homogeneous
-
-    def jacobian(self, q):
-        return pin.computeFrameJacobian(self.model, self.data, q, self.ee_frame, LWA)
-
-    def ee_bias_acceleration(self, q, v):
-        pin.forwardKinematics(self.model, self.data, q, v, self._zero)
-        acc = pin.getFrameClassicalAcceleration(self.model, self.data, self.ee_frame, LWA)
-        return acc.vector.copy()
-
-    def compute(self, q, v):
-        m, d, f = self.model, self.data, self.ee_frame
-        t = _Terms()
-        pin.computeAllTerms(m, d, q, v)
-        t.M = np.triu(d.M) + np.triu(d.M, 1).T
-        t.h = d.nle.copy()
-        t.g = d.g.copy()
-        t.oMee = pin.updateFramePlacement(m, d, f).homogeneous  # before J: it uses oMf
-        t.J = pin.getFrameJacobian(m, d, f, LWA)
-        pin.forwardKinematics(m, d, q, v, self._zero)
-        t.Jdot_v = pin.getFrameClassicalAcceleration(m, d, f, LWA).vector.copy()
-        return t
-
-
-def _rod(mass, length, radius=0.05):
-    """Spatial inertia of a solid rod along +z from the joint, CoM at mid-length."""
-    ixx = mass * (3 * radius**2 + length**2) / 12
-    izz = mass * radius**2 / 2
-    return pin.Inertia(mass, np.array([0.0, 0.0, length / 2]), np.diag([ixx, ixx, izz]))
-
-
-def lbr_like_model():
-    """7-DoF KUKA LBR iiwa 14-like chain (z/y alternating axes, LBR link lengths)."""
-    model = pin.Model()
-    offsets = [0.1575, 0.2025, 0.2045, 0.2155, 0.1845, 0.2155, 0.081, 0.045]
-    masses = [4.0, 4.0, 3.0, 2.7, 1.7, 1.8, 0.3]
-    effort = [320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0]
-    limit = np.radians([170, 120, 170, 120, 170, 120, 175])
-    parent = 0
-    for i in range(7):
-        joint = pin.JointModelRZ() if i % 2 == 0 else pin.JointModelRY()
-        placement = pin.SE3(np.eye(3), np.array([0.0, 0.0, offsets[i]]))
-        parent = model.addJoint(
-            parent,
-            joint,
-            placement,
-            f"lbr_joint_{i + 1}",
-            np.array([effort[i]]),
-            np.array([2.0]),
-            np.array([-limit[i]]),
-            np.array([limit[i]]),
-        )
-        model.appendBodyToJoint(parent, _rod(masses[i], offsets[i + 1]), pin.SE3.Identity())
-    ee = pin.SE3(np.eye(3), np.array([0.0, 0.0, offsets[7]]))
-    model.addFrame(pin.Frame("ee", parent, ee, pin.FrameType.OP_FRAME))
-    model.armature = np.full(7, 0.05)
-    return model
-
-
-def sample_model():
-    """Pinocchio's 6-DoF sample manipulator (stand-in for the MTM, effort limits raised)."""
-    model = pin.buildSampleModelManipulator()
-    model.effortLimit = np.full(model.nv, 1000.0)
-    model.armature = np.full(model.nv, 0.01)
-    return model
-
-
-def _load_real(name):
-    if os.environ.get("DVRK_TEST_STANDIN"):  # force the stand-ins (e.g. to compare)
-        return None
-    path = ROOT / "config" / "robots" / {"mtm": "mtm.yaml", "kuka": "kuka_lbr.yaml"}[name]
-    if not path.exists():
-        return None
-    try:
-        from dvrk_impedance.model import robot as description
-    except ImportError:
-        return None
-    return description.load(str(path))
-
-
-# Per arm (name, real description?): test pose q0 [rad], bent, away from singularities and
-# joint limits (the descriptions' home is the zero pose, for the LBR the stretched-out
-# singularity), and omega [rad/s], the closed-loop natural frequency the test gains aim at on
-# every axis. The MTM is a haptic device with ~2-3 N m motors: softer, so the test pushes
-# stay well inside its effort limits.
-SETUPS = {
-    ("kuka", True): ([0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0], 30.0),
-    ("kuka", False): ([0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0], 30.0),
-    ("mtm", True): ([0.1, 0.2, 0.1, 0.2, 0.3, 0.1, 0.2], 15.0),
-    ("mtm", False): ([0.1, -0.6, 1.2, 0.3, 0.8, 0.2], 30.0),
-}
-
-
-def load_robot(name):
-    """(robot, is_real): the shipped description if present, else the stand-in."""
-    real = _load_real(name)
-    if real is not None:
-        return real, True
-    if name == "kuka":
-        return StandInRobot(lbr_like_model(), "ee"), False
-    return StandInRobot(sample_model(), "effector_body"), False
-
-
-DEFLECTION = np.array([0.004, -0.003, 0.005, 0.02, -0.015, 0.01])  # [m, rad] test push / K
-
-
-@dataclass
-class Arm:
-    """A robot with test settings scaled to it: the MTM is light (sub-kg task inertia, tiny
-    wrist), the LBR is not, so fixed gains would be stiff for one and sluggish for the other.
-
-    K = Lambda_ii(q0) omega^2 (6,); push = K * DEFLECTION (6,) [N, N m]; D_null (n,) gives
-    the self-motion of a redundant arm a ~10/s decay (0 for 6 joints).
-    """
-
-    name: str
-    robot: object
-    real: bool
-    q0: np.ndarray
-    Lam_ii: np.ndarray
-    K: np.ndarray
-    push: np.ndarray
-    D_null: np.ndarray
-
-
-def make_arm(name):
-    robot, real = load_robot(name)
-    q0, omega = SETUPS[name, real]
-    q0 = np.array(q0)
-    M = robot.mass_matrix(q0)
-    J = robot.jacobian(q0)
-    Lam_ii = np.diag(task_inertia(M, J))
-    K = Lam_ii * omega**2
-    push = K * DEFLECTION
-    # Saturating joints would void every F / K check: keep the push within half the headroom.
-    headroom = np.asarray(robot.effort_limits) - np.abs(robot.gravity(q0))
-    assert np.all(np.abs(J.T @ push) < 0.5 * headroom), "test push too strong for this arm"
-    D_null = 10.0 * np.diag(M) if robot.nv > 6 else np.zeros(robot.nv)
-    return Arm(name, robot, real, q0, Lam_ii, K, push, D_null)
+from dvrk_impedance.control.targets import CartesianTarget, JointTarget
+from dvrk_impedance.control.task_space import modal_damping, pose_error, task_inertia
 
 
 @pytest.fixture(scope="module", params=["mtm", "kuka"])
@@ -222,60 +36,6 @@ def kuka():
 
 
 # --------------------------------------------------------------------------------------------
-# Simulation
-# --------------------------------------------------------------------------------------------
-
-
-def simulate(robot, law, q0, target, *, T, dt=5e-4, F_push=None, measure=False, v0=None):
-    """Integrate M a = tau + J^T F_push - h (semi-implicit Euler, law at every step).
-
-    F_push: (6,) constant wrench on the tip (base frame). measure: pass it to the law as F_ext.
-    Returns (q, v, e_history (steps, 6)).
-    """
-    q = np.array(q0, dtype=float)
-    v = np.zeros(robot.nv) if v0 is None else np.array(v0, dtype=float)
-    steps = int(round(T / dt))
-    hist = np.empty((steps, 6))
-    F_ext = F_push if measure else None
-    for k in range(steps):
-        terms = robot.compute(q, v)
-        tau = law.torque(q, v, target, F_ext, dt=dt, terms=terms)
-        rhs = tau - terms.h
-        if F_push is not None:
-            rhs += terms.J.T @ F_push
-        v += dt * np.linalg.solve(terms.M, rhs)
-        q += dt * v
-        hist[k] = law.e
-    return q, v, hist
-
-
-def rk4(robot, law, q0, target, *, T, dt):
-    """Classic RK4 of the closed loop (the law is stateless here); returns q history."""
-    n = robot.nv
-
-    def f(x):
-        q, v = x[:n], x[n:]
-        terms = robot.compute(q, v)
-        tau = law.torque(q, v, target, dt=dt, terms=terms)
-        return np.concatenate([v, np.linalg.solve(terms.M, tau - terms.h)])
-
-    x = np.concatenate([q0, np.zeros(n)])
-    qs = [x[:n].copy()]
-    for _ in range(int(round(T / dt))):
-        k1 = f(x)
-        k2 = f(x + 0.5 * dt * k1)
-        k3 = f(x + 0.5 * dt * k2)
-        k4 = f(x + dt * k3)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        qs.append(x[:n].copy())
-    return np.array(qs)
-
-
-def hold_target(robot, q):
-    return CartesianTarget(robot.forward_kinematics(q).copy())
-
-
-# --------------------------------------------------------------------------------------------
 # Impedance behaviour
 # --------------------------------------------------------------------------------------------
 
@@ -286,7 +46,9 @@ def test_static_deflection_is_F_over_K(arm, shaped):
     robot, q0 = arm.robot, arm.q0
     # Shaped: M_d = 2 Lambda_ii, so the push must be measured (F_ext) to get the same F / K.
     Md = arm.Lam_ii * 2.0 if shaped else None
-    law = CartesianImpedance(robot, arm.K, zeta=1.0, M_d=Md, D_null=arm.D_null)
+    law = CartesianImpedance(
+        robot, arm.K, damping_ratio=1.0, inertia=Md, nullspace_damping=arm.D_null
+    )
     _, v, hist = simulate(
         robot, law, q0, hold_target(robot, q0), T=1.0, F_push=arm.push, measure=shaped
     )
@@ -307,7 +69,9 @@ def test_step_response_critically_damped_shaped(arm):
     robot, q0 = arm.robot, arm.q0
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += STEP
-    law = CartesianImpedance(robot, arm.K, zeta=1.0, M_d=arm.Lam_ii, D_null=arm.D_null)
+    law = CartesianImpedance(
+        robot, arm.K, damping_ratio=1.0, inertia=arm.Lam_ii, nullspace_damping=arm.D_null
+    )
     _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=1.0)
     assert _overshoot(hist, range(3)) < 0.02
     assert np.all(np.abs(hist[-1, :3]) < 0.01 * np.abs(STEP)), "did not converge"
@@ -317,7 +81,9 @@ def test_step_response_critically_damped_shaped(arm):
 def test_step_response_critically_damped_single_axis(arm, design):
     """M_d = Lambda, zeta = 1: a 5 mm step along x, y or z overshoots < 2% on that axis."""
     robot, q0 = arm.robot, arm.q0
-    law = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null, damping_design=design)
+    law = CartesianImpedance(
+        robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null, damping_design=design
+    )
     for i in range(3):
         oMd = robot.forward_kinematics(q0).copy()
         oMd[i, 3] += 0.005
@@ -337,7 +103,9 @@ def test_step_response_modal_multi_axis(arm):
     robot, q0 = arm.robot, arm.q0
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += STEP
-    law = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null, damping_design="modal")
+    law = CartesianImpedance(
+        robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null, damping_design="modal"
+    )
     _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=1.0)
     assert _overshoot(hist, range(3)) < 0.02
     assert np.all(np.abs(hist[-1, :3]) < 0.01 * np.abs(STEP)), "did not converge"
@@ -352,9 +120,9 @@ def test_modal_damping_decouples(arm):
     np.testing.assert_allclose(Q.T @ D @ Q, np.diag(2 * 0.7 * np.sqrt(w2)), atol=1e-8)
     np.testing.assert_allclose(D, D.T, atol=1e-10)
     # The law uses the same D (modal design, M_d = Lambda).
-    law = CartesianImpedance(robot, arm.K, zeta=0.7, damping_design="modal")
+    law = CartesianImpedance(robot, arm.K, damping_ratio=0.7, damping_design="modal")
     law.torque(q0, np.zeros(robot.nv), hold_target(robot, q0))
-    np.testing.assert_allclose(law.D, D, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(law.damping, D, rtol=1e-8, atol=1e-10)
 
 
 def _generalized_eigh(K, Lam):
@@ -369,7 +137,7 @@ def test_step_response_underdamped_overshoots(arm):
     robot, q0 = arm.robot, arm.q0
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += [0.0, 0.0, 0.005]
-    law = CartesianImpedance(robot, arm.K, zeta=0.3, D_null=arm.D_null)
+    law = CartesianImpedance(robot, arm.K, damping_ratio=0.3, nullspace_damping=arm.D_null)
     _, _, hist = simulate(robot, law, q0, CartesianTarget(oMd), T=0.3)
     assert _overshoot(hist, [2]) > 0.1
 
@@ -382,7 +150,7 @@ def test_anisotropic_stiffness(arm):
     K[:3] = [4.0 * k, 4.0 * k, k / 4.0]
     f = np.mean(np.abs(arm.push[:3]))
     F = np.array([f, f, f, 0.0, 0.0, 0.0])
-    law = CartesianImpedance(robot, K, zeta=1.0, D_null=arm.D_null)
+    law = CartesianImpedance(robot, K, damping_ratio=1.0, nullspace_damping=arm.D_null)
     _, _, hist = simulate(robot, law, q0, hold_target(robot, q0), T=1.0, F_push=F)
     e = np.abs(hist[-1, :3])
     assert e[2] >= 10.0 * max(e[0], e[1])
@@ -393,7 +161,7 @@ def test_pd_baseline_does_not_comply(arm):
     """The stiff PD baseline barely yields to the push the impedance law gives way to."""
     robot, q0 = arm.robot, arm.q0
     target = hold_target(robot, q0)
-    imp = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null)
+    imp = CartesianImpedance(robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null)
     Kp = 20.0 * arm.K
     Kd = 2.0 * np.sqrt(arm.Lam_ii * Kp)
     base = PDBaseline(robot, Kp, Kd, joint_damping=arm.D_null)
@@ -433,7 +201,7 @@ def test_orientation_stiffness_restores_rotation(arm):
     robot, q0 = arm.robot, arm.q0
     F = arm.push.copy()
     F[:3] = 0.0
-    law = CartesianImpedance(robot, arm.K, zeta=1.0, D_null=arm.D_null)
+    law = CartesianImpedance(robot, arm.K, damping_ratio=1.0, nullspace_damping=arm.D_null)
     _, _, hist = simulate(robot, law, q0, hold_target(robot, q0), T=1.0, F_push=F)
     np.testing.assert_allclose(hist[-1, 3:], F[3:] / arm.K[3:], rtol=0.02)
     assert np.max(np.abs(hist[-1, :3])) < 1e-6
@@ -450,9 +218,11 @@ def test_nullspace_torque_produces_no_task_force(kuka):
     q = kuka.q0 + np.array([0.2, -0.1, 0.3, 0.1, -0.2, 0.1, 0.2])
     v = np.linspace(-0.2, 0.3, robot.nv)
     target = hold_target(robot, q)
-    kw = dict(zeta=1.0, use_gravity_compensation=False)
+    kw = dict(damping_ratio=1.0, use_gravity_compensation=False)
     plain = CartesianImpedance(robot, kuka.K, **kw)
-    posture = CartesianImpedance(robot, kuka.K, K_null=30.0, D_null=2.0, **kw)
+    posture = CartesianImpedance(
+        robot, kuka.K, nullspace_stiffness=30.0, nullspace_damping=2.0, **kw
+    )
     posture.set_posture(q + 0.5)
     tau_ns = posture.torque(q, v, target) - plain.torque(q, v, target)
     assert np.linalg.norm(tau_ns) > 1.0  # the posture term is really there
@@ -474,7 +244,9 @@ def test_nullspace_posture_moves_joints_not_tip(kuka):
     target = hold_target(robot, q0)
     M = robot.mass_matrix(q0)
     Kn = 25.0 * np.diag(M)  # ~5 rad/s self-motion
-    law = CartesianImpedance(robot, kuka.K, zeta=1.0, K_null=Kn, D_null=kuka.D_null)
+    law = CartesianImpedance(
+        robot, kuka.K, damping_ratio=1.0, nullspace_stiffness=Kn, nullspace_damping=kuka.D_null
+    )
     law.set_posture(q0 + np.array([0.4, 0.0, 0.4, 0.0, 0.0, 0.0, 0.0]))
     qs = rk4(robot, law, q0, target, T=0.3, dt=2e-3)
     p0 = target.oMd[:3, 3]
@@ -523,7 +295,7 @@ def test_joint_pd_and_computed_torque_track(arm):
     robot, q0 = arm.robot, arm.q0
     q_d = q0 + 0.05
     n = robot.nv
-    ct = ComputedTorque(robot, Kp=400.0, Kd=40.0)
+    ct = ComputedTorque(robot, stiffness=400.0, damping=40.0)
     tgt = JointTarget(q_d)
     q, v = q0.copy(), np.zeros(n)
     for _ in range(1000):
@@ -532,10 +304,10 @@ def test_joint_pd_and_computed_torque_track(arm):
         q += 1e-3 * v
     np.testing.assert_allclose(q, q_d, atol=1e-4)
     Kp = 0.2 * np.minimum(robot.effort_limits, 100.0)  # [N m/rad], well inside the limits
-    pd = JointPD(robot, Kp=Kp, Kd=1.0)
+    pd = JointPD(robot, stiffness=Kp, damping=1.0)
     expected = Kp * (q_d - q0) + robot.gravity(q0)
     np.testing.assert_allclose(pd.torque(q0, np.zeros(n), tgt), expected, rtol=1e-12)
-    pd_nog = JointPD(robot, Kp=Kp, Kd=1.0, use_gravity_compensation=False)
+    pd_nog = JointPD(robot, stiffness=Kp, damping=1.0, use_gravity_compensation=False)
     np.testing.assert_allclose(pd_nog.torque(q0, np.zeros(n), tgt), Kp * (q_d - q0))
 
 
@@ -556,23 +328,23 @@ def test_joint_pd_and_computed_torque_track(arm):
 )
 def test_gain_validation_is_atomic(kuka, bad, fragment):
     K0 = [500.0, 500.0, 500.0, 30.0, 30.0, 30.0]
-    law = CartesianImpedance(kuka.robot, K0, zeta=0.7, K_null=5.0)
+    law = CartesianImpedance(kuka.robot, K0, damping_ratio=0.7, nullspace_stiffness=5.0)
     before = {k: v.copy() for k, v in law.gains().items()}
     with pytest.raises(ValueError) as err:
         # Valid K_null and zeta first, invalid K: nothing may change.
-        law.set_gains(K_null=50.0, zeta=1.0, K=bad)
+        law.set_gains(nullspace_stiffness=50.0, damping_ratio=1.0, stiffness=bad)
     msg = str(err.value)
-    assert "gain K" in msg and fragment in msg and "6 finite values >= 0" in msg
+    assert "gain stiffness" in msg and fragment in msg and "6 finite values >= 0" in msg
     after = law.gains()
     assert before.keys() == after.keys()
     for k in before:
         np.testing.assert_array_equal(before[k], after[k])
-    with pytest.raises(ValueError, match="gain D_null"):
-        law.set_gains(K=[1.0] * 6, D_null=[1.0] * 3)
-    np.testing.assert_array_equal(law.gains()["K"], K0)
-    with pytest.raises(ValueError, match="gain M_d"):
-        law.set_gains(M_d=[1.0, 1.0, 0.0, 1.0, 1.0, 1.0])  # inertia must be > 0
-    with pytest.raises(ValueError, match="gain K"):
+    with pytest.raises(ValueError, match="gain nullspace_damping"):
+        law.set_gains(stiffness=[1.0] * 6, nullspace_damping=[1.0] * 3)
+    np.testing.assert_array_equal(law.gains()["stiffness"], K0)
+    with pytest.raises(ValueError, match="gain inertia"):
+        law.set_gains(inertia=[1.0, 1.0, 0.0, 1.0, 1.0, 1.0])  # inertia must be > 0
+    with pytest.raises(ValueError, match="gain stiffness"):
         CartesianImpedance(kuka.robot, [1.0] * 7)
     assert validate_gain("zeta", 0.5, 6, allow_scalar=True).tolist() == [0.5] * 6
     with pytest.raises(ValueError, match="gain K"):
@@ -599,17 +371,17 @@ def test_stiffness_change_mid_run_is_smooth(kuka):
     q = q0 + np.array([0.0, 0.02, 0.0, -0.02, 0.0, 0.0, 0.0])
     v = np.zeros(robot.nv)
     Ks = [200.0, 200.0, 200.0, 20.0, 20.0, 20.0]
-    smooth = CartesianImpedance(robot, Ks, zeta=1.0, gain_time_constant=0.1)
-    instant = CartesianImpedance(robot, Ks, zeta=1.0)
+    smooth = CartesianImpedance(robot, Ks, damping_ratio=1.0, gain_time_constant=0.1)
+    instant = CartesianImpedance(robot, Ks, damping_ratio=1.0)
     tau0 = smooth.torque(q, v, target)
     K_new = [800.0, 800.0, 800.0, 20.0, 20.0, 20.0]
-    smooth.set_gains(K=K_new)
-    instant.set_gains(K=K_new)
+    smooth.set_gains(stiffness=K_new)
+    instant.set_gains(stiffness=K_new)
     jump_instant = np.linalg.norm(instant.torque(q, v, target) - tau0)
     taus = [smooth.torque(q, v, target) for _ in range(2500)]
     jumps = np.linalg.norm(np.diff([tau0, *taus], axis=0), axis=1)
     assert np.max(jumps) < 0.02 * jump_instant
-    np.testing.assert_allclose(smooth.gains()["K"], K_new)
+    np.testing.assert_allclose(smooth.gains()["stiffness"], K_new)
     np.testing.assert_allclose(taus[-1], instant.torque(q, v, target), rtol=1e-6)
 
 
@@ -638,7 +410,7 @@ def test_clamp_respects_effort_limits(arm):
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += [0.5, 0.5, 0.5]  # huge error: the raw law would exceed the limits
     K = arm.K * 1e4
-    law = CartesianImpedance(robot, K, zeta=1.0, max_torque_rate=1e5)
+    law = CartesianImpedance(robot, K, damping_ratio=1.0, max_torque_rate=1e5)
     law.reset(np.zeros(robot.nv))
     lim = np.asarray(robot.effort_limits, dtype=float)
     prev = np.zeros(robot.nv)
@@ -679,9 +451,9 @@ def test_damping_modes(kuka):
     Lam = task_inertia(robot.mass_matrix(q), robot.jacobian(q))
     D = 2 * 0.8 * np.sqrt(np.diag(Lam) * K)
     kw = dict(use_gravity_compensation=False, use_feedforward=False)
-    a = CartesianImpedance(robot, K, zeta=0.8, **kw).torque(q, v, target)
-    b = CartesianImpedance(robot, K, D=D, **kw).torque(q, v, target)
+    a = CartesianImpedance(robot, K, damping_ratio=0.8, **kw).torque(q, v, target)
+    b = CartesianImpedance(robot, K, damping=D, **kw).torque(q, v, target)
     np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(b, -robot.jacobian(q).T @ (D * (robot.jacobian(q) @ v)))
-    with pytest.raises(ValueError, match="D and zeta"):
-        CartesianImpedance(robot, K, D=D, zeta=1.0)
+    with pytest.raises(ValueError, match="damping and damping_ratio"):
+        CartesianImpedance(robot, K, damping=D, damping_ratio=1.0)

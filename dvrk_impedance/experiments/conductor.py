@@ -10,19 +10,13 @@ import time
 import numpy as np
 
 from dvrk_impedance.control.core import SPECS
+from dvrk_impedance.parameter_spec import convert
 
 
 def typed(name: str, value):
     """A controller parameter value of the type its table entry declares (ints for doubles
-    would be refused by rclpy)."""
-    default = SPECS[name].default
-    if isinstance(default, bool):
-        return bool(value)
-    if isinstance(default, float):
-        return float(value)
-    if isinstance(default, list):
-        return [float(v) for v in value]
-    return value
+    would be refused by rclpy); ValueError naming the parameter."""
+    return convert(name, SPECS[name].type, value)
 
 
 class Conductor:

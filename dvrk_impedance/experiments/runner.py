@@ -34,6 +34,7 @@ from pathlib import Path
 import yaml
 
 from dvrk_impedance.bags import read_bag
+from dvrk_impedance.control.core import SPECS
 from dvrk_impedance.errors import EXIT_BAD_INPUT, EXIT_FAILED
 from dvrk_impedance.experiments import checks, plots, scenarios
 from dvrk_impedance.experiments.analyze import format_summary, summarize
@@ -66,7 +67,13 @@ def executable(name: str) -> list[str]:
 
 
 def _params_file(path: Path, params: dict) -> Path:
-    values = {k: typed(k, v) for k, v in params.items() if not (isinstance(v, list) and not v)}
+    unknown = sorted(set(params) - set(SPECS))
+    if unknown:
+        raise scenarios.ScenarioError(f"unknown controller parameters {unknown}")
+    try:
+        values = {k: typed(k, v) for k, v in params.items()}
+    except ValueError as exc:
+        raise scenarios.ScenarioError(f"controller parameters: {exc}") from None
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": values}}, sort_keys=False))
     return path
 
