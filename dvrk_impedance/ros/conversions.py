@@ -1,0 +1,127 @@
+"""Message <-> numpy conversions, the one home for them: poses, twists, wrenches, joint states,
+stamps and Float64MultiArray matrices. Messages are filled in place (no per-period shells).
+
+Conventions: a pose is a (4, 4) homogeneous matrix; a twist (6,) [linear m/s; angular rad/s];
+a wrench (6,) [force N; torque N m]; a stamp an integer count of nanoseconds.
+"""
+
+from __future__ import annotations
+
+import array
+
+import numpy as np
+import pinocchio as pin
+from mujoco import mju_mat2Quat
+
+__all__ = [
+    "doubles",
+    "fill_joint_state",
+    "fill_matrix",
+    "fill_pose",
+    "fill_twist",
+    "fill_wrench",
+    "matrix",
+    "pose_matrix",
+    "set_stamp",
+    "stamp_ns",
+    "twist_vector",
+    "wrench_vector",
+]
+
+NS = 1_000_000_000
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time -> nanoseconds."""
+    return stamp.sec * NS + stamp.nanosec
+
+
+def set_stamp(header, t_ns: int) -> None:
+    """Stamp a std_msgs/Header with t_ns [ns]."""
+    header.stamp.sec, header.stamp.nanosec = divmod(int(t_ns), NS)
+
+
+def doubles(x) -> array.array:
+    """array('d') of x: what the message setters store; built from bytes, it skips their
+    per-element type checks (tens of microseconds for a JointState)."""
+    return array.array("d", np.ascontiguousarray(x, dtype=float).tobytes())
+
+
+def pose_matrix(pose) -> np.ndarray:
+    """geometry_msgs/Pose -> (4, 4). Raises ValueError for non-finite values or a quaternion
+    that is not (close to) unit length: a pose command must say what it means."""
+    p, o = pose.position, pose.orientation
+    values = np.array([p.x, p.y, p.z, o.w, o.x, o.y, o.z])
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"pose has non-finite values {values.tolist()}")
+    norm = float(np.linalg.norm(values[3:]))
+    if abs(norm - 1.0) > 1e-3:
+        raise ValueError(f"pose orientation is not a unit quaternion (norm {norm:.6g})")
+    T = np.eye(4)
+    T[:3, :3] = pin.Quaternion(o.w, o.x, o.y, o.z).normalized().toRotationMatrix()
+    T[:3, 3] = values[:3]
+    return T
+
+
+def fill_pose(pose, T: np.ndarray) -> None:
+    """(4, 4) -> geometry_msgs/Pose, in place (mju_mat2Quat: the fastest exact conversion)."""
+    p, o = pose.position, pose.orientation
+    p.x, p.y, p.z = T[:3, 3].tolist()
+    q = np.zeros(4)
+    mju_mat2Quat(q, np.ascontiguousarray(T[:3, :3]).ravel())
+    o.w, o.x, o.y, o.z = q.tolist()
+
+
+def twist_vector(twist) -> np.ndarray:
+    """geometry_msgs/Twist -> (6,) [linear; angular]."""
+    lin, ang = twist.linear, twist.angular
+    return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z])
+
+
+def fill_twist(twist, v: np.ndarray) -> None:
+    """(6,) [linear; angular] -> geometry_msgs/Twist, in place."""
+    lin, ang = twist.linear, twist.angular
+    lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = np.asarray(v, dtype=float).tolist()
+
+
+def wrench_vector(wrench) -> np.ndarray:
+    """geometry_msgs/Wrench -> (6,) [force; torque]."""
+    f, t = wrench.force, wrench.torque
+    return np.array([f.x, f.y, f.z, t.x, t.y, t.z])
+
+
+def fill_wrench(wrench, w: np.ndarray) -> None:
+    """(6,) [force; torque] -> geometry_msgs/Wrench, in place."""
+    f, t = wrench.force, wrench.torque
+    f.x, f.y, f.z, t.x, t.y, t.z = np.asarray(w, dtype=float).tolist()
+
+
+def fill_joint_state(msg, q=None, v=None, effort=None) -> None:
+    """sensor_msgs/JointState position/velocity/effort from (n,) arrays (None: left as is)."""
+    if q is not None:
+        msg.position = doubles(q)
+    if v is not None:
+        msg.velocity = doubles(v)
+    if effort is not None:
+        msg.effort = doubles(effort)
+
+
+def fill_matrix(msg, A: np.ndarray, labels=("rows", "columns")) -> None:
+    """(r, c) -> std_msgs/Float64MultiArray, row-major, with its layout dims filled."""
+    from std_msgs.msg import MultiArrayDimension
+
+    A = np.asarray(A, dtype=float)
+    rows, cols = A.shape
+    if len(msg.layout.dim) != 2:
+        msg.layout.dim = [MultiArrayDimension(), MultiArrayDimension()]
+    msg.layout.data_offset = 0
+    d0, d1 = msg.layout.dim
+    d0.label, d0.size, d0.stride = labels[0], rows, rows * cols
+    d1.label, d1.size, d1.stride = labels[1], cols, cols
+    msg.data = doubles(A.ravel())
+
+
+def matrix(msg) -> np.ndarray:
+    """std_msgs/Float64MultiArray (2-D layout) -> (r, c)."""
+    rows, cols = msg.layout.dim[0].size, msg.layout.dim[1].size
+    return np.asarray(msg.data, dtype=float)[msg.layout.data_offset :].reshape(rows, cols)

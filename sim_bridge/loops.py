@@ -1,0 +1,146 @@
+"""The simulator's two loops: lockstep (stepped by the answers of an effort controller) and
+realtime (paced by absolute wall-clock deadlines, so sleep overshoot never accumulates), and
+the rate meter both report through."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+RATE_PUBLISH_PERIOD = 1.0  # [s, wall]
+RATE_LOG_PERIOD = 5.0  # [s, wall]
+FIRST_ANSWER_RETRY = 0.05  # [s, wall] lockstep: re-publish the first state until answered
+MAX_LAG_PERIODS = 100  # realtime: further behind than this, drop the backlog instead of bursting
+
+
+# --- loops --------------------------------------------------------------------------
+
+
+def run_lockstep(sim, executor) -> None:
+    """Publish, wait for the answer (spinning the executor), step; until stop."""
+    _wait_for_peers(sim, executor)
+    rate = RateMeter(sim)
+    while not sim.stop.is_set():
+        with sim.lock:
+            sim.answered = False
+            sim.reset_requested = False
+        sim.awaiting_ns = stamp = sim.publish_state()
+        wait = sim.lockstep_timeout if sim.armed else FIRST_ANSWER_RETRY
+        deadline = time.perf_counter() + wait
+        while not (sim.answered or sim.reset_requested or sim.stop.is_set()):
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0:
+                break
+            executor.spin_once(timeout_sec=min(remaining, 0.1))
+        if sim.stop.is_set():
+            break
+        if sim.reset_requested:
+            continue  # publish the reset state and wait for its answer
+        if sim.answered:
+            sim.advance()
+        elif not sim.armed:
+            # Nothing answered yet (a controller still connecting): the first state is
+            # published again rather than stepped past, so no run starts unanswered.
+            _say_waiting(sim, stamp)
+            continue
+        else:
+            sim.error(
+                f"lockstep: no servo_jf answered the state at t = {stamp * 1e-9:.4f} s within "
+                f"lockstep_timeout {sim.lockstep_timeout} s; stepping on with zero effort",
+                "lockstep:timeout",
+                log_level="warning",
+            )
+            sim.advance(sim.zero)
+        rate.tick()
+
+
+def _say_waiting(sim, stamp: int) -> None:
+    if not sim._said_waiting:
+        sim._said_waiting = True
+        sim.log.info(
+            f"lockstep: holding t = {stamp * 1e-9:.3f} s until a first servo_jf answers it"
+        )
+
+
+def _wait_for_peers(sim, executor) -> None:
+    """Lockstep starts once a controller is there, so no state goes unanswered by design."""
+    said = False
+    while not sim.stop.is_set():
+        if sim.crtk.peers_ready():
+            sim._listeners_at = -1e9  # whoever is already listening gets every state
+            return
+        if not said:
+            sim.log.info(
+                f"lockstep: waiting for a /{sim.arm}/servo_jf publisher and a "
+                f"/{sim.arm}/measured_js subscriber"
+            )
+            said = True
+        executor.spin_once(timeout_sec=0.05)
+
+
+def run_realtime(sim) -> None:
+    """Physics paced by absolute wall-clock deadlines (own thread); a failure stops all."""
+    try:
+        _realtime_loop(sim)
+    except Exception as exc:
+        sim.failure = exc
+        sim.log.fatal(f"physics thread failed: {exc!r}")
+        sim.stop.set()
+        raise
+
+
+def _realtime_loop(sim) -> None:
+    period = sim.world.control_period / sim.real_time_factor
+    rate = RateMeter(sim, period)
+    start = time.perf_counter()
+    k = 0
+    while not sim.stop.is_set():
+        sim.publish_state()
+        k += 1
+        deadline = start + k * period
+        now = time.perf_counter()
+        if now < deadline:
+            time.sleep(deadline - now)
+        elif now - deadline > MAX_LAG_PERIODS * period:
+            rate.overruns += 1  # stalled (machine busy): re-anchor rather than burst
+            start, k = now, 0
+        sim.advance()
+        rate.tick()
+
+
+class RateMeter:
+    """Control steps per wall second: published every second, logged with period stats."""
+
+    def __init__(self, sim, period: float | None = None):
+        self.sim, self.period = sim, period
+        self.overruns = 0
+        self.periods = np.zeros(10_000)  # ring of step-to-step wall intervals [s]
+        self.count = 0
+        now = time.perf_counter()
+        self.last = now
+        self.published_at, self.published_count = now, 0
+        self.logged_at, self.logged_count = now, 0
+
+    def tick(self) -> None:
+        now = time.perf_counter()
+        self.periods[self.count % self.periods.size] = now - self.last
+        self.last = now
+        self.count += 1
+        if now - self.published_at >= RATE_PUBLISH_PERIOD:
+            rate = (self.count - self.published_count) / (now - self.published_at)
+            self.sim.pub_rate.publish(self.sim._Float64(data=rate))
+            self.published_at, self.published_count = now, self.count
+        if now - self.logged_at >= RATE_LOG_PERIOD:
+            n = min(self.count - self.logged_count, self.periods.size)
+            rate = (self.count - self.logged_count) / (now - self.logged_at)
+            recent = np.roll(self.periods, -(self.count % self.periods.size))[-n:]
+            p50, p99 = np.percentile(recent, [50, 99]) * 1e3
+            sim_rate = rate * self.sim.world.control_period
+            target = f", target {1.0 / self.period:.1f} Hz" if self.period else ""
+            self.sim.log.info(
+                f"{self.sim.mode}: {rate:.1f} steps/s{target} ({sim_rate:.2f}x real time), "
+                f"period p50 {p50:.3f} ms p99 {p99:.3f} ms max {recent.max() * 1e3:.3f} ms, "
+                f"overruns {self.overruns}"
+            )
+            self.logged_at, self.logged_count = now, self.count

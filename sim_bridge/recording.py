@@ -1,0 +1,75 @@
+"""In-process MCAP recording of the simulator's own traffic (no rclpy at import)."""
+
+from __future__ import annotations
+
+
+class Recording:
+    """The simulator's own traffic, written in-process to an MCAP bag (rosbag2 layout): every
+    state it published and every command it received, so a lockstep run's record is complete
+    whatever the load. Log times are simulated time; `record_topics` entries ("topic" or
+    "topic:pkg/msg/Type") are recorded raw as they arrive."""
+
+    def __init__(self, node, path: str):
+        from dvrk_impedance.bags import BagWriter
+        from dvrk_impedance.bags.cdr import serialize
+
+        # Our serializer, not rclpy's: its bytes are the wire's (rclpy pads differently).
+        self._serialize = serialize
+        self.node, self.path = node, path
+        self.writer = BagWriter(path)
+        self.topic_of = {}  # id(publisher) -> topic
+        self.type_of = {}
+        self.now_ns = 0
+        self.pending = {}
+
+    def subscribe(self, extra: list[str]) -> None:
+        """Also record other nodes' topics, raw as they arrive ("topic" or
+        "topic:pkg/msg/Type"; without a type, once the graph shows it). Topics already
+        recorded as our own are not subscribed twice."""
+        for entry in extra:
+            topic, _, msg_type = entry.partition(":")
+            if topic not in self.type_of:
+                self.pending[topic] = msg_type or None
+        self._subscribe_pending()
+        if self.pending:
+            self.node.create_timer(0.2, self._subscribe_pending)
+
+    def add(self, topic: str, msg_type: str, publisher=None) -> None:
+        """Record `topic` (messages of `msg_type`, "pkg/msg/Type"); with its publisher, what
+        goes through `write(publisher, ...)` lands on it."""
+        if topic not in self.type_of:
+            self.writer.add_topic(topic, msg_type)
+            self.type_of[topic] = msg_type
+        if publisher is not None:
+            self.topic_of[id(publisher)] = topic
+
+    def _subscribe_pending(self) -> None:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from dvrk_impedance.ros.record import message_class
+
+        known = dict(self.node.get_topic_names_and_types())
+        for topic, msg_type in list(self.pending.items()):
+            msg_type = msg_type or (known.get(topic) or [None])[0]
+            if msg_type is None:
+                continue
+            del self.pending[topic]
+            self.add(topic, msg_type)
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+            self.node.create_subscription(
+                message_class(msg_type),
+                topic,
+                lambda data, topic=topic: self.writer.write(topic, data, self.now_ns),
+                qos,
+                raw=True,
+            )
+
+    def write(self, publisher_or_topic, msg, t_ns: int) -> None:
+        self.now_ns = t_ns
+        topic = self.topic_of.get(id(publisher_or_topic), publisher_or_topic)
+        self.writer.write(topic, self._serialize(msg, self.type_of[topic]), t_ns)
+
+    def close(self) -> dict:
+        counts = dict(self.writer.message_counts)
+        self.writer.close()
+        return counts
