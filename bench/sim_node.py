@@ -159,7 +159,8 @@ def run_with_responder(mode: str, duration: float, domain: int) -> tuple[dict, s
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
     sim = subprocess.Popen(
-        [*executable("dvrk-sim"), "--ros-args", "-p", "robot:=mtm", "-p", f"mode:={mode}"],
+        [*executable("dvrk-sim"), "--ros-args", "-p", "robot:=mtm", "-p", f"mode:={mode}"]
+        + ["-p", "start_enabled:=true"],
         env=env,
         stdout=log,
         stderr=subprocess.STDOUT,

@@ -18,41 +18,85 @@ MAX_LAG_PERIODS = 100  # realtime: further behind than this, drop the backlog in
 
 
 def run_lockstep(sim, executor) -> None:
-    """Publish, wait for the answer (spinning the executor), step; until stop."""
-    _wait_for_peers(sim, executor)
+    """While a servo_jf stream drives the arm: publish, wait for the answer (spinning the
+    executor), step. Otherwise (disabled, homing, the arm's own position, Cartesian or move
+    command) the simulator steps by itself at real time x real_time_factor. Until stop."""
     rate = RateMeter(sim)
+    pacer = Pacer(sim.world.control_period / sim.real_time_factor, rate)
+    peers = False
+    k = 0
     while not sim.stop.is_set():
-        with sim.lock:
-            sim.answered = False
-            sim.reset_requested = False
-        sim.awaiting_ns = stamp = sim.publish_state()
-        wait = sim.lockstep_timeout if sim.armed else FIRST_ANSWER_RETRY
-        deadline = time.perf_counter() + wait
-        while not (sim.answered or sim.reset_requested or sim.stop.is_set()):
-            remaining = deadline - time.perf_counter()
-            if remaining <= 0:
-                break
-            executor.spin_once(timeout_sec=min(remaining, 0.1))
-        if sim.stop.is_set():
-            break
-        if sim.reset_requested:
-            continue  # publish the reset state and wait for its answer
-        if sim.answered:
+        if not sim.core.effort_driven:
+            sim.awaiting_ns = None
+            if k % sim.state_every == 0:
+                sim.publish_state()
+            k += 1
+            deadline = pacer.next_deadline()
+            while (remaining := deadline - time.perf_counter()) > 0 and not sim.stop.is_set():
+                executor.spin_once(timeout_sec=min(remaining, 0.1))
             sim.advance()
-        elif not sim.armed:
-            # Nothing answered yet (a controller still connecting): the first state is
-            # published again rather than stepped past, so no run starts unanswered.
-            _say_waiting(sim, stamp)
+            rate.tick()
             continue
-        else:
-            sim.error(
-                f"lockstep: no servo_jf answered the state at t = {stamp * 1e-9:.4f} s within "
-                f"lockstep_timeout {sim.lockstep_timeout} s; stepping on with zero effort",
-                "lockstep:timeout",
-                log_level="warning",
-            )
-            sim.advance(sim.zero)
-        rate.tick()
+        if not peers:
+            _wait_for_peers(sim, executor)
+            peers = True
+        _lockstep_step(sim, executor, rate)
+        pacer.restart()
+
+
+def _lockstep_step(sim, executor, rate) -> None:
+    with sim.lock:
+        sim.answered = False
+        sim.reset_requested = False
+    sim.awaiting_ns = stamp = sim.publish_state()
+    wait = sim.lockstep_timeout if sim.armed else FIRST_ANSWER_RETRY
+    deadline = time.perf_counter() + wait
+    while not (sim.answered or sim.reset_requested or sim.stop.is_set()):
+        remaining = deadline - time.perf_counter()
+        if remaining <= 0:
+            break
+        executor.spin_once(timeout_sec=min(remaining, 0.1))
+    if sim.stop.is_set() or sim.reset_requested:
+        return  # (after a reset: publish the reset state and wait for its answer)
+    if sim.answered:
+        sim.advance()
+    elif not sim.armed:
+        # Nothing answered yet (a controller still connecting): the first state is
+        # published again rather than stepped past, so no run starts unanswered.
+        _say_waiting(sim, stamp)
+        return
+    else:
+        sim.error(
+            f"lockstep: no servo_jf answered the state at t = {stamp * 1e-9:.4f} s within "
+            f"lockstep_timeout {sim.lockstep_timeout} s; stepping on with zero effort",
+            "lockstep:timeout",
+            log_level="warning",
+        )
+        sim.advance(sim.zero)
+    rate.tick()
+
+
+class Pacer:
+    """Absolute wall-clock deadlines, one per period: sleep overshoot never accumulates, and
+    a stall longer than MAX_LAG_PERIODS re-anchors instead of bursting to catch up."""
+
+    def __init__(self, period: float, rate):
+        self.period, self.rate = period, rate
+        self.restart()
+
+    def restart(self) -> None:
+        self.start, self.k = time.perf_counter(), 0
+
+    def next_deadline(self) -> float:
+        """The wall time [perf_counter s] the next period is due."""
+        self.k += 1
+        deadline = self.start + self.k * self.period
+        now = time.perf_counter()
+        if now - deadline > MAX_LAG_PERIODS * self.period:
+            self.rate.overruns += 1  # stalled (machine busy): re-anchor rather than burst
+            self.restart()
+            return now
+        return deadline
 
 
 def _say_waiting(sim, stamp: int) -> None:
@@ -93,18 +137,15 @@ def run_realtime(sim) -> None:
 def _realtime_loop(sim) -> None:
     period = sim.world.control_period / sim.real_time_factor
     rate = RateMeter(sim, period)
-    start = time.perf_counter()
+    pacer = Pacer(period, rate)
     k = 0
     while not sim.stop.is_set():
-        sim.publish_state()
+        if k % sim.state_every == 0:
+            sim.publish_state()
         k += 1
-        deadline = start + k * period
-        now = time.perf_counter()
-        if now < deadline:
-            time.sleep(deadline - now)
-        elif now - deadline > MAX_LAG_PERIODS * period:
-            rate.overruns += 1  # stalled (machine busy): re-anchor rather than burst
-            start, k = now, 0
+        wait = pacer.next_deadline() - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
         sim.advance()
         rate.tick()
 
@@ -129,7 +170,7 @@ class RateMeter:
         self.count += 1
         if now - self.published_at >= RATE_PUBLISH_PERIOD:
             rate = (self.count - self.published_count) / (now - self.published_at)
-            self.sim.pub_rate.publish(self.sim._Float64(data=rate))
+            self.sim.control.publish_rate(rate)
             self.published_at, self.published_count = now, self.count
         if now - self.logged_at >= RATE_LOG_PERIOD:
             n = min(self.count - self.logged_count, self.periods.size)

@@ -2,9 +2,9 @@
 `PARAMETERS`, and `dvrk-sim --help` / `--params-template` print them from it.
 
 Each entry: (name, type, default, unit, bounds, read_only, description). `type` is one of
-"string", "bool", "double", "double_array"; bounds are (low, high) for doubles (inclusive, None:
-open), a tuple of choices for strings, (exact length,) or None for arrays; numbers given as
-integers are accepted where doubles are expected.
+"string", "bool", "double", "double_array", "string_array"; bounds are "> 0", ">= 0" or
+"(0, 1]" for doubles, a tuple of choices for strings, the group size (an int) or None for
+arrays; numbers given as integers are accepted where doubles are expected.
 """
 
 from __future__ import annotations
@@ -28,8 +28,10 @@ class Parameter(NamedTuple):
     description: str
 
 
-POSITIVE = (0.0, None)  # > 0 (checked strictly below)
-RATIO = (0.0, 1.0)  # (0, 1]
+POSITIVE = "> 0"
+RATIO = "(0, 1]"
+NON_NEGATIVE = ">= 0"
+_BOUND_OK = {POSITIVE: lambda x: x > 0, RATIO: lambda x: 0 < x <= 1, NON_NEGATIVE: lambda x: x >= 0}
 
 PARAMETERS = (
     Parameter("robot", "string", "mtm", "", None, True, "mtm, kuka or a path to an ADF file"),
@@ -83,6 +85,76 @@ PARAMETERS = (
         True,
         "interface adapters (sim_bridge.adapters); crtk is always on",
     ),
+    Parameter(
+        "start_enabled",
+        "bool",
+        False,
+        "",
+        None,
+        True,
+        "start (and reset) ENABLED, homed and effort-driven (scenarios); else DISABLED",
+    ),
+    Parameter(
+        "home_joint_positions",
+        "double_array",
+        None,
+        "rad",
+        None,
+        True,
+        "the pose `home` drives to; empty: the description's home",
+    ),
+    Parameter(
+        "servo_p",
+        "double_array",
+        None,
+        "N m/rad",
+        None,
+        True,
+        "joint PID proportional gains; empty: the dVRK's (MTM) or 8 Hz critically damped",
+    ),
+    Parameter(
+        "servo_d",
+        "double_array",
+        None,
+        "N m s/rad",
+        None,
+        True,
+        "joint PID derivative gains; empty: as servo_p",
+    ),
+    Parameter("move_velocity", "double", 1.0, "rad/s", POSITIVE, True, "move_* joint speed"),
+    Parameter(
+        "move_acceleration", "double", 2.0, "rad/s^2", POSITIVE, True, "move_* joint acceleration"
+    ),
+    Parameter(
+        "move_velocity_ratio", "double", 1.0, "", RATIO, False, "fraction of move_velocity used"
+    ),
+    Parameter(
+        "move_acceleration_ratio",
+        "double",
+        1.0,
+        "",
+        RATIO,
+        False,
+        "fraction of move_acceleration used",
+    ),
+    Parameter(
+        "tracking_error_limit",
+        "double",
+        0.3,
+        "rad",
+        POSITIVE,
+        True,
+        "position modes: a joint this far from its setpoint faults the arm",
+    ),
+    Parameter(
+        "state_rate",
+        "double",
+        0.0,
+        "Hz",
+        NON_NEGATIVE,
+        True,
+        "state topics' rate; 0: every control period (lockstep with servo_jf: always)",
+    ),
     Parameter("scene", "string", "", "", None, True, "scene YAML file (objects: boxes)"),
     Parameter("record", "string", "", "", None, True, "MCAP bag path of the sim's own traffic"),
     Parameter(
@@ -127,13 +199,8 @@ def check(spec: Parameter, value):
         if not (_number(value) and math.isfinite(value)):
             raise ValueError(f"parameter {spec.name} must be a finite number, got {value!r}")
         value = float(value)
-        low, high = spec.bounds or (None, None)
-        if spec.bounds is POSITIVE and not value > 0:
-            raise ValueError(f"parameter {spec.name} must be > 0, got {value}")
-        if spec.bounds is RATIO and not 0 < value <= 1:
-            raise ValueError(f"parameter {spec.name} must be in (0, 1], got {value}")
-        if low is not None and value < low or high is not None and value > high:
-            raise ValueError(f"parameter {spec.name} must be in [{low}, {high}], got {value}")
+        if spec.bounds and not _BOUND_OK[spec.bounds](value):
+            raise ValueError(f"parameter {spec.name} must be {spec.bounds}, got {value}")
         return value
     if spec.type == "double_array":
         return _check_array(spec, value)
@@ -183,6 +250,46 @@ def declare(node) -> dict:
         for k in range(0, len(schedule), 7)
     ]
     return values
+
+
+def make_arm(p: dict, world, robot):
+    """The arm's own controller (sim_bridge.arm.Arm) from the checked parameters `p`, at the
+    world's initial pose; ValueError naming a bad parameter."""
+    from sim_bridge.arm import Arm
+
+    home = p["home_joint_positions"] or None
+    if home is not None:
+        try:
+            home = world._check_initial(home)  # the same checks: length, finite, limits
+        except ValueError as exc:
+            raise ValueError(f"parameter home_joint_positions: {exc}") from None
+    for name in ("servo_p", "servo_d"):
+        if p[name] and len(p[name]) != world.n:
+            raise ValueError(f"parameter {name}: {len(p[name])} gains, expected {world.n}")
+    arm = Arm(
+        robot,
+        control_period=world.control_period,
+        home=home,
+        p_gains=p["servo_p"] or None,
+        d_gains=p["servo_d"] or None,
+        move_velocity=p["move_velocity"],
+        move_acceleration=p["move_acceleration"],
+        tracking_limit=p["tracking_error_limit"],
+        start_enabled=p["start_enabled"],
+    )
+    apply_dynamic(arm, p)
+    arm.reset(world.initial_joint_positions)
+    return arm
+
+
+DYNAMIC = {"move_velocity_ratio": "velocity_ratio", "move_acceleration_ratio": "acceleration_ratio"}
+
+
+def apply_dynamic(arm, values: dict) -> None:
+    """Set the parameters that may change at run time (all or none); ValueError if bad."""
+    checked = {n: check(BY_NAME[n], v) for n, v in values.items() if n in DYNAMIC}
+    for name, value in checked.items():
+        setattr(arm, DYNAMIC[name], value)
 
 
 def _shown(value) -> str:

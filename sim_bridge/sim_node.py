@@ -1,33 +1,20 @@
-"""dvrk-sim: a MuJoCo world speaking the dVRK arm interface (CRTK names) over ROS 2.
+"""dvrk-sim: a MuJoCo world that behaves as a dVRK arm over ROS 2 (CRTK names).
 
     dvrk-sim --ros-args -p robot:=mtm                       # MTMR, real time, 1 kHz
     dvrk-sim --ros-args -p robot:=kuka -p mode:=lockstep    # KUKA, stepped by its controller
+    dvrk-sim --help                                         # usage and the parameter table
 
-Publishes every control period, stamped with simulation time: /<arm>/measured_js (effort =
-applied torque), /<arm>/measured_cp, /<arm>/measured_cv, /<arm>/spatial/measured_cf (frame
-`<arm>_base`), /clock and /sim/<object>/measured_cp. Subscribes /<arm>/servo_jf (efforts by
-joint name, or in measured_js order when names are empty) and /<arm>/sim/applied_wrench (base
-frame, at the tool tip, until replaced; zero clears; a header stamp ahead of the simulated
-time schedules it for that time; the `wrench_schedule` parameter, 7 numbers a push: t [s] and
-the wrench, lays pushes out before the run starts). Service /<arm>/sim/reset (Trigger).
-Reports on /<arm>/warning, /<arm>/error (std_msgs/String) and /<arm>/sim/rate (Float64, control
-steps per wall second).
+The node: parameters (`sim_bridge.parameters`), the World (`sim_bridge.world`), the arm's own
+controller (`sim_bridge.arm`), the interface adapters (`sim_bridge.adapters`: the simulator's
+own topics, CRTK, ...), the two loops (`sim_bridge.loops`) and recording
+(`sim_bridge.recording`). Reports go to /<arm>/error (refused commands, faults, watchdog,
+instabilities, as the dVRK does) and /<arm>/warning (clamped efforts, stale answers, rejected
+sim controls). The topic table, the state machine and the modes are in the README.
 
-Modes: `realtime` paces physics against the wall clock in its own thread (absolute deadlines,
-so sleep overshoot never accumulates) and applies each servo_jf as it arrives; `lockstep`
-starts once a servo_jf publisher and a measured_js subscriber are matched, then publishes a
-state and steps only once the servo_jf answering it (same header stamp) arrives, so runs are
-deterministic. A rejected answer releases the step with the last valid command; no answer
-within `lockstep_timeout` steps on with zero effort (reported on /<arm>/error), except before
-the first answer (at start and after a reset), when the state is published again instead.
-
-Safety: with no valid servo_jf for `watchdog_timeout` of simulated time the effort goes to zero
-(/<arm>/error) until commands resume; bad commands are rejected whole and efforts beyond the
-description's limits clamped (throttled, /<arm>/warning); a state that goes non-finite resets
-the world (/<arm>/error). Topics nobody subscribes to are not serialised (re-checked every
-0.1 s); measured_js is always published, last, so the rest of a state precedes it.
-
-All physics lives in :mod:`sim_bridge.world`; this module is the ROS shell.
+Safety: with no valid servo_jf for `watchdog_timeout` of simulated time while a servo_jf
+stream drives the arm, the effort goes to zero (/<arm>/error) until commands resume; bad
+commands are refused whole and efforts beyond the description's limits clamped (throttled);
+a state that goes non-finite resets the world (/<arm>/error).
 """
 
 from __future__ import annotations
@@ -40,9 +27,10 @@ import time
 import numpy as np
 import yaml
 
-from dvrk_impedance.ros import conversions as cv
 from sim_bridge import loops, parameters
 from sim_bridge.adapters import adapter_class
+from sim_bridge.adapters.sim_control import SimControl
+from sim_bridge.arm import Arm, Mode, Refused
 from sim_bridge.world import CommandError, World
 
 THROTTLE = 1.0  # [s, wall] per kind of warning/error: a 1 kHz stream of one mistake says it once
@@ -73,8 +61,7 @@ class Simulator:
 
     def __init__(self, node, stop: threading.Event):
         from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
-        from std_msgs.msg import Float64, String
+        from std_msgs.msg import String
 
         from dvrk_impedance.model.robot import default_arm, load
 
@@ -100,9 +87,13 @@ class Simulator:
         self.frame_id = f"{self.arm}_base"
         self.qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
-        self.lock = threading.Lock()  # World and the command state, shared by both threads
+        self.lock = threading.Lock()  # World, arm and command state, shared by both threads
+        self.core = self._make_arm(p, robot)
+        self.kinematics = robot.copy()  # for the services (the executor's thread)
         self.zero = np.zeros(w.n)
-        self.command = self.zero  # last valid servo_jf, clamped [N m]
+        self.state_every = (
+            max(1, round(1.0 / (p["state_rate"] * w.control_period))) if p["state_rate"] else 1
+        )
         self.last_command_ns = 0  # simulated time of the last valid servo_jf
         self.armed = False  # the watchdog arms at the first valid command
         self.tripped = False
@@ -122,19 +113,24 @@ class Simulator:
         self._watched: list = []
         self._listened: set[int] = set()
         self._listeners_at = -1e9
+        self.listened_generation = 0
+        self._recorded: set[int] = set()
         self.recording = None
         if p["record"]:
             from sim_bridge.recording import Recording
 
             self.recording = Recording(node, p["record"])
-        self._String, self._Float64 = String, Float64
-        self._sim_topics(Clock, Float64, String)
-        # CRTK last: its measured_js closes every state.
+        self._String = String
+        self.pub_warning = node.create_publisher(String, f"{self.ns}/warning", self.qos)
+        self.pub_error = node.create_publisher(String, f"{self.ns}/error", self.qos)
+        self.recorded(f"{self.ns}/error", "std_msgs/msg/String", self.pub_error)
+        self.recorded(f"{self.ns}/warning", "std_msgs/msg/String", self.pub_warning)
+        # The simulator's own topics first, CRTK last: its measured_js closes every state.
+        self.control = SimControl(self)
         names = [n for n in p["interfaces"] if n != "crtk"] + ["crtk"]
-        self.adapters = [adapter_class(name)(self) for name in names]
+        self.adapters = [self.control] + [adapter_class(name)(self) for name in names]
         self.crtk = self.adapters[-1]
         if self.recording is not None:
-            self._listened = {id(x) for x in self._watched}  # recording: every topic
             self.recording.subscribe(
                 p["record_topics"] or [f"{self.ns}/setpoint_cp:geometry_msgs/msg/PoseStamped"]
             )
@@ -147,37 +143,20 @@ class Simulator:
             f"{w.control_period * 1e3:g} ms, scene objects {w.objects}, interfaces {names}"
         )
 
-    def _sim_topics(self, Clock, Float64, String) -> None:
-        """The simulator's own topics: clock, reports, rate, pushes, reset, scene objects."""
-        from geometry_msgs.msg import PoseStamped, WrenchStamped
-        from std_srvs.srv import Trigger
+    def _make_arm(self, p: dict, robot) -> Arm:
+        arm = parameters.make_arm(p, self.world, robot.copy())
+        self.node.add_on_set_parameters_callback(self._on_parameters)
+        return arm
 
-        node, ns, qos = self.node, self.ns, self.qos
-        self.pub_clock = node.create_publisher(Clock, "/clock", qos)
-        self.pub_warning = node.create_publisher(String, f"{ns}/warning", qos)
-        self.pub_error = node.create_publisher(String, f"{ns}/error", qos)
-        self.pub_rate = node.create_publisher(Float64, f"{ns}/sim/rate", qos)
-        self.pub_objects = {
-            name: node.create_publisher(PoseStamped, f"/sim/{name}/measured_cp", qos)
-            for name in self.world.objects
-        }
-        self.sub_wrench = node.create_subscription(
-            WrenchStamped, f"{ns}/sim/applied_wrench", self._on_wrench, qos
-        )
-        self.srv_reset = node.create_service(Trigger, f"{ns}/sim/reset", self._on_reset)
-        self.watch(self.pub_clock)
-        for pub in self.pub_objects.values():
-            self.watch(pub)
-        self.recorded(f"{ns}/sim/applied_wrench", "geometry_msgs/msg/WrenchStamped")
-        self.recorded(f"{ns}/error", "std_msgs/msg/String", self.pub_error)
-        self.recorded(f"{ns}/warning", "std_msgs/msg/String", self.pub_warning)
-        for name, pub in self.pub_objects.items():
-            self.recorded(f"/sim/{name}/measured_cp", "geometry_msgs/msg/PoseStamped", pub)
-        self.msg_clock = Clock()
-        self.msg_objects = {name: PoseStamped() for name in self.world.objects}
-        for msg in self.msg_objects.values():
-            msg.header.frame_id = self.frame_id
-        self._WrenchStamped = WrenchStamped
+    def _on_parameters(self, params):
+        from rcl_interfaces.msg import SetParametersResult
+
+        try:
+            with self.lock:
+                parameters.apply_dynamic(self.core, {x.name: x.value for x in params})
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
 
     # --- services for the adapters ------------------------------------------------------
 
@@ -186,26 +165,68 @@ class Simulator:
         self._watched.append(publisher)
 
     def listening(self, publisher) -> bool:
-        """Whether a watched publisher has subscribers (re-read every LISTENERS_PERIOD)."""
-        if self.recording is None:
-            now = time.perf_counter()
-            if now - self._listeners_at >= LISTENERS_PERIOD:
-                self._listened = {id(p) for p in self._watched if p.get_subscription_count()}
-                self._listeners_at = now
-        return id(publisher) in self._listened
+        """Whether a watched publisher has subscribers (re-read every LISTENERS_PERIOD), or
+        is part of the recording."""
+        return id(publisher) in self.listened()
+
+    def listened(self) -> set[int]:
+        """ids of the watched publishers to publish on; `listened_generation` counts the
+        re-reads (an adapter may cache what it derives from the set until it changes)."""
+        now = time.perf_counter()
+        if now - self._listeners_at >= LISTENERS_PERIOD:
+            listened = {id(p) for p in self._watched if p.get_subscription_count()}
+            listened |= self._recorded
+            if listened != self._listened:
+                self._listened = listened
+                self.listened_generation += 1
+            self._listeners_at = now
+        return self._listened
 
     def recorded(self, topic: str, msg_type: str, publisher=None) -> None:
-        """`topic` is part of the record (when recording)."""
+        """`topic` is part of the record (when recording): published every state."""
         if self.recording is not None:
             self.recording.add(topic, msg_type, publisher)
+            if publisher is not None:
+                self._recorded.add(id(publisher))
 
     def record(self, publisher_or_topic, msg) -> None:
         if self.recording is not None:
             self.recording.write(publisher_or_topic, msg, self.world.time_ns)
 
     def stamp_ns(self, t_ns: int) -> int:
-        """The header stamp of a state sampled at simulated time t_ns."""
+        """The header stamp of a state sampled at simulated time t_ns: the ROS clock in
+        realtime (wall time unless use_sim_time), as the real arm stamps; simulated time in
+        lockstep (a controller answers a state by its stamp)."""
+        if self.mode == "realtime":
+            return self.node.get_clock().now().nanoseconds
         return t_ns
+
+    def command(self, verb: str, apply, *args, **kwargs) -> bool:
+        """Apply one command to the arm under the lock; a refusal is reported on error (the
+        dVRK's convention) and changes nothing. Returns whether it was applied."""
+        try:
+            with self.lock:
+                apply(*args, **kwargs)
+            ok = True
+        except Refused as exc:
+            self.error(str(exc), f"refused:{verb}:{str(exc)[:40]}")
+            ok = False
+        self.deliver()
+        return ok
+
+    def deliver(self) -> None:
+        """Hand what the arm said (state changes, goals, faults) to the adapters."""
+        with self.lock:
+            outbox, self.core.outbox = self.core.outbox, []
+        if not outbox:
+            return
+        for kind, text in outbox:
+            if kind == "error":
+                self.error(text)
+        for adapter in self.adapters:
+            on_arm = getattr(adapter, "on_arm", None)
+            if on_arm is not None:
+                on_arm(outbox)
 
     # --- reporting ----------------------------------------------------------------------
 
@@ -245,11 +266,12 @@ class Simulator:
         answering the state stamped `stamp` [ns] (lockstep)."""
         self.received_jf += 1
         w = self.world
+        lockstep = self.mode == "lockstep" and self.awaiting_ns is not None
         try:
             tau, clamped = w.check_effort(w.by_name(names, effort))
         except CommandError as exc:
-            self.warn(f"servo_jf rejected: {exc}; the last valid command stays", f"jf:{exc.kind}")
-            if self.mode == "lockstep" and stamp == self.awaiting_ns:
+            self.error(f"servo_jf refused: {exc}; the last valid command stays", f"jf:{exc.kind}")
+            if lockstep and stamp == self.awaiting_ns:
                 self.answered = True  # a (bad) answer: step on with the last valid command
             return
         if clamped:
@@ -257,65 +279,29 @@ class Simulator:
             limits = dict(zip(w.joint_names, w.effort_limits.tolist(), strict=True))
             detail = ", ".join(f"{n} {over[n]:.4g} (limit {limits[n]:.4g})" for n in clamped)
             self.warn(f"servo_jf clamped to the effort limits: {detail}", "jf:clamp")
-        if self.mode == "lockstep" and stamp != self.awaiting_ns:
+        if lockstep and stamp != self.awaiting_ns:
             self.warn(
                 f"servo_jf stamped {stamp * 1e-9:.4f} s does not answer the latest state "
                 f"({(self.awaiting_ns or 0) * 1e-9:.4f} s); ignored in lockstep",
                 "jf:stale",
             )
             return
+        if not self.command("servo_jf", self.core.servo_jf, tau):
+            if lockstep and stamp == self.awaiting_ns:
+                self.answered = True
+            return
         with self.lock:
             self.answered = True  # (only read in lockstep)
-            self.command = tau
             self.last_command_ns = w.time_ns
             self.armed = True
             if self.tripped:
                 self.tripped = False
                 self.log.info("servo_jf resumed: watchdog cleared")
 
-    def _on_wrench(self, msg) -> None:
-        self.record(self.sub_wrench.topic_name, msg)
-        if msg.header.frame_id not in ("", self.frame_id):
-            self.warn(
-                f"applied_wrench rejected: frame '{msg.header.frame_id}' is not the base frame "
-                f"'{self.frame_id}'",
-                "wrench:frame",
-            )
-            return
-        at = cv.stamp_ns(msg.header.stamp)
-        try:
-            with self.lock:
-                wrench = self.world.check_wrench(cv.wrench_vector(msg.wrench))
-                if at > self.world.time_ns:  # stamped ahead: applied at that simulated time
-                    self.scheduled.append((at, wrench))
-                    self.scheduled.sort(key=lambda item: item[0])
-                else:
-                    self.world.set_applied_wrench(wrench)
-        except CommandError as exc:
-            self.warn(f"applied_wrench rejected: {exc}; the last one stays", f"wrench:{exc.kind}")
-
-    def _record_push(self, at: int, wrench: np.ndarray) -> None:
-        """A push of the schedule parameter, into the record as if it had been sent."""
-        if self.recording is None:
-            return
-        msg = self._WrenchStamped()
-        cv.set_stamp(msg.header, at)
-        msg.header.frame_id = self.frame_id
-        cv.fill_wrench(msg.wrench, wrench)
-        self.record(self.sub_wrench.topic_name, msg)
-
-    def _on_reset(self, _request, response):
-        with self.lock:
-            self._reset_locked()
-        response.success = True
-        response.message = "reset to the initial state at t = 0"
-        self.log.info(response.message)
-        return response
-
-    def _reset_locked(self) -> None:
+    def reset_locked(self) -> None:
         self.world.reset()
+        self.core.reset(self.world.initial_joint_positions)
         self.scheduled = list(self.initial_schedule)
-        self.command = self.zero
         self.armed = self.tripped = False
         self.reset_requested = True
 
@@ -323,51 +309,41 @@ class Simulator:
 
     def publish_state(self) -> int:
         """Publish the current state on every interface; returns its simulated time [ns]."""
-        w = self.world
-        t_ns = w.time_ns
-        if self.listening(self.pub_clock):
-            self.msg_clock.clock.sec, self.msg_clock.clock.nanosec = divmod(t_ns, cv.NS)
-            self.pub_clock.publish(self.msg_clock)
-        objects = [n for n, pub in self.pub_objects.items() if self.listening(pub)]
-        if objects:
-            with self.lock:
-                poses = w.object_poses()
-            stamp = self.stamp_ns(t_ns)
-            for name in objects:
-                msg, pub = self.msg_objects[name], self.pub_objects[name]
-                cv.set_stamp(msg.header, stamp)
-                cv.fill_pose(msg.pose, poses[name])
-                pub.publish(msg)
-                self.record(pub, msg)
+        t_ns = self.world.time_ns
         for adapter in self.adapters:
             adapter.publish_state(t_ns)
         self.published_js += 1
         return t_ns
 
     def advance(self, effort: np.ndarray | None = None) -> None:
-        """Watchdog, then one control period with `effort` (default: the last valid command)."""
-        w = self.world
+        """Watchdog, then one control period: the arm's own torque, or `effort` if given."""
+        w, arm = self.world, self.core
         with self.lock:
             now = w.time_ns
             while self.scheduled and self.scheduled[0][0] <= now:
                 at, wrench = self.scheduled.pop(0)
                 w.set_applied_wrench(wrench)
                 if any(at == a and wrench is x for a, x in self.initial_schedule):
-                    self._record_push(at, wrench)
-            if self.armed and not self.tripped and now - self.last_command_ns >= self.watchdog_ns:
+                    self.control.record_push(at, wrench)
+            if arm.mode is not Mode.EFFORT:
+                self.armed = self.tripped = False  # the watchdog guards servo_jf streams only
+            elif self.armed and not self.tripped and now - self.last_command_ns >= self.watchdog_ns:
                 self.tripped = True
-                self.command = self.zero
+                arm.tau_cmd = self.zero
                 self.error(
                     f"watchdog: no valid servo_jf for {(now - self.last_command_ns) * 1e-6:.0f} ms "
                     f"of simulated time (watchdog_timeout {self.watchdog_ns * 1e-6:.0f} ms) at "
                     f"t = {now * 1e-9:.3f} s; applying zero effort until commands resume"
                 )
-            tau = self.zero if self.tripped else (self.command if effort is None else effort)
-            w.set_effort(tau)
+            q, v, _ = w.measured_js()
+            tau = arm.update(q, v)
+            w.set_effort(tau if effort is None else effort)
             stable = w.step()
             if not stable:
-                self._reset_locked()
+                self.reset_locked()
         self.steps_done += 1
+        if arm.outbox:
+            self.deliver()
         if not stable:
             self.instabilities += 1
             self.error(

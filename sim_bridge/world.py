@@ -168,22 +168,23 @@ class World:
 
     # --- commands -----------------------------------------------------------------------
 
-    def by_name(self, names: Sequence[str], values) -> np.ndarray:
+    def by_name(self, names: Sequence[str], values, what: str = "efforts") -> np.ndarray:
         """(n,) values in `joint_names` order from values given per joint name.
 
         With names, every joint must appear exactly once; empty names mean the values are in
         `joint_names` order already. Only names and types are checked here (CommandError
         naming unknown, duplicated or missing joints); `check_effort` checks the values.
+        what: the values' name in the messages.
         """
         try:
             v = np.array(values, dtype=float).reshape(-1)
         except (TypeError, ValueError) as exc:
-            raise CommandError(f"effort: not a vector of numbers ({exc})", "type") from None
+            raise CommandError(f"{what}: not a vector of numbers ({exc})", "type") from None
         names = list(names)
         if not names:
             return v
         if len(names) != v.size:
-            raise CommandError(f"{len(names)} joint names but {v.size} efforts", "length")
+            raise CommandError(f"{len(names)} joint names but {v.size} {what}", "length")
         if names == self.joint_names:
             return v  # the usual case: measured_js order
         unknown = [n for n in names if n not in self.joint_names]

@@ -81,6 +81,8 @@ def start_sim(tmp_path, domain):
     sims = []
 
     def start(**params):
+        # These tests drive the arm with servo_jf from the start, as a scenario does.
+        params.setdefault("start_enabled", "true")
         sim = Sim(domain, tmp_path / f"sim{len(sims)}.log", **params)
         sims.append(sim)
         return sim
@@ -313,13 +315,15 @@ def test_bad_commands_rejected_and_watchdog(robots, start_sim, controller):
 
     c.start(policy)
     c.steps(200)
-    said = "\n".join(c.warnings)
+    said = "\n".join(e for e, _ in c.errors)  # refused commands: on error (the dVRK's way)
     assert "non-finite" in said, said
     assert "missing joints" in said, said
     assert "unknown joint names ['nope']" in said, said
     assert "5 values, expected 7" in said, said
-    assert "clamped" in said and "shoulder_pitch" in said, said
-    assert not c.errors, c.errors  # a rejected answer still releases the step
+    warned = "\n".join(c.warnings)
+    assert "clamped" in warned and "shoulder_pitch" in warned, warned
+    assert all("refused" in e for e, _ in c.errors), c.errors  # a rejected answer still
+    # releases the step: no lockstep timeout
     effort = {s[0]: s[3] for s in c.states}
     assert effort[111_000_000][1] == robot.effort_limits[1]  # clamped value applied
     Q = positions(c.states)
@@ -433,14 +437,21 @@ def test_realtime_pace_clock_rate_and_watchdog(robots, start_sim, controller):
     c.node.create_subscription(Float64, "/MTMR/sim/rate", lambda m: rate.append(m.data), QOS)
     c.start(gravity_policy(robot))
     c.steps(300)
-    t0, s0 = time.monotonic(), c.states[-1][0]
+
+    def sim_time():  # simulated time is on /clock (the stamps are the ROS clock)
+        return clock[-1].clock.sec + clock[-1].clock.nanosec * 1e-9
+
+    c.spin_until(lambda: clock, 10, "/clock")
+    t0, s0 = time.monotonic(), sim_time()
     c.spin_until(lambda: len(rate) >= 2, 10, "/MTMR/sim/rate")
-    simulated = (c.states[-1][0] - s0) * 1e-9
+    simulated = sim_time() - s0
     assert simulated / (time.monotonic() - t0) == pytest.approx(1.0, abs=0.1)
     assert 900 < rate[-1] < 1100, rate
     assert clock and clock[-1].clock.sec * 10**9 + clock[-1].clock.nanosec > 0
+    # Realtime stamps are the ROS clock (wall time here), as the real arm's.
     stamps = np.array([s[0] for s in c.states])
-    assert np.all(np.diff(stamps) > 0) and np.all(np.diff(stamps) % 1_000_000 == 0)
+    assert np.all(np.diff(stamps) > 0)
+    assert abs(stamps[-1] * 1e-9 - time.time()) < 1.0, "stamped with the wall clock"
     # The commands are applied as they come (here ~1 period late: gravity of a moving arm).
     _, q, _, effort = c.states[-1]
     np.testing.assert_allclose(effort, robot.gravity(q), atol=0.05)

@@ -1,44 +1,102 @@
 """The dVRK arm's topic set (CRTK names) under /<arm>: a thin translation between messages and
-the simulator's core. Measurements are stamped as `sim.stamp_ns` says; every topic nobody
-listens to is skipped (`sim.listening`); measured_js is always published, and last, so the rest
-of a state precedes it (in lockstep it is the state a controller answers).
+the simulator's core (`sim_bridge.arm.Arm` under `sim.lock`). Topic table: README.
+
+Measurements are stamped as `sim.stamp_ns` says; topics nobody listens to are skipped
+(`sim.listening`); measured_js is always published, and last, so the rest of a state precedes
+it (in lockstep it is the state a controller answers). setpoint_js / setpoint_cp are the
+arm's own setpoint, published while the arm tracks one (not while effort-driven: then the
+controller owns the setpoint). crtk_msgs (operating_state, state_command, the kinematics
+services) is optional at import: without it those are off, with a warning.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
 from dvrk_impedance.ros import conversions as cv
+from sim_bridge.adapters.crtk_state import StatePublisher
+from sim_bridge.arm import Refused
+from sim_bridge.motion import Unreachable, inverse_kinematics
+from sim_bridge.world import CommandError
 
 
-class CrtkAdapter:
-    """Publishers, subscriptions and services of the dVRK arm interface for one Simulator."""
+class CrtkAdapter(StatePublisher):
+    """Publishers (StatePublisher), subscriptions and services of the dVRK arm interface."""
 
     def __init__(self, sim):
-        from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
-        from sensor_msgs.msg import JointState
+        super().__init__(sim)
+        self._subscriptions()
+        try:
+            import crtk_msgs.msg  # noqa: F401
+        except ImportError:
+            sim.log.warning(
+                "crtk_msgs is not installed: operating_state, state_command and the "
+                "kinematics services are off"
+            )
+            return
+        self._crtk()
 
-        self.sim = sim
+    def _subscriptions(self) -> None:
+        from geometry_msgs.msg import PoseStamped, Quaternion, TwistStamped, WrenchStamped
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Bool, Empty, Float64
+
+        sim, core = self.sim, self.sim.core
         node, ns, qos = sim.node, sim.ns, sim.qos
-        self.pub_js = node.create_publisher(JointState, f"{ns}/measured_js", qos)
-        self.pub_cp = node.create_publisher(PoseStamped, f"{ns}/measured_cp", qos)
-        self.pub_cv = node.create_publisher(TwistStamped, f"{ns}/measured_cv", qos)
-        self.pub_cf = node.create_publisher(WrenchStamped, f"{ns}/spatial/measured_cf", qos)
         self.sub_jf = node.create_subscription(JointState, f"{ns}/servo_jf", self._on_servo_jf, qos)
-        for topic, msg_type, pub in (
-            (f"{ns}/measured_js", "sensor_msgs/msg/JointState", self.pub_js),
-            (f"{ns}/measured_cp", "geometry_msgs/msg/PoseStamped", self.pub_cp),
-            (f"{ns}/measured_cv", "geometry_msgs/msg/TwistStamped", self.pub_cv),
-            (f"{ns}/spatial/measured_cf", "geometry_msgs/msg/WrenchStamped", self.pub_cf),
-            (f"{ns}/servo_jf", "sensor_msgs/msg/JointState", None),
-        ):
-            sim.recorded(topic, msg_type, pub)
-        for pub in (self.pub_cp, self.pub_cv, self.pub_cf):
-            sim.watch(pub)
-        # Messages are filled in place every period: no per-period allocation of the shells.
-        self.msg_js = JointState()
-        self.msg_js.name = list(sim.world.joint_names)
-        self.msg_cp, self.msg_cv, self.msg_cf = PoseStamped(), TwistStamped(), WrenchStamped()
-        for msg in (self.msg_js, self.msg_cp, self.msg_cv, self.msg_cf):
-            msg.header.frame_id = sim.frame_id
+        sim.recorded(f"{ns}/servo_jf", "sensor_msgs/msg/JointState")
+        handlers = [
+            (JointState, "servo_jp", self._on_servo_jp),
+            (JointState, "servo_jv", self._on_servo_jv),
+            (JointState, "move_jp", self._on_move_jp),
+            (PoseStamped, "servo_cp", lambda m: self._pose("servo_cp", core.servo_cp, m)),
+            (PoseStamped, "move_cp", lambda m: self._pose("move_cp", core.move_cp, m)),
+            (TwistStamped, "servo_cv", self._on_servo_cv),
+            (WrenchStamped, "body/servo_cf", lambda m: self._wrench(m, body=True)),
+            (WrenchStamped, "spatial/servo_cf", lambda m: self._wrench(m, body=False)),
+            (Bool, "use_gravity_compensation", self._on_gravity_compensation),
+            (Empty, "hold", lambda _m: sim.command("hold", core.hold)),
+            (Empty, "free", lambda _m: sim.command("free", core.free)),
+            (Quaternion, "lock_orientation", self._on_lock_orientation),
+            (
+                Empty,
+                "unlock_orientation",
+                lambda _m: sim.command("unlock", core.unlock_orientation),
+            ),
+            (Bool, "body/set_cf_orientation_absolute", self._on_cf_absolute),
+            (Float64, "sim/gripper", self._on_gripper),
+        ]
+        self._subs = [
+            node.create_subscription(msg_type, f"{ns}/{topic}", handler, qos)
+            for msg_type, topic, handler in handlers
+        ]
+
+    def _crtk(self) -> None:
+        from crtk_msgs.msg import OperatingState, StringStamped
+        from crtk_msgs.srv import QueryForwardKinematics, QueryInverseKinematics
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        node, ns = self.sim.node, self.sim.ns
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self.pub_state = node.create_publisher(OperatingState, f"{ns}/operating_state", latched)
+        self.msg_state = OperatingState()
+        self.sub_state = node.create_subscription(
+            StringStamped, f"{ns}/state_command", self._on_state_command, self.sim.qos
+        )
+        # The dVRK's names: query_cp (and local/query_cp, no base frame here) and
+        # inverse_kinematics.
+        self.srv_fk = [
+            node.create_service(QueryForwardKinematics, f"{ns}/{name}", self._on_query_cp)
+            for name in ("query_cp", "local/query_cp")
+        ]
+        self.srv_ik = node.create_service(
+            QueryInverseKinematics, f"{ns}/inverse_kinematics", self._on_inverse_kinematics
+        )
+        self.publish_operating_state()
 
     def peers_ready(self) -> bool:
         """A servo_jf publisher and a measured_js subscriber are matched (lockstep's start)."""
@@ -50,35 +108,131 @@ class CrtkAdapter:
         self.sim.record(self.sub_jf.topic_name, msg)
         self.sim.servo_jf(msg.name, msg.effort, cv.stamp_ns(msg.header.stamp))
 
-    # --- state --------------------------------------------------------------------------
+    def _joints(self, verb: str, msg, values):
+        """(n,) values of a JointState field in the arm's joint order; None (reported) if
+        the names or the count are wrong."""
+        try:
+            return self.sim.world.by_name(msg.name, values, what=f"{verb} values")
+        except CommandError as exc:
+            self.sim.error(f"{verb} refused: {exc}", f"refused:{verb}:{exc.kind}")
+            return None
 
-    def publish_state(self, t_ns: int) -> None:
-        sim, w = self.sim, self.sim.world
-        want_cp, want_cv = sim.listening(self.pub_cp), sim.listening(self.pub_cv)
-        want_cf = sim.listening(self.pub_cf)
-        with sim.lock:  # one consistent sample; only what somebody listens to
-            q, v, effort = w.measured_js()  # copies (index arrays)
-            T = w.measured_cp() if want_cp else None
-            twist = w.measured_cv() if want_cv else None
-            wrench = w.measured_cf() if want_cf else None
-        stamp = sim.stamp_ns(t_ns)
-        if want_cp:
-            cv.set_stamp(self.msg_cp.header, stamp)
-            cv.fill_pose(self.msg_cp.pose, T)
-            self._publish(self.pub_cp, self.msg_cp)
-        if want_cv:
-            cv.set_stamp(self.msg_cv.header, stamp)
-            cv.fill_twist(self.msg_cv.twist, twist)
-            self._publish(self.pub_cv, self.msg_cv)
-        if want_cf:
-            cv.set_stamp(self.msg_cf.header, stamp)
-            cv.fill_wrench(self.msg_cf.wrench, wrench)
-            self._publish(self.pub_cf, self.msg_cf)
-        js = self.msg_js
-        cv.set_stamp(js.header, stamp)
-        cv.fill_joint_state(js, q, v, effort)
-        self._publish(self.pub_js, js)
+    def _on_servo_jp(self, msg) -> None:
+        q = self._joints("servo_jp", msg, msg.position)
+        v = self._joints("servo_jp", msg, msg.velocity) if len(msg.velocity) else None
+        if q is not None and (v is not None or not len(msg.velocity)):
+            self.sim.command("servo_jp", self.sim.core.servo_jp, q, v)
 
-    def _publish(self, pub, msg) -> None:
-        pub.publish(msg)
-        self.sim.record(pub, msg)
+    def _on_servo_jv(self, msg) -> None:
+        v = self._joints("servo_jv", msg, msg.velocity)
+        if v is not None:
+            self.sim.command("servo_jv", self.sim.core.servo_jv, v)
+
+    def _on_move_jp(self, msg) -> None:
+        q = self._joints("move_jp", msg, msg.position)
+        if q is not None:
+            self.sim.command("move_jp", self.sim.core.move_jp, q)
+
+    def _frame_ok(self, verb: str, msg) -> bool:
+        if msg.header.frame_id in ("", self.sim.frame_id):
+            return True
+        self.sim.error(
+            f"{verb} refused: frame '{msg.header.frame_id}' is not the base frame "
+            f"'{self.sim.frame_id}'",
+            f"refused:{verb}:frame",
+        )
+        return False
+
+    def _pose(self, verb: str, apply, msg) -> None:
+        if not self._frame_ok(verb, msg):
+            return
+        try:
+            T = cv.pose_matrix(msg.pose)
+        except ValueError as exc:
+            self.sim.error(f"{verb} refused: {exc}", f"refused:{verb}:pose")
+            return
+        self.sim.command(verb, apply, T)
+
+    def _on_servo_cv(self, msg) -> None:
+        if self._frame_ok("servo_cv", msg):
+            self.sim.command("servo_cv", self.sim.core.servo_cv, cv.twist_vector(msg.twist))
+
+    def _wrench(self, msg, *, body: bool) -> None:
+        verb = "body/servo_cf" if body else "spatial/servo_cf"
+        if body or self._frame_ok(verb, msg):
+            self.sim.command(verb, self.sim.core.servo_cf, cv.wrench_vector(msg.wrench), body=body)
+
+    def _set(self, name: str, value) -> None:
+        with self.sim.lock:
+            setattr(self.sim.core, name, value)
+
+    def _on_gravity_compensation(self, msg) -> None:
+        self._set("use_gravity_compensation", bool(msg.data))
+
+    def _on_cf_absolute(self, msg) -> None:
+        self._set("cf_orientation_absolute", bool(msg.data))
+
+    def _on_lock_orientation(self, msg) -> None:
+        from geometry_msgs.msg import Pose
+
+        pose = Pose(orientation=msg)
+        try:
+            R = cv.pose_matrix(pose)[:3, :3]
+        except ValueError as exc:
+            self.sim.error(f"lock_orientation refused: {exc}", "refused:lock_orientation")
+            return
+        self.sim.command("lock_orientation", self.sim.core.lock_orientation, R)
+
+    def _on_unlock_orientation(self, _msg) -> None:
+        self.sim.command("unlock_orientation", self.sim.core.unlock_orientation)
+
+    def _on_gripper(self, msg) -> None:
+        if not np.isfinite(msg.data):
+            self.sim.error(f"sim/gripper refused: {msg.data} is not finite", "refused:gripper")
+            return
+        self.gripper = float(np.clip(msg.data, *self.gripper_range))
+
+    def _on_state_command(self, msg) -> None:
+        self.sim.command("state_command", self.sim.core.state_command, msg.string)
+
+    # --- services -----------------------------------------------------------------------
+
+    def _on_query_cp(self, request, response):
+        robot = self.sim.kinematics
+        q = np.asarray(request.jp, dtype=float)
+        if q.shape != (self.sim.world.n,) or not np.all(np.isfinite(q)):
+            response.result = False
+            response.message = f"jp: {q.size} values (finite), expected {self.sim.world.n}"
+            return response
+        cv.fill_pose(response.cp, robot.forward_kinematics(q))
+        response.result, response.message = True, ""
+        return response
+
+    def _on_inverse_kinematics(self, request, response):
+        robot, n = self.sim.kinematics, self.sim.world.n
+        try:
+            T = cv.pose_matrix(request.cp)
+            q0 = np.asarray(request.jp, dtype=float)
+            if q0.size == 0:
+                with self.sim.lock:
+                    q0 = self.sim.core.q_d.copy()
+            if q0.shape != (n,):
+                raise ValueError(f"jp (the initial guess): {q0.size} values, expected {n}")
+            response.jp = inverse_kinematics(robot, T, q0).tolist()
+            response.result, response.message = True, ""
+        except (ValueError, Unreachable) as exc:
+            response.result, response.message = False, str(exc)
+        return response
+
+    # --- reports from the arm -----------------------------------------------------------
+
+    def on_arm(self, outbox) -> None:
+        """What the arm said: state changes (operating_state), goals (goal_reached)."""
+        for kind, payload in outbox:
+            if kind == "goal_reached":
+                self.publish_goal_reached(payload)
+        if any(kind == "state" for kind, _ in outbox):
+            self.publish_operating_state()
+
+
+__all__ = ["CrtkAdapter", "Refused"]

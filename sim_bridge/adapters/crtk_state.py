@@ -1,0 +1,192 @@
+"""What the CRTK adapter publishes: one state per period (measured_*, setpoint_*, local/*,
+jacobians, gripper), operating_state and goal_reached. Messages are filled in place."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dvrk_impedance.ros import conversions as cv
+
+# What a recording holds of ours (setpoint_cp is recorded as it arrives: in effort mode, the
+# controller's); the rest is published only to subscribers.
+RECORDED = ("measured_js", "measured_cp", "measured_cv", "spatial/measured_cf", "goal_reached")
+GRIPPER_RANGE = (0.0, np.radians(60.0))  # [rad] the MTM gripper's travel
+
+
+def _body(R: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(6,) [linear; angular] from base axes to the tip's axes (R: tip orientation)."""
+    return np.concatenate((R.T @ x[:3], R.T @ x[3:]))
+
+
+class StatePublisher:
+    """The publishers of the CRTK adapter and `publish_state`."""
+
+    def __init__(self, sim):
+        from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Bool, Float64MultiArray
+
+        self.sim = sim
+        node, ns, qos = sim.node, sim.ns, sim.qos
+        self._Bool = Bool
+        topics = {
+            "measured_js": JointState,
+            "setpoint_js": JointState,
+            "measured_cp": PoseStamped,
+            "setpoint_cp": PoseStamped,
+            "local/measured_cp": PoseStamped,
+            "local/setpoint_cp": PoseStamped,
+            "measured_cv": TwistStamped,
+            "body/measured_cf": WrenchStamped,
+            "spatial/measured_cf": WrenchStamped,
+            "body/jacobian": Float64MultiArray,
+            "spatial/jacobian": Float64MultiArray,
+            "goal_reached": Bool,
+        }
+        self.gripper_range = GRIPPER_RANGE
+        self.gripper = 0.0
+        self.has_gripper = sim.world.robot.name.lower().startswith("mtm") or sim.arm.startswith(
+            "MTM"
+        )
+        if self.has_gripper:
+            topics["gripper/measured_js"] = JointState
+        self.pubs = {t: node.create_publisher(m, f"{ns}/{t}", qos) for t, m in topics.items()}
+        self.msgs = {t: m() for t, m in topics.items() if m is not Bool}
+        for msg in self.msgs.values():
+            if hasattr(msg, "header"):
+                msg.header.frame_id = sim.frame_id
+        for topic in ("measured_js", "setpoint_js"):
+            self.msgs[topic].name = list(sim.world.joint_names)
+        if self.has_gripper:
+            self.msgs["gripper/measured_js"].name = ["gripper"]
+        self.pub_js = self.pubs["measured_js"]
+        self._generation, self._topics = -1, set()
+        for topic, pub in self.pubs.items():
+            if topic not in ("measured_js", "goal_reached"):
+                sim.watch(pub)
+            if topic in RECORDED:
+                sim.recorded(f"{ns}/{topic}", _type_name(topics[topic]), pub)
+
+    # --- one state ----------------------------------------------------------------------
+
+    def _sample(self, want) -> dict:
+        """One consistent sample of what somebody listens to (under the sim's lock)."""
+        sim, w, core = self.sim, self.sim.world, self.sim.core
+        s = {}
+        with sim.lock:
+            s["js"] = w.measured_js()  # copies (index arrays)
+            if want("measured_cp", "local/measured_cp", "body/measured_cf", "body/jacobian"):
+                s["cp"] = w.measured_cp()
+            if want("measured_cv"):
+                s["cv"] = w.measured_cv()
+            if want("body/measured_cf", "spatial/measured_cf"):
+                s["cf"] = w.measured_cf()
+            want_setpoint = want("setpoint_js", "setpoint_cp", "local/setpoint_cp")
+            setpoint = core.setpoint_js() if want_setpoint else None
+            if setpoint is not None and want("setpoint_js"):
+                s["setpoint_js"] = setpoint
+            if setpoint is not None and want("setpoint_cp", "local/setpoint_cp"):
+                s["setpoint_cp"] = core.robot.forward_kinematics(setpoint[0])
+            if want("body/jacobian", "spatial/jacobian"):
+                s["J"] = core.robot.jacobian(s["js"][0])
+        return s
+
+    def _listened(self) -> set[str]:
+        ids, sim = self.sim.listened(), self.sim
+        if sim.listened_generation != self._generation:
+            self._generation = sim.listened_generation
+            self._topics = {t for t, pub in self.pubs.items() if id(pub) in ids}
+        return self._topics
+
+    def publish_state(self, t_ns: int) -> None:
+        sim, msgs = self.sim, self.msgs
+        listened = self._listened()
+
+        def want(*topics):
+            return any(t in listened for t in topics)
+
+        if listened:
+            s = self._sample(want)
+        else:  # the lockstep hot path: measured_js only
+            with sim.lock:
+                s = {"js": sim.world.measured_js()}
+        stamp = sim.stamp_ns(t_ns)
+        for topic in listened:
+            msg = msgs.get(topic)
+            if msg is not None and hasattr(msg, "header"):
+                cv.set_stamp(msg.header, stamp)
+        if "cp" in s:
+            for topic in ("measured_cp", "local/measured_cp"):
+                self._pose(topic, listened, s["cp"])
+        if "setpoint_cp" in s:
+            for topic in ("setpoint_cp", "local/setpoint_cp"):
+                self._pose(topic, listened, s["setpoint_cp"])
+        if "cv" in s and "measured_cv" in listened:
+            cv.fill_twist(msgs["measured_cv"].twist, s["cv"])
+            self._publish("measured_cv")
+        if "cf" in s:
+            self._wrenches(listened, s)
+        if "J" in s:
+            self._jacobians(listened, s)
+        if "setpoint_js" in s:
+            cv.fill_joint_state(msgs["setpoint_js"], *s["setpoint_js"])
+            self._publish("setpoint_js")
+        if self.has_gripper and "gripper/measured_js" in listened:
+            cv.fill_joint_state(msgs["gripper/measured_js"], [self.gripper], [0.0], [0.0])
+            self._publish("gripper/measured_js")
+        js = msgs["measured_js"]
+        cv.set_stamp(js.header, stamp)
+        cv.fill_joint_state(js, *s["js"])
+        self._publish("measured_js")
+
+    def _pose(self, topic: str, listened, T) -> None:
+        if topic in listened:
+            cv.fill_pose(self.msgs[topic].pose, T)
+            self._publish(topic)
+
+    def _wrenches(self, listened, s) -> None:
+        if "spatial/measured_cf" in listened:
+            cv.fill_wrench(self.msgs["spatial/measured_cf"].wrench, s["cf"])
+            self._publish("spatial/measured_cf")
+        if "body/measured_cf" in listened:
+            cv.fill_wrench(self.msgs["body/measured_cf"].wrench, _body(s["cp"][:3, :3], s["cf"]))
+            self._publish("body/measured_cf")
+
+    def _jacobians(self, listened, s) -> None:
+        J = s["J"]
+        if "spatial/jacobian" in listened:
+            cv.fill_matrix(self.msgs["spatial/jacobian"], J)
+            self._publish("spatial/jacobian")
+        if "body/jacobian" in listened:
+            R = s["cp"][:3, :3]
+            cv.fill_matrix(self.msgs["body/jacobian"], np.vstack((R.T @ J[:3], R.T @ J[3:])))
+            self._publish("body/jacobian")
+
+    def _publish(self, topic: str) -> None:
+        pub, msg = self.pubs[topic], self.msgs[topic]
+        pub.publish(msg)
+        self.sim.record(pub, msg)
+
+    # --- events -------------------------------------------------------------------------
+
+    def publish_goal_reached(self, reached: bool) -> None:
+        msg = self._Bool(data=bool(reached))
+        self.pubs["goal_reached"].publish(msg)
+        self.sim.record(self.pubs["goal_reached"], msg)
+
+    def publish_operating_state(self) -> None:
+        pub = getattr(self, "pub_state", None)
+        if pub is None:
+            return
+        core = self.sim.core
+        msg = type(self.msg_state)()
+        with self.sim.lock:
+            msg.state = core.state.value
+            msg.is_homed, msg.is_busy = bool(core.is_homed), bool(core.is_busy)
+        cv.set_stamp(msg.header, self.sim.node.get_clock().now().nanoseconds)
+        pub.publish(msg)
+
+
+def _type_name(msg_class) -> str:
+    module = msg_class.__module__.split(".")[0]
+    return f"{module}/msg/{msg_class.__name__}"

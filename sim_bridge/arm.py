@@ -1,0 +1,412 @@
+"""The simulated arm's own controller, as the dVRK's: the operating state machine and the
+servo loops the real arm runs itself. Pure (numpy and Pinocchio, no ROS).
+
+States (CRTK): DISABLED (motors off; the simulator holds the joints where they were, as
+brakes would), ENABLED, PAUSED (holds its setpoint, refuses commands), FAULT (like DISABLED,
+after a joint-limit or tracking error; left by `enable`). `home` drives the arm to its home
+pose along a joint move (is_busy while it moves, is_homed after). Commands are refused
+(`Refused`, the message says why) unless the arm is enabled, and homed for motion.
+
+Command modes follow the last command received: joint position (servo_jp, servo_jv, servo_cp,
+servo_cv, move_jp, move_cp and hold all end in a joint setpoint tracked by the joint PID plus
+the arm's gravity compensation), effort (servo_jf: tau as given; servo_cf: tau = J^T w), both
+plus gravity compensation when `use_gravity_compensation` is true, and free (gravity
+compensation only). Messages for the outside world go to `outbox` as (kind, payload):
+("state", None) after every state change, ("goal_reached", bool), ("error", text).
+"""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+import pinocchio as pin
+
+from sim_bridge.motion import JointMove, Unreachable, dls, inverse_kinematics, pose_error
+
+# dVRK MTM joint PID gains (FACTS), used for an arm with the MTM's joints.
+MTM_JOINTS = (
+    "outer_yaw",
+    "shoulder_pitch",
+    "elbow_pitch",
+    "wrist_platform",
+    "wrist_pitch",
+    "wrist_yaw",
+    "wrist_roll",
+)
+MTM_P = (100.0, 80.0, 80.0, 3.0, 1.0, 0.4, 0.15)  # [N m/rad]
+MTM_D = (10.0, 5.0, 5.0, 0.35, 0.028, 0.015, 0.005)  # [N m s/rad]
+OTHER_BANDWIDTH = 2 * np.pi * 8.0  # [rad/s] other arms: critically damped at 8 Hz at home
+LIMIT_MARGIN = 0.02  # [rad or m] measured beyond a joint limit by this much: FAULT
+ORIENTATION_LOCK = (0.2, 0.01)  # [N m/rad, N m s/rad] MTM wrist orientation lock gains
+
+
+class State(enum.StrEnum):
+    DISABLED = "DISABLED"
+    ENABLED = "ENABLED"
+    PAUSED = "PAUSED"
+    FAULT = "FAULT"
+
+
+class Mode(enum.Enum):
+    BRAKE = "brake"  # disabled / fault: hold where the arm stopped
+    POSITION = "position"  # joint setpoint (servo_jp/jv/cp/cv, hold)
+    MOVE = "move"  # a joint move (move_jp/cp, home)
+    EFFORT = "effort"  # servo_jf
+    WRENCH = "wrench"  # servo_cf
+    FREE = "free"  # gravity compensation only
+
+
+class Refused(ValueError):
+    """A command the arm does not apply; the message says why. The last command stays."""
+
+
+STATE_COMMANDS = ("enable", "disable", "home", "unhome", "pause", "resume")
+
+
+def default_gains(robot) -> tuple[np.ndarray, np.ndarray]:
+    """(p, d) joint PID gains: the dVRK's for the MTM, else critically damped at 8 Hz."""
+    if tuple(robot.joint_names) == MTM_JOINTS:
+        return np.array(MTM_P), np.array(MTM_D)
+    m = np.diag(robot.mass_matrix(robot.home))
+    return m * OTHER_BANDWIDTH**2, 2.0 * m * OTHER_BANDWIDTH
+
+
+class Arm:
+    """robot: dvrk_impedance.model.robot.Robot (its own copy); q in its joint order."""
+
+    def __init__(
+        self,
+        robot,
+        *,
+        control_period: float,
+        home=None,
+        p_gains=None,
+        d_gains=None,
+        move_velocity: float = 1.0,
+        move_acceleration: float = 2.0,
+        tracking_limit: float = 0.3,
+        start_enabled: bool = False,
+    ):
+        self.robot = robot
+        self.n = len(robot.joint_names)
+        self.dt = control_period
+        self.home = np.array(robot.home if home is None else home, dtype=float)
+        p, d = default_gains(robot)
+        self.p = np.array(p if p_gains is None else p_gains, dtype=float)
+        self.d = np.array(d if d_gains is None else d_gains, dtype=float)
+        self.move_velocity, self.move_acceleration = move_velocity, move_acceleration
+        self.velocity_ratio = self.acceleration_ratio = 1.0
+        self.tracking_limit = tracking_limit
+        self.limits = robot.joint_limits
+        self.start_enabled = start_enabled
+        self.outbox: list[tuple[str, object]] = []
+        self.reset(robot.home if home is None else home)
+
+    def reset(self, q) -> None:
+        """The initial state at joint positions q: DISABLED, or ENABLED, homed and in effort
+        mode (zero effort) with `start_enabled`."""
+        q = np.array(q, dtype=float)
+        self.state = State.ENABLED if self.start_enabled else State.DISABLED
+        self.is_homed = self.start_enabled
+        self.is_busy = False
+        self.mode = Mode.EFFORT if self.start_enabled else Mode.BRAKE
+        self.q_d, self.v_d = q.copy(), np.zeros(self.n)
+        self.q_brake = q.copy()
+        self.tau_cmd = np.zeros(self.n)
+        self.wrench, self.wrench_body = np.zeros(6), False
+        self.twist = None  # servo_cv: (6,) while it drives the setpoint
+        self.move: JointMove | None = None
+        self.move_t = 0.0
+        self.homing = False
+        self.use_gravity_compensation = False
+        self.cf_orientation_absolute = False
+        self.locked_orientation: np.ndarray | None = None
+        self.q, self.v = q.copy(), np.zeros(self.n)
+        self.outbox.append(("state", None))
+
+    # --- the state machine --------------------------------------------------------------
+
+    def state_command(self, command: str) -> None:
+        """Apply a CRTK state command; Refused for an unknown or impossible one. The state is
+        reported (outbox "state") whether or not it changed."""
+        if command not in STATE_COMMANDS:
+            self.outbox.append(("state", None))
+            raise Refused(f"state_command '{command}' unknown (expected one of {STATE_COMMANDS})")
+        s = self.state
+        try:
+            if command == "enable":
+                if s is not State.ENABLED:
+                    self.state = State.ENABLED
+                    self._hold(self.q)
+            elif command == "disable":
+                self._brake()
+                self.state = State.DISABLED
+            elif command == "home":
+                self._home()
+            elif command == "unhome":
+                if self.is_busy:
+                    raise Refused("unhome refused: the arm is moving (send hold first)")
+                self.is_homed = False
+            elif command == "pause":
+                if s is not State.ENABLED:
+                    raise Refused(f"pause refused: the arm is {s.value}, not ENABLED")
+                self._end_move(reached=False)
+                self._hold(self.q_d)
+                self.state = State.PAUSED
+            elif command == "resume":
+                if s is not State.PAUSED:
+                    raise Refused(f"resume refused: the arm is {s.value}, not PAUSED")
+                self.state = State.ENABLED
+        finally:
+            self.outbox.append(("state", None))
+
+    def _home(self) -> None:
+        if self.state in (State.FAULT, State.PAUSED):
+            raise Refused(f"home refused: the arm is {self.state.value} (send enable first)")
+        self.state = State.ENABLED  # as the dVRK: home powers a disabled arm first
+        self._end_move(reached=False)
+        self.homing = True
+        self._start_move(self.home)
+
+    def _brake(self) -> None:
+        self._end_move(reached=False)
+        self.homing = False
+        self.mode, self.q_brake = Mode.BRAKE, self.q.copy()
+
+    def _fault(self, why: str) -> None:
+        self._brake()
+        self.state = State.FAULT
+        self.outbox += [("error", f"FAULT: {why}; send enable to recover"), ("state", None)]
+
+    # --- commands -----------------------------------------------------------------------
+
+    def _require(self, verb: str, *, motion: bool) -> None:
+        if self.state is not State.ENABLED:
+            raise Refused(f"{verb} refused: the arm is {self.state.value} (send enable first)")
+        if motion and not self.is_homed:
+            raise Refused(f"{verb} refused: the arm is not homed (send home first)")
+        if self.homing:
+            raise Refused(f"{verb} refused: the arm is homing")
+
+    def _joints(self, verb: str, q) -> np.ndarray:
+        q = np.array(q, dtype=float).reshape(-1)
+        if q.shape != (self.n,):
+            raise Refused(f"{verb} refused: {q.size} joint values, expected {self.n}")
+        if not np.all(np.isfinite(q)):
+            raise Refused(f"{verb} refused: non-finite values {q.tolist()}")
+        return q
+
+    def _within_limits(self, verb: str, q: np.ndarray) -> None:
+        lo, hi = self.limits.T
+        bad = [
+            f"{n} = {x:.4g} outside [{a:.4g}, {b:.4g}]"
+            for n, x, a, b in zip(self.robot.joint_names, q, lo, hi, strict=True)
+            if not a <= x <= b
+        ]
+        if bad:
+            raise Refused(f"{verb} refused: {'; '.join(bad)}")
+
+    def servo_jp(self, q, v=None) -> None:
+        """Joint setpoint q (n,) [rad], optional velocity feed-forward v (n,) [rad/s]."""
+        self._require("servo_jp", motion=True)
+        q = self._joints("servo_jp", q)
+        self._within_limits("servo_jp", q)
+        v = np.zeros(self.n) if v is None or not len(v) else self._joints("servo_jp velocity", v)
+        self._end_move(reached=False)
+        self.mode, self.q_d, self.v_d, self.twist = Mode.POSITION, q, v, None
+
+    def servo_jv(self, v) -> None:
+        """Joint velocity (n,) [rad/s]: the setpoint integrates it (within the limits)."""
+        self._require("servo_jv", motion=True)
+        v = self._joints("servo_jv", v)
+        self._end_move(reached=False)
+        if self.mode is not Mode.POSITION:
+            self.q_d = self.q.copy()
+        self.mode, self.v_d, self.twist = Mode.POSITION, v, None
+
+    def servo_jf(self, tau) -> None:
+        """Joint efforts (n,) [N m], validated by the caller (clamped by the world)."""
+        self._require("servo_jf", motion=False)
+        self._end_move(reached=False)
+        self.mode, self.tau_cmd = Mode.EFFORT, np.asarray(tau, dtype=float)
+
+    def servo_cp(self, T_d) -> None:
+        """Tip pose (4, 4): inverse kinematics from the current setpoint, then tracked."""
+        self._require("servo_cp", motion=True)
+        q = self._solve("servo_cp", T_d)
+        self._end_move(reached=False)
+        self.mode, self.q_d, self.v_d, self.twist = Mode.POSITION, q, np.zeros(self.n), None
+
+    def servo_cv(self, twist) -> None:
+        """Tip twist (6,) [m/s; rad/s], base axes: integrated through the Jacobian."""
+        self._require("servo_cv", motion=True)
+        twist = np.asarray(twist, dtype=float)
+        if twist.shape != (6,) or not np.all(np.isfinite(twist)):
+            raise Refused(f"servo_cv refused: twist must be 6 finite values, got {twist}")
+        self._end_move(reached=False)
+        if self.mode is not Mode.POSITION:
+            self.q_d = self.q.copy()
+        self.mode, self.twist = Mode.POSITION, twist
+
+    def servo_cf(self, wrench, *, body: bool) -> None:
+        """Tip wrench (6,) [N; N m]: body axes (tip frame; base axes when
+        cf_orientation_absolute) or spatial (base axes), at the tip: tau = J^T w."""
+        self._require("servo_cf", motion=False)
+        wrench = np.asarray(wrench, dtype=float)
+        if wrench.shape != (6,) or not np.all(np.isfinite(wrench)):
+            raise Refused(f"servo_cf refused: wrench must be 6 finite values, got {wrench}")
+        self._end_move(reached=False)
+        self.mode, self.wrench, self.wrench_body = Mode.WRENCH, wrench, body
+
+    def move_jp(self, q) -> None:
+        """Joint goal (n,) [rad], interpolated with the velocity and acceleration limits."""
+        self._require("move_jp", motion=True)
+        q = self._joints("move_jp", q)
+        self._within_limits("move_jp", q)
+        self._check_idle("move_jp")
+        self._start_move(q)
+
+    def move_cp(self, T_d) -> None:
+        """Tip goal (4, 4): its inverse kinematics, then a joint move (as the dVRK does)."""
+        self._require("move_cp", motion=True)
+        self._check_idle("move_cp")
+        self._start_move(self._solve("move_cp", T_d))
+
+    def hold(self) -> None:
+        """Stop and hold the current position (ends a move, goal not reached)."""
+        self._require("hold", motion=False)
+        self._end_move(reached=False)
+        self._hold(self.q)
+
+    def free(self) -> None:
+        """Gravity compensation only: the arm moves freely."""
+        self._require("free", motion=False)
+        self._end_move(reached=False)
+        self.mode = Mode.FREE
+
+    def lock_orientation(self, R) -> None:
+        """MTM: in servo_cf, the wrist holds the tip orientation R (3, 3), base frame."""
+        self._require("lock_orientation", motion=False)
+        self.locked_orientation = np.array(R, dtype=float)
+
+    def unlock_orientation(self) -> None:
+        self.locked_orientation = None
+
+    def _check_idle(self, verb: str) -> None:
+        if self.move is not None:
+            left = self.move.duration - self.move_t
+            raise Refused(f"{verb} refused: a move is running ({left:.2f} s left; hold stops it)")
+
+    def _solve(self, verb: str, T_d) -> np.ndarray:
+        T_d = np.asarray(T_d, dtype=float)
+        if T_d.shape != (4, 4) or not np.all(np.isfinite(T_d)):
+            raise Refused(f"{verb} refused: the pose must be finite")
+        try:
+            return inverse_kinematics(self.robot, T_d, self.q_d)
+        except Unreachable as exc:
+            raise Refused(f"{verb} refused: {exc}") from None
+
+    def _hold(self, q) -> None:
+        self.mode, self.q_d, self.v_d, self.twist = Mode.POSITION, q.copy(), np.zeros(self.n), None
+
+    def _start_move(self, goal: np.ndarray) -> None:
+        start = self.q_d if self.mode in (Mode.POSITION, Mode.MOVE) else self.q
+        self.move = JointMove(
+            start,
+            goal,
+            self.move_velocity * self.velocity_ratio,
+            self.move_acceleration * self.acceleration_ratio,
+        )
+        self.move_t, self.mode, self.twist = 0.0, Mode.MOVE, None
+        self.is_busy = True
+        self.outbox.append(("state", None))
+
+    def _end_move(self, *, reached: bool) -> None:
+        if self.move is None:
+            return
+        self.move, self.is_busy = None, False
+        if self.homing:
+            self.homing = False
+            self.is_homed = reached
+        else:
+            self.outbox.append(("goal_reached", reached))
+        self.mode = Mode.POSITION
+        self.outbox.append(("state", None))
+
+    # --- one control period -------------------------------------------------------------
+
+    @property
+    def effort_driven(self) -> bool:
+        """Whether a servo_jf stream drives the arm (lockstep waits for it only then)."""
+        return self.state is State.ENABLED and self.mode is Mode.EFFORT
+
+    def update(self, q, v) -> np.ndarray:
+        """(n,) joint torques [N m] for one control period at the measured state (q, v)."""
+        self.q, self.v = q, v
+        mode = self.mode
+        if mode is Mode.EFFORT and not self.use_gravity_compensation:
+            return self.tau_cmd  # the lockstep hot path
+        if mode is Mode.MOVE:
+            self.move_t += self.dt
+            self.q_d, self.v_d = self.move(self.move_t)
+            if self.move_t >= self.move.duration:
+                self._end_move(reached=True)
+        elif mode is Mode.POSITION and self.twist is not None:
+            self.v_d = dls(self.robot.jacobian(self.q_d), self.twist)
+            self.q_d = np.clip(self.q_d + self.v_d * self.dt, *self.limits.T)
+        elif mode is Mode.POSITION and self.v_d.any():  # servo_jv
+            self.q_d = np.clip(self.q_d + self.v_d * self.dt, *self.limits.T)
+        if mode is Mode.BRAKE:
+            return self.p * (self.q_brake - q) - self.d * v + self.robot.gravity(q)
+        if mode in (Mode.POSITION, Mode.MOVE):
+            self._check_position(q)
+            if self.mode is Mode.BRAKE:  # just faulted
+                return self.p * (self.q_brake - q) - self.d * v + self.robot.gravity(q)
+            return self.p * (self.q_d - q) + self.d * (self.v_d - v) + self.robot.gravity(q)
+        tau = self._wrench_torque(q, v) if mode is Mode.WRENCH else np.zeros(self.n)
+        if mode is Mode.EFFORT:
+            tau = self.tau_cmd.copy()
+        if mode is Mode.FREE or self.use_gravity_compensation:
+            tau += self.robot.gravity(q)
+        return tau
+
+    def _check_position(self, q) -> None:
+        error = np.abs(self.q_d - q)
+        worst = int(np.argmax(error))
+        lo, hi = self.limits.T
+        outside = np.flatnonzero((q < lo - LIMIT_MARGIN) | (q > hi + LIMIT_MARGIN))
+        if outside.size:
+            k = int(outside[0])
+            self._fault(f"joint {self.robot.joint_names[k]} at {q[k]:.4g} beyond its limits")
+        elif error[worst] > self.tracking_limit:
+            self._fault(
+                f"tracking error of {self.robot.joint_names[worst]}: {error[worst]:.3g} "
+                f"(limit {self.tracking_limit:g})"
+            )
+
+    def _wrench_torque(self, q, v) -> np.ndarray:
+        T = self.robot.forward_kinematics(q)
+        J = self.robot.jacobian(q)
+        w = self.wrench.copy()
+        if self.wrench_body and not self.cf_orientation_absolute:
+            R = T[:3, :3]
+            w = np.concatenate((R @ w[:3], R @ w[3:]))
+        if self.locked_orientation is not None:
+            k, d = ORIENTATION_LOCK
+            omega = J[3:] @ v
+            w[3:] = k * pin.log3(self.locked_orientation @ T[:3, :3].T) - d * omega
+        return J.T @ w
+
+    # --- what the arm tracks ------------------------------------------------------------
+
+    def setpoint_js(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(q_d, v_d) the arm tracks in its position modes; None when effort-driven."""
+        if self.mode in (Mode.POSITION, Mode.MOVE):
+            return self.q_d.copy(), self.v_d.copy()
+        if self.mode is Mode.BRAKE:
+            return self.q_brake.copy(), np.zeros(self.n)
+        return None
+
+
+__all__ = ["Arm", "Mode", "Refused", "State", "default_gains", "pose_error"]

@@ -1,0 +1,353 @@
+"""The simulator as a drop-in dVRK arm, over real DDS: clients written only against the CRTK
+conventions (rclpy, crtk_msgs and the standard messages, none of our code) drive dvrk-sim in
+realtime mode, as they would drive a real arm. Each test has its own ROS domain.
+
+Physical claims use independent quantities: the measured joints against the commands sent,
+the goal times against the closed-form duration of the planned profile, the contact wrench
+the simulator reports against the commanded force, and the tip's acceleration against the
+model's Lambda^-1 F.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+crtk_msgs = pytest.importorskip("crtk_msgs", reason="crtk_msgs is built by ./dev (interfaces/)")
+
+from crtk_msgs.msg import OperatingState, StringStamped  # noqa: E402
+from crtk_msgs.srv import QueryInverseKinematics  # noqa: E402
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Bool, String  # noqa: E402
+
+QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+MOVE_VELOCITY, MOVE_ACCELERATION = 1.0, 2.0  # [rad/s, rad/s^2] the simulator's defaults
+
+
+def pose_of(msg) -> np.ndarray:
+    """(4, 4) of a geometry_msgs/Pose (quaternion to matrix, by hand: no project code)."""
+    p, o = msg.position, msg.orientation
+    w, x, y, z = o.w, o.x, o.y, o.z
+    T = np.eye(4)
+    T[:3, :3] = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ]
+    T[:3, 3] = p.x, p.y, p.z
+    return T
+
+
+def angle_between(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return math.acos(max(-1.0, min(1.0, (np.trace(Ra.T @ Rb) - 1) / 2)))
+
+
+class ArmClient:
+    """A CRTK client of one arm: latest messages, errors, and the state machine calls."""
+
+    def __init__(self, peer, arm: str = "MTMR"):
+        self.peer, node, ns = peer, peer.node, f"/{arm}"
+        self.last: dict[str, object] = {}
+        self.history: dict[str, list] = {"measured_js": [], "measured_cv": [], "goal_reached": []}
+        self.errors: list[str] = []
+        self.states: list[OperatingState] = []
+        self.clock = None
+        for topic, msg_type in (
+            ("measured_js", JointState),
+            ("setpoint_js", JointState),
+            ("measured_cp", PoseStamped),
+            ("measured_cv", TwistStamped),
+            ("spatial/measured_cf", WrenchStamped),
+            ("goal_reached", Bool),
+        ):
+            node.create_subscription(msg_type, f"{ns}/{topic}", self._keeper(topic), QOS)
+        node.create_subscription(String, f"{ns}/error", lambda m: self.errors.append(m.data), QOS)
+        node.create_subscription(OperatingState, f"{ns}/operating_state", self._on_state, LATCHED)
+        node.create_subscription(Clock, "/clock", self._on_clock, QOS)
+        self.pub = {}
+        for topic, msg_type in (
+            ("state_command", StringStamped),
+            ("servo_jp", JointState),
+            ("move_jp", JointState),
+            ("servo_cp", PoseStamped),
+            ("move_cp", PoseStamped),
+            ("body/servo_cf", WrenchStamped),
+            ("spatial/servo_cf", WrenchStamped),
+            ("use_gravity_compensation", Bool),
+        ):
+            self.pub[topic] = node.create_publisher(msg_type, f"{ns}/{topic}", QOS)
+        self.ik = node.create_client(QueryInverseKinematics, f"{ns}/inverse_kinematics")
+
+    def _keeper(self, topic):
+        def keep(msg):
+            self.last[topic] = msg
+            if topic in self.history:
+                self.history[topic].append((time.monotonic(), msg))
+
+        return keep
+
+    def _on_state(self, msg):
+        self.states.append(msg)
+
+    def _on_clock(self, msg):
+        self.clock = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def wait(self, condition, what: str, timeout: float = 30.0, processes=()):
+        self.peer.spin_until(condition, timeout, what, processes)
+
+    def connect(self, sim):
+        self.wait(
+            lambda: (
+                self.states
+                and "measured_js" in self.last
+                and all(p.get_subscription_count() for p in self.pub.values())
+            ),
+            "the arm's topics",
+            processes=[sim],
+        )
+
+    def state_command(self, command: str) -> int:
+        """Send a state command; returns how many operating states had arrived before it."""
+        count = len(self.states)
+        self.pub["state_command"].publish(StringStamped(string=command))
+        return count
+
+    def enable_and_home(self):
+        self.wait_state(self.state_command("enable"), lambda s: s.state == "ENABLED", "ENABLED")
+        self.wait_state(
+            self.state_command("home"), lambda s: s.is_homed and not s.is_busy, "homed", 60
+        )
+
+    def wait_state(self, after: int, condition, what: str, timeout: float = 30.0):
+        self.wait(lambda: any(condition(s) for s in self.states[after:]), what, timeout)
+
+    def joints(self, topic: str, q) -> None:
+        self.pub[topic].publish(JointState(position=[float(x) for x in q]))
+
+    def pose(self, topic: str, T) -> None:
+        msg = PoseStamped()
+        p, o = msg.pose.position, msg.pose.orientation
+        p.x, p.y, p.z = (float(x) for x in T[:3, 3])
+        R = T[:3, :3]
+        w = math.sqrt(max(0.0, 1 + np.trace(R))) / 2
+        o.w, o.x = w, (R[2, 1] - R[1, 2]) / (4 * w)
+        o.y, o.z = (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)
+        self.pub[topic].publish(msg)
+
+    def wrench(self, topic: str, w) -> None:
+        msg = WrenchStamped()
+        f, t = msg.wrench.force, msg.wrench.torque
+        f.x, f.y, f.z, t.x, t.y, t.z = (float(x) for x in w)
+        self.pub[topic].publish(msg)
+
+    def q(self) -> np.ndarray:
+        return np.array(self.last["measured_js"].position)
+
+    def cp(self) -> np.ndarray:
+        return pose_of(self.last["measured_cp"].pose)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        self.wait(lambda: time.monotonic() > end, f"{seconds} s", seconds + 5)
+
+    def said(self, words: str, after: int, what: str):
+        self.wait(lambda: any(words in e for e in self.errors[after:]), what, 10)
+        return next(e for e in self.errors[after:] if words in e)
+
+
+@pytest.fixture
+def arm_client(peer):
+    return ArmClient(peer)
+
+
+def planned_duration(distance: float) -> float:
+    """Closed form of the simulator's rest-to-rest profile (smoothstep ramps, peak
+    acceleration A = 1.5 V / T_b): distance / V + T_b, or 2 T_b when V is not reached."""
+    V, A = MOVE_VELOCITY, MOVE_ACCELERATION
+    V = min(V, math.sqrt(distance * A / 1.5))
+    return distance / V + 1.5 * V / A
+
+
+def test_servo_jp_sine_follows_within_one_degree(start_node, arm_client):
+    c = arm_client
+    sim = start_node("dvrk-sim", robot="mtm")
+    c.connect(sim)
+    assert c.states[-1].state == "DISABLED" and not c.states[-1].is_homed
+    q_start = c.q()
+    n_errors = len(c.errors)
+    c.joints("servo_jp", q_start + 0.1)  # before enable: refused and reported
+    assert "DISABLED" in c.said("servo_jp refused", n_errors, "the refusal")
+    c.enable_and_home()
+    c.wait(lambda: "setpoint_js" in c.last, "setpoint_js")
+    q0 = np.array(c.last["setpoint_js"].position)
+    assert np.abs(c.q() - q0).max() < 0.01  # homed: at its setpoint
+
+    amplitude, period, rate = math.radians(10.0), 10.0, 200.0
+    sent = []  # (time, command)
+    start = time.monotonic()
+    next_at = start
+    while (t := time.monotonic() - start) < period:
+        if time.monotonic() >= next_at:
+            q = q0.copy()
+            q[:2] += amplitude * math.sin(2 * math.pi * t / period)
+            c.joints("servo_jp", q)
+            sent.append((time.monotonic(), q))
+            next_at += 1.0 / rate
+        c.peer.executor.spin_once(timeout_sec=max(0.0, min(next_at - time.monotonic(), 0.005)))
+    assert len(sent) > 0.8 * rate * period, f"only {len(sent)} commands sent (loaded machine)"
+    # Each measurement against the last command sent before it arrived.
+    times = np.array([s[0] for s in sent])
+    errors = []
+    for at, msg in c.history["measured_js"]:
+        k = np.searchsorted(times, at) - 1
+        if 0 <= k and at - start < period:
+            errors.append(np.array(msg.position[:2]) - sent[k][1][:2])
+    errors = np.degrees(np.array(errors))
+    rms = np.sqrt((errors**2).mean(axis=0))
+    assert len(errors) > 1000 and np.all(rms < 1.0), f"rms {rms} deg over {len(errors)} states"
+    assert np.abs(errors).max() > 0.01, "the arm cannot track with no lag at all"
+
+
+def test_moves_servo_cp_and_bad_input(start_node, arm_client):
+    c = arm_client
+    sim = start_node("dvrk-sim", robot="mtm")
+    c.connect(sim)
+    c.wait(lambda: c.clock is not None and "measured_cp" in c.last, "/clock and measured_cp")
+    c.enable_and_home()
+    q0 = c.q()
+    goal = q0.copy()
+    goal[:3] += [0.3, 0.2, -0.25]
+
+    def move(topic, target, distance):
+        before, t0 = len(c.history["goal_reached"]), c.clock
+        n_states = len(c.states)
+        if topic == "move_jp":
+            c.joints(topic, target)
+        else:
+            c.pose(topic, target)
+        c.wait(lambda: len(c.history["goal_reached"]) > before, f"{topic} goal_reached", 20)
+        took = c.clock - t0
+        assert c.history["goal_reached"][before][1].data is True
+        assert any(s.is_busy for s in c.states[n_states:]), "is_busy while it moves"
+        c.wait(lambda: not c.states[-1].is_busy, "is_busy false")
+        assert took <= 1.1 * planned_duration(distance) + 0.02, (took, planned_duration(distance))
+        return took
+
+    took = move("move_jp", goal, 0.3)
+    assert took > 0.9 * planned_duration(0.3)  # it did interpolate
+    c.wait(lambda: np.abs(c.q() - goal).max() < 2e-3, "the arm at the move_jp goal", 5)
+
+    # move_cp: 3 cm along y; the joint distance comes from the arm's inverse kinematics.
+    T = c.cp()
+    T[:3, 3] += [0.0, 0.03, 0.0]
+    c.wait(lambda: c.ik.service_is_ready(), "inverse_kinematics")
+    request = QueryInverseKinematics.Request(jp=[float(x) for x in c.q()])
+    request.cp = c.last["measured_cp"].pose
+    request.cp.position.y += 0.03
+    future = c.ik.call_async(request)
+    c.wait(future.done, "the inverse kinematics answer")
+    assert future.result().result, future.result().message
+    distance = float(np.abs(np.array(future.result().jp) - c.q()).max())
+    move("move_cp", T, distance)
+    c.wait(lambda: np.linalg.norm(c.cp()[:3, 3] - T[:3, 3]) < 1e-3, "the tip at the goal", 5)
+
+    # servo_cp holds a pose within 1 mm and 1 degree.
+    T = c.cp()
+    T[:3, 3] += [0.02, -0.01, 0.015]
+    c.pose("servo_cp", T)
+    c.wait(lambda: np.linalg.norm(c.cp()[:3, 3] - T[:3, 3]) < 1e-3, "servo_cp reached", 5)
+    c.spin_for(1.0)
+    assert np.linalg.norm(c.cp()[:3, 3] - T[:3, 3]) < 1e-3
+    assert math.degrees(angle_between(c.cp()[:3, :3], T[:3, :3])) < 1.0
+
+    # Bad input: each refused on error, naming the problem; the arm keeps its command.
+    held = c.q()
+    far = T.copy()
+    far[0, 3] += 5.0  # 5 m away
+    cases = [
+        (lambda: c.state_command("jump"), "state_command 'jump' unknown"),
+        (lambda: c.joints("servo_jp", held[:5]), "5 joint values, expected 7"),
+        (lambda: c.joints("move_jp", held[:6]), "6 joint values, expected 7"),
+        (lambda: c.pose("servo_cp", np.full((4, 4), np.nan)), "non-finite"),
+        (lambda: c.pose("move_cp", far), "unreachable"),
+    ]
+    for send, words in cases:
+        n = len(c.errors)
+        send()
+        c.said(words, n, words)
+    n = len(c.errors)
+    c.joints("move_jp", goal)
+    c.joints("move_jp", q0)  # while the first runs: refused
+    c.said("a move is running", n, "the second move's refusal")
+    n_states = len(c.states)
+    c.state_command("enable")  # changes nothing, still answered
+    c.wait_state(n_states, lambda s: s.state == "ENABLED", "the answer to enable")
+    assert sim.running()
+
+    # disable stops all motion (here: the running move).
+    c.wait_state(n_states, lambda s: s.is_busy, "the move running")
+    c.state_command("disable")
+    c.wait(lambda: c.states[-1].state == "DISABLED" and not c.states[-1].is_busy, "DISABLED")
+    t_off = time.monotonic()
+    c.spin_for(0.5)
+    after = [m for t, m in c.history["measured_js"] if t > t_off + 0.2]
+    Q = np.array([m.position for m in after])
+    assert len(Q) > 50 and np.abs(Q - Q[0]).max() < 1e-3, "disabled: the arm stays put"
+
+
+def test_servo_cf_accelerates_as_the_model_and_presses_a_wall(start_node, arm_client, tmp_path):
+    from dvrk_impedance.model.robot import load  # the model's prediction (not the client)
+
+    robot = load("mtm")
+    tip = robot.forward_kinematics(robot.home)[:3, 3]
+    scene = tmp_path / "wall.yaml"
+    below = tip[2] - 0.03  # a 2 cm slab whose top is 2 cm below the tip
+    scene.write_text(
+        "objects:\n- {name: wall, type: box, size: [0.2, 0.2, 0.02], mass: 0.0,\n"
+        f"   position: [{tip[0]}, {tip[1]}, {below}], friction: 0.5}}\n"
+    )
+    c = arm_client
+    sim = start_node("dvrk-sim", robot="mtm", scene=str(scene))
+    c.connect(sim)
+    c.enable_and_home()
+    c.pub["use_gravity_compensation"].publish(Bool(data=True))
+    c.wait(lambda: "measured_cp" in c.last and "measured_cv" in c.last, "measured_cp/cv")
+    c.spin_for(0.2)
+    q, R = c.q(), c.cp()[:3, :3]
+    F = np.array([0.6, -0.8, 0.5])  # [N] base frame, away from the wall
+    J, M = robot.jacobian(q), robot.mass_matrix(q)
+    predicted = (J @ np.linalg.solve(M, J.T) @ np.concatenate((F, np.zeros(3))))[:3]
+    start = len(c.history["measured_cv"])
+    c.wrench("body/servo_cf", np.concatenate((R.T @ F, np.zeros(3))))
+    c.wait(lambda: len(c.history["measured_cv"]) > start + 400, "400 states", 20)
+    V = np.array(
+        [
+            [m.twist.linear.x, m.twist.linear.y, m.twist.linear.z]
+            for _, m in c.history["measured_cv"][start:]
+        ]
+    )
+    moving = np.flatnonzero(np.linalg.norm(V, axis=1) > 1e-3)
+    assert moving.size, "the force must move the tip"
+    v_early = V[moving[0] : moving[0] + 10].mean(axis=0)  # v = a t from rest
+    cosine = v_early @ predicted / (np.linalg.norm(v_early) * np.linalg.norm(predicted))
+    assert cosine > 0.99, (v_early, predicted, cosine)
+
+    # Back home, then press down on the wall with 2 N: the contact wrench balances it.
+    c.pub["use_gravity_compensation"].publish(Bool(data=True))
+    c.enable_and_home()
+    c.wrench("spatial/servo_cf", [0.0, 0.0, -2.0, 0.0, 0.0, 0.0])
+    c.spin_for(2.0)
+    cf = c.last["spatial/measured_cf"].wrench.force
+    assert cf.z == pytest.approx(2.0, rel=0.05), (cf.x, cf.y, cf.z)
+    assert abs(cf.x) < 0.1 and abs(cf.y) < 0.1
+    assert c.cp()[2, 3] < tip[2] - 0.005, "the tip went down onto the wall"

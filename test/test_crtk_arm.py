@@ -1,0 +1,141 @@
+"""The arm's own controller (sim_bridge.arm) on the World, no ROS: the state machine, the
+refusals, the servo loops and the moves, checked against the simulator's measurements."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from dvrk_impedance.model.robot import load
+from sim_bridge.arm import Arm, Mode, Refused, State
+from sim_bridge.motion import Unreachable, inverse_kinematics
+from sim_bridge.world import World
+
+
+@pytest.fixture(scope="module")
+def mtm():
+    return load("mtm")
+
+
+@pytest.fixture
+def rig(mtm):
+    world = World(mtm)
+    return world, Arm(mtm.copy(), control_period=world.control_period)
+
+
+def run(world, arm, steps: int) -> np.ndarray:
+    """Step the arm's torques; returns the measured q (steps, n)."""
+    Q = []
+    for _ in range(steps):
+        q, v, _ = world.measured_js()
+        world.set_effort(arm.update(q, v))
+        world.step()
+        Q.append(world.measured_js()[0])
+    return np.array(Q)
+
+
+def test_starts_disabled_refuses_then_enables_and_homes(rig, mtm):
+    world, arm = rig
+    assert arm.state is State.DISABLED and not arm.is_homed
+    for send in (
+        lambda: arm.servo_jp(mtm.home),
+        lambda: arm.servo_jf(np.zeros(7)),
+        lambda: arm.move_jp(mtm.home),
+    ):
+        with pytest.raises(Refused, match="DISABLED"):
+            send()
+    arm.state_command("enable")
+    with pytest.raises(Refused, match="not homed"):
+        arm.servo_jp(mtm.home)
+    arm.servo_jf(np.zeros(7))  # effort needs no homing
+    with pytest.raises(Refused, match="unknown"):
+        arm.state_command("jump")
+    assert ("state", None) in arm.outbox  # even a refused command answers with the state
+
+
+def test_home_then_move_jp_reaches_goal_on_time(rig, mtm):
+    world, arm = rig
+    world.data.qpos[world._qadr[0]] = 0.2  # not at home
+    arm.state_command("home")
+    assert arm.is_busy and arm.state is State.ENABLED
+    steps = int(np.ceil(arm.move.duration / world.control_period)) + 1
+    run(world, arm, steps)
+    assert arm.is_homed and not arm.is_busy
+    goal = mtm.home + [0.3, 0.2, -0.2, 0.0, 0.0, 0.0, 0.0]
+    arm.outbox.clear()
+    arm.move_jp(goal)
+    duration = arm.move.duration
+    # Closed form of the profile: distance / V + 1.5 V / A, A = 2 rad/s^2 and V = 1 rad/s
+    # or, for a short move, the peak speed that fits: sqrt(distance A / 1.5).
+    peak = min(1.0, np.sqrt(0.3 * 2.0 / 1.5))
+    assert duration == pytest.approx(0.3 / peak + 1.5 * peak / 2.0)
+    with pytest.raises(Refused, match="a move is running"):
+        arm.move_jp(mtm.home)
+    Q = run(world, arm, round(duration / world.control_period) + 1)
+    assert ("goal_reached", True) in arm.outbox and not arm.is_busy
+    assert np.abs(Q[-1] - goal).max() < 5e-3  # the PID a few mrad behind at the end
+
+
+def test_servo_cp_holds_pose_and_unreachable_is_refused(rig, mtm):
+    world, arm = rig
+    arm.state_command("home")
+    run(world, arm, 10)
+    T = world.measured_cp()
+    T[:3, 3] += [0.02, -0.01, 0.015]
+    T[:3, :3] = T[:3, :3] @ pin.rpy.rpyToMatrix(0.1, 0.0, -0.1)
+    arm.servo_cp(T)
+    run(world, arm, 1500)
+    M = world.measured_cp()
+    assert np.linalg.norm(M[:3, 3] - T[:3, 3]) < 1e-3
+    assert np.degrees(np.linalg.norm(pin.log3(M[:3, :3].T @ T[:3, :3]))) < 1.0
+    far = T.copy()
+    far[0, 3] += 5.0
+    with pytest.raises(Refused, match="unreachable"):
+        arm.servo_cp(far)
+    with pytest.raises(Unreachable):
+        inverse_kinematics(mtm, far, mtm.home)
+
+
+def test_servo_cf_is_jacobian_transpose_plus_gravity(rig, mtm):
+    world, arm = rig
+    arm.state_command("enable")
+    q = world.measured_js()[0]
+    w = np.array([1.0, -2.0, 0.5, 0.01, 0.0, -0.02])
+    arm.servo_cf(w, body=False)
+    np.testing.assert_allclose(arm.update(q, np.zeros(7)), mtm.jacobian(q).T @ w, atol=1e-12)
+    arm.use_gravity_compensation = True
+    expected = mtm.jacobian(q).T @ w + mtm.gravity(q)
+    np.testing.assert_allclose(arm.update(q, np.zeros(7)), expected, atol=1e-12)
+    R = mtm.forward_kinematics(q)[:3, :3]
+    arm.servo_cf(w, body=True)  # body axes: rotated to the base before J^T
+    spatial = np.concatenate((R @ w[:3], R @ w[3:]))
+    expected = mtm.jacobian(q).T @ spatial + mtm.gravity(q)
+    np.testing.assert_allclose(arm.update(q, np.zeros(7)), expected, atol=1e-12)
+
+
+def test_disable_brakes_and_tracking_error_faults(rig, mtm):
+    world, arm = rig
+    arm.state_command("home")
+    run(world, arm, 10)
+    arm.free()
+    world.set_applied_wrench([2.0, 0, 0, 0, 0, 0])
+    run(world, arm, 100)  # pushed while free: it moves
+    assert np.abs(world.measured_js()[1]).max() > 1e-3
+    arm.state_command("disable")
+    Q = run(world, arm, 600)
+    assert arm.mode is Mode.BRAKE
+    assert np.abs(Q[-100:] - Q[-1]).max() < 1e-4 and np.abs(world.measured_js()[1]).max() < 1e-2
+    world.set_applied_wrench(np.zeros(6))
+    arm.state_command("enable")
+    arm.state_command("home")
+    run(world, arm, int(arm.move.duration * 1000) + 5)
+    arm.outbox.clear()
+    world.set_applied_wrench([0, 0, -60.0, 0, 0, 0])  # far beyond what the PID holds
+    run(world, arm, 1000)
+    assert arm.state is State.FAULT
+    assert any(kind == "error" and "FAULT" in text for kind, text in arm.outbox)
+    with pytest.raises(Refused, match="FAULT"):
+        arm.servo_jf(np.zeros(7))
+    arm.state_command("enable")
+    assert arm.state is State.ENABLED
