@@ -51,14 +51,18 @@ def _lockstep_step(sim, executor, rate) -> None:
     sim.awaiting_ns = stamp = sim.publish_state()
     wait = sim.lockstep_timeout if sim.armed else FIRST_ANSWER_RETRY
     deadline = time.perf_counter() + wait
+    driven = True
     while not (sim.answered or sim.reset_requested or sim.stop.is_set()):
         remaining = deadline - time.perf_counter()
         if remaining <= 0:
             break
         executor.spin_once(timeout_sec=min(remaining, 0.1))
+        driven = sim.core.effort_driven
+        if not driven:
+            break  # disabled, or another command: nothing answers this state any more
     if sim.stop.is_set() or sim.reset_requested:
         return  # (after a reset: publish the reset state and wait for its answer)
-    if sim.answered:
+    if sim.answered or not driven:
         sim.advance()
     elif not sim.armed:
         # Nothing answered yet (a controller still connecting): the first state is

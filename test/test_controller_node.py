@@ -69,7 +69,12 @@ class Watch:
 
 def arm_pair(start_node, robot, q0, domain=None, **controller):
     sim = start_node(
-        "dvrk-sim", domain=domain, robot=robot, mode="lockstep", initial_joint_positions=list(q0)
+        "dvrk-sim",
+        domain=domain,
+        robot=robot,
+        mode="lockstep",
+        start_enabled=True,  # the controller drives it with servo_jf from the first state
+        initial_joint_positions=list(q0),
     )
     ctl = start_node("dvrk-controller", domain=domain, robot=robot, **SIM_TIME, **controller)
     return sim, ctl

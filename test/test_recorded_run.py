@@ -15,7 +15,9 @@ from dvrk_impedance.bags import read_bag
 
 def test_lockstep_run_is_recorded_whole_and_opens_everywhere(start_node, peer, tmp_path):
     bag_path = tmp_path / "run.mcap"
-    sim = start_node("dvrk-sim", robot="mtm", mode="lockstep", record=str(bag_path))
+    sim = start_node(
+        "dvrk-sim", robot="mtm", mode="lockstep", start_enabled=True, record=str(bag_path)
+    )
     ctl = start_node("dvrk-controller", robot="mtm", mode="impedance", use_sim_time=True)
     sim_log = sim.log
     # Let it run about a simulated second (the sim logs its rate every 5 s; watch the file).

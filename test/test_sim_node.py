@@ -459,3 +459,26 @@ def test_realtime_pace_clock_rate_and_watchdog(robots, start_sim, controller):
     c.policy = None
     c.spin_until(lambda: any("watchdog" in e for e, _ in c.errors), 5, "the watchdog")
     assert "no valid servo_jf for 30 ms" in next(e for e, _ in c.errors if "watchdog" in e)
+
+
+def test_help_and_params_template_exit_0_without_a_node(tmp_path):
+    import yaml
+
+    from sim_bridge.parameters import PARAMETERS
+
+    for flag in ("--help", "-h"):
+        out = subprocess.run(
+            [*executable("dvrk-sim"), flag], capture_output=True, text=True, timeout=60
+        )
+        assert out.returncode == 0, out.stderr
+        assert "usage: dvrk-sim" in out.stdout and "--ros-args" in out.stdout
+        for p in PARAMETERS:
+            assert p.name in out.stdout
+        assert "[dvrk_sim]" not in out.stdout + out.stderr  # no node was created
+    out = subprocess.run(
+        [*executable("dvrk-sim"), "--params-template"], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+    values = yaml.safe_load(out.stdout)["dvrk_sim"]["ros__parameters"]
+    assert values["mode"] == "realtime" and values["start_enabled"] is False
+    assert "# servo_p: []" in out.stdout  # empty arrays have no type in a parameters file

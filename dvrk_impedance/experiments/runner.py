@@ -213,6 +213,8 @@ def run_scenario(
             "-p",
             "mode:=lockstep",
             "-p",
+            "start_enabled:=true",  # a servo_jf controller drives it from the first state
+            "-p",
             f"record:={bag}",
         ]
         if run.scene:

@@ -117,10 +117,10 @@ class StatePublisher:
                 cv.set_stamp(msg.header, stamp)
         if "cp" in s:
             for topic in ("measured_cp", "local/measured_cp"):
-                self._pose(topic, listened, s["cp"])
+                self._pose_topic(topic, listened, s["cp"])
         if "setpoint_cp" in s:
             for topic in ("setpoint_cp", "local/setpoint_cp"):
-                self._pose(topic, listened, s["setpoint_cp"])
+                self._pose_topic(topic, listened, s["setpoint_cp"])
         if "cv" in s and "measured_cv" in listened:
             cv.fill_twist(msgs["measured_cv"].twist, s["cv"])
             self._publish("measured_cv")
@@ -139,7 +139,7 @@ class StatePublisher:
         cv.fill_joint_state(js, *s["js"])
         self._publish("measured_js")
 
-    def _pose(self, topic: str, listened, T) -> None:
+    def _pose_topic(self, topic: str, listened, T) -> None:
         if topic in listened:
             cv.fill_pose(self.msgs[topic].pose, T)
             self._publish(topic)
