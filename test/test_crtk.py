@@ -160,6 +160,13 @@ class ArmClient:
         end = time.monotonic() + seconds
         self.wait(lambda: time.monotonic() > end, f"{seconds} s", seconds + 5)
 
+    def pace(self, seconds: float = 1.0) -> float:
+        """Simulated seconds per wall second, from /clock."""
+        self.wait(lambda: self.clock is not None, "/clock")
+        t0, s0 = time.monotonic(), self.clock
+        self.spin_for(seconds)
+        return (self.clock - s0) / (time.monotonic() - t0)
+
     def said(self, words: str, after: int, what: str):
         self.wait(lambda: any(words in e for e in self.errors[after:]), what, 10)
         return next(e for e in self.errors[after:] if words in e)
@@ -192,6 +199,9 @@ def test_servo_jp_sine_follows_within_one_degree(start_node, arm_client):
     q0 = np.array(c.last["setpoint_js"].position)
     assert np.abs(c.q() - q0).max() < 0.01  # homed: at its setpoint
 
+    pace = c.pace()
+    if pace < 0.8:  # the stock example runs on the wall clock: it needs a real-time arm
+        pytest.skip(f"machine too loaded: the simulator runs at {pace:.2f}x real time")
     amplitude, period, rate = math.radians(10.0), 10.0, 200.0
     sent = []  # (time, command)
     start = time.monotonic()
@@ -220,7 +230,7 @@ def test_servo_jp_sine_follows_within_one_degree(start_node, arm_client):
 
 def test_moves_servo_cp_and_bad_input(start_node, arm_client):
     c = arm_client
-    sim = start_node("dvrk-sim", robot="mtm")
+    sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True)
     c.connect(sim)
     c.wait(lambda: c.clock is not None and "measured_cp" in c.last, "/clock and measured_cp")
     c.enable_and_home()
@@ -228,19 +238,26 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client):
     goal = q0.copy()
     goal[:3] += [0.3, 0.2, -0.25]
 
+    def stamp(msg) -> float:
+        return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
     def move(topic, target, distance):
-        before, t0 = len(c.history["goal_reached"]), c.clock
-        n_states = len(c.states)
+        """Send a move; its duration in simulated time, from the operating_state stamps
+        (the sim runs with use_sim_time: stamps are simulated time, whatever the load)."""
+        before, n_states = len(c.history["goal_reached"]), len(c.states)
         if topic == "move_jp":
             c.joints(topic, target)
         else:
             c.pose(topic, target)
-        c.wait(lambda: len(c.history["goal_reached"]) > before, f"{topic} goal_reached", 20)
-        took = c.clock - t0
+        c.wait(lambda: len(c.history["goal_reached"]) > before, f"{topic} goal_reached", 60)
         assert c.history["goal_reached"][before][1].data is True
-        assert any(s.is_busy for s in c.states[n_states:]), "is_busy while it moves"
         c.wait(lambda: not c.states[-1].is_busy, "is_busy false")
-        assert took <= 1.1 * planned_duration(distance) + 0.02, (took, planned_duration(distance))
+        states = c.states[n_states:]
+        busy = next((s for s in states if s.is_busy), None)
+        assert busy is not None, "is_busy while it moves"
+        done = next(s for s in states if stamp(s) >= stamp(busy) and not s.is_busy)
+        took = stamp(done) - stamp(busy)
+        assert took <= 1.1 * planned_duration(distance), (took, planned_duration(distance))
         return took
 
     took = move("move_jp", goal, 0.3)
@@ -298,11 +315,10 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client):
     c.wait_state(n_states, lambda s: s.is_busy, "the move running")
     c.state_command("disable")
     c.wait(lambda: c.states[-1].state == "DISABLED" and not c.states[-1].is_busy, "DISABLED")
-    t_off = time.monotonic()
-    c.spin_for(0.5)
-    after = [m for t, m in c.history["measured_js"] if t > t_off + 0.2]
-    Q = np.array([m.position for m in after])
-    assert len(Q) > 50 and np.abs(Q - Q[0]).max() < 1e-3, "disabled: the arm stays put"
+    n = len(c.history["measured_js"])
+    c.wait(lambda: len(c.history["measured_js"]) > n + 300, "300 states disabled", 60)
+    Q = np.array([m.position for _, m in c.history["measured_js"][n + 100 :]])
+    assert np.abs(Q - Q[0]).max() < 1e-3, "disabled: the arm stays put"
 
 
 def test_servo_cf_accelerates_as_the_model_and_presses_a_wall(start_node, arm_client, tmp_path):
@@ -346,7 +362,8 @@ def test_servo_cf_accelerates_as_the_model_and_presses_a_wall(start_node, arm_cl
     c.pub["use_gravity_compensation"].publish(Bool(data=True))
     c.enable_and_home()
     c.wrench("spatial/servo_cf", [0.0, 0.0, -2.0, 0.0, 0.0, 0.0])
-    c.spin_for(2.0)
+    n = len(c.history["measured_cv"])
+    c.wait(lambda: len(c.history["measured_cv"]) > n + 1500, "1.5 s simulated of pressing", 120)
     cf = c.last["spatial/measured_cf"].wrench.force
     assert cf.z == pytest.approx(2.0, rel=0.05), (cf.x, cf.y, cf.z)
     assert abs(cf.x) < 0.1 and abs(cf.y) < 0.1
