@@ -11,10 +11,8 @@ own topics, CRTK, ...), the two loops (`sim_bridge.loops`) and recording
 instabilities, as the dVRK does) and /<arm>/warning (clamped efforts, stale answers, rejected
 sim controls). The topic table, the state machine and the modes are in the README.
 
-Safety: with no valid servo_jf for `watchdog_timeout` of simulated time while a servo_jf
-stream drives the arm, the effort goes to zero (/<arm>/error) until commands resume; bad
-commands are refused whole and efforts beyond the description's limits clamped (throttled);
-a state that goes non-finite resets the world (/<arm>/error).
+Safety: a servo_jf stream silent for `watchdog_timeout` (simulated) gets zero effort; bad
+commands are refused whole, efforts clamped; a non-finite state resets the world.
 """
 
 from __future__ import annotations
@@ -31,37 +29,20 @@ from sim_bridge import loops, parameters
 from sim_bridge.adapters import adapter_class
 from sim_bridge.adapters.sim_control import SimControl
 from sim_bridge.arm import Arm, Mode, Refused
-from sim_bridge.world import CommandError, World
+from sim_bridge.world import CommandError, World, load_scene
 
 THROTTLE = 1.0  # [s, wall] per kind of warning/error: a 1 kHz stream of one mistake says it once
 LISTENERS_PERIOD = 0.1  # [s, wall]
 EXIT_BAD_INPUT = 2
 
 
-def load_scene(path: str) -> list[dict]:
-    """Objects of a scene YAML file (`objects:` list of dicts); [] for an empty path."""
-    if not path:
-        return []
-    try:
-        with open(path) as f:
-            doc = yaml.safe_load(f) or {}
-    except OSError as exc:
-        raise ValueError(f"scene {path}: {exc.strerror or exc}") from None
-    objects = doc.get("objects", []) if isinstance(doc, dict) else None
-    if not isinstance(objects, list) or not all(isinstance(o, dict) for o in objects):
-        raise ValueError(f"{path}: 'objects' must be a list of object dicts")
-    return objects
-
-
 class Simulator:
-    """The ROS shell around a World: parameters, the simulator's own topics, the interface
-    adapters and the two loops. Adapters use `node`, `ns`, `qos`, `frame_id`, `world`,
-    `lock`, `listening`/`watch`, `record`/`recorded`, `warn`/`error`, `stamp_ns` and the
-    commands (`servo_jf`)."""
+    """The ROS shell around the World and the arm (`core`). Adapters use `node`, `ns`, `qos`,
+    `frame_id`, `world`, `core`, `lock`, `listening`/`listened`/`watch`,
+    `record`/`recorded`, `warn`/`error`, `stamp_ns`, `command` and `servo_jf`."""
 
     def __init__(self, node, stop: threading.Event):
         from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from std_msgs.msg import String
 
         from dvrk_impedance.model.robot import default_arm, load
 
@@ -120,20 +101,7 @@ class Simulator:
             from sim_bridge.recording import Recording
 
             self.recording = Recording(node, p["record"])
-        self._String = String
-        self.pub_warning = node.create_publisher(String, f"{self.ns}/warning", self.qos)
-        self.pub_error = node.create_publisher(String, f"{self.ns}/error", self.qos)
-        self.recorded(f"{self.ns}/error", "std_msgs/msg/String", self.pub_error)
-        self.recorded(f"{self.ns}/warning", "std_msgs/msg/String", self.pub_warning)
-        # The simulator's own topics first, CRTK last: its measured_js closes every state.
-        self.control = SimControl(self)
-        names = [n for n in p["interfaces"] if n != "crtk"] + ["crtk"]
-        self.adapters = [self.control] + [adapter_class(name)(self) for name in names]
-        self.crtk = self.adapters[-1]
-        if self.recording is not None:
-            self.recording.subscribe(
-                p["record_topics"] or [f"{self.ns}/setpoint_cp:geometry_msgs/msg/PoseStamped"]
-            )
+        names = self._interfaces(p)
         self.steps_done = 0  # control steps since start (not reset), for the rate
         self.instabilities = 0
         self.failure: Exception | None = None  # what ended the physics thread, if anything
@@ -142,6 +110,26 @@ class Simulator:
             f"physics_dt {w.physics_dt * 1e3:g} ms x {w.n_substeps} = control period "
             f"{w.control_period * 1e3:g} ms, scene objects {w.objects}, interfaces {names}"
         )
+
+    def _interfaces(self, p: dict) -> list[str]:
+        """Reports, then the adapters: the simulator's own topics first, CRTK last (its
+        measured_js closes every state); returns the interface names."""
+        from std_msgs.msg import String
+
+        node, ns, self._String = self.node, self.ns, String
+        self.pub_warning = node.create_publisher(String, f"{ns}/warning", self.qos)
+        self.pub_error = node.create_publisher(String, f"{ns}/error", self.qos)
+        self.recorded(f"{ns}/error", "std_msgs/msg/String", self.pub_error)
+        self.recorded(f"{ns}/warning", "std_msgs/msg/String", self.pub_warning)
+        self.control = SimControl(self)
+        names = [n for n in p["interfaces"] if n != "crtk"] + ["crtk"]
+        self.adapters = [self.control] + [adapter_class(name)(self) for name in names]
+        self.crtk = self.adapters[-1]
+        if self.recording is not None:
+            self.recording.subscribe(
+                p["record_topics"] or [f"{ns}/setpoint_cp:geometry_msgs/msg/PoseStamped"]
+            )
+        return names
 
     def _make_arm(self, p: dict, robot) -> Arm:
         arm = parameters.make_arm(p, self.world, robot.copy())
