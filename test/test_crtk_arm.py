@@ -139,3 +139,23 @@ def test_disable_brakes_and_tracking_error_faults(rig, mtm):
         arm.servo_jf(np.zeros(7))
     arm.state_command("enable")
     assert arm.state is State.ENABLED
+
+
+def test_servo_jp_sine_at_200_hz_tracks_within_one_degree(rig, mtm):
+    """The stock CRTK example without the middleware: +-10 deg on joints 1 and 2, one period
+    over 10 s, commands at 200 Hz; the measured joints against the latest command."""
+    world, arm = rig
+    arm.state_command("home")
+    run(world, arm, 10)
+    q0, errors = world.measured_js()[0], []
+    for k in range(10_000):
+        if k % 5 == 0:  # 200 Hz
+            q_cmd = q0.copy()
+            q_cmd[:2] += np.radians(10.0) * np.sin(2 * np.pi * k * world.control_period / 10.0)
+            arm.servo_jp(q_cmd)
+        q, v, _ = world.measured_js()
+        world.set_effort(arm.update(q, v))
+        world.step()
+        errors.append(world.measured_js()[0][:2] - q_cmd[:2])
+    rms = np.degrees(np.sqrt(np.mean(np.square(errors), axis=0)))
+    assert np.all(rms < 1.0) and np.all(rms > 0.01), rms
