@@ -16,10 +16,11 @@ from collections.abc import Sequence
 
 import mujoco
 import numpy as np
+import yaml
 
 from dvrk_impedance.model import mujoco_model as mjcf
 
-__all__ = ["World", "CommandError"]
+__all__ = ["World", "CommandError", "load_scene"]
 
 # MuJoCo's own "bad value" bound (mjMAXVAL): beyond it a state is as useless as a NaN.
 MAX_VALUE = 1e10
@@ -49,6 +50,21 @@ def _finite_vector(value, size: int, what: str) -> np.ndarray:
         bad = np.flatnonzero(~np.isfinite(v)).tolist()
         raise CommandError(f"{what}: non-finite values at indices {bad}", "non-finite")
     return v
+
+
+def load_scene(path: str) -> list[dict]:
+    """Objects of a scene YAML file (`objects:` list of dicts); [] for an empty path."""
+    if not path:
+        return []
+    try:
+        with open(path) as f:
+            doc = yaml.safe_load(f) or {}
+    except OSError as exc:
+        raise ValueError(f"scene {path}: {exc.strerror or exc}") from None
+    objects = doc.get("objects", []) if isinstance(doc, dict) else None
+    if not isinstance(objects, list) or not all(isinstance(o, dict) for o in objects):
+        raise ValueError(f"{path}: 'objects' must be a list of object dicts")
+    return objects
 
 
 class World:
@@ -169,22 +185,23 @@ class World:
 
     # --- commands -----------------------------------------------------------------------
 
-    def by_name(self, names: Sequence[str], values) -> np.ndarray:
+    def by_name(self, names: Sequence[str], values, what: str = "efforts") -> np.ndarray:
         """(n,) values in `joint_names` order from values given per joint name.
 
         With names, every joint must appear exactly once; empty names mean the values are in
         `joint_names` order already. Only names and types are checked here (CommandError
         naming unknown, duplicated or missing joints); `check_effort` checks the values.
+        what: the values' name in the messages.
         """
         try:
             v = np.array(values, dtype=float).reshape(-1)
         except (TypeError, ValueError) as exc:
-            raise CommandError(f"effort: not a vector of numbers ({exc})", "type") from None
+            raise CommandError(f"{what}: not a vector of numbers ({exc})", "type") from None
         names = list(names)
         if not names:
             return v
         if len(names) != v.size:
-            raise CommandError(f"{len(names)} joint names but {v.size} efforts", "length")
+            raise CommandError(f"{len(names)} joint names but {v.size} {what}", "length")
         if names == self.joint_names:
             return v  # the usual case: measured_js order
         unknown = [n for n in names if n not in self.joint_names]

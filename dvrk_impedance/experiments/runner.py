@@ -146,6 +146,7 @@ def _describe(domains: list[int]) -> str:
 
 def _sim_args(run, bag: Path) -> list[str]:
     args = ["--ros-args", "-p", f"robot:={run.robot}", "-p", "mode:=lockstep"]
+    args += ["-p", "start_enabled:=true"]  # a servo_jf controller drives it from the first state
     args += ["-p", f"record:={bag}"]
     if run.scene:
         args += ["-p", f"scene:={run.scene}"]
