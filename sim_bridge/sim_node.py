@@ -26,6 +26,7 @@ import numpy as np
 import yaml
 
 from dvrk_impedance.errors import EXIT_BAD_INPUT
+from dvrk_impedance.topics import controller_setpoint_cp
 from sim_bridge import loops, parameters
 from sim_bridge.adapters import adapter_class
 from sim_bridge.adapters.sim_control import SimControl
@@ -127,7 +128,8 @@ class Simulator:
         self.crtk = self.adapters[-1]
         if self.recording is not None:
             self.recording.subscribe(
-                p["record_topics"] or [f"{ns}/setpoint_cp:geometry_msgs/msg/PoseStamped"]
+                p["record_topics"]
+                or [f"{controller_setpoint_cp(self.arm)}:geometry_msgs/msg/PoseStamped"]
             )
         return names
 

@@ -42,7 +42,7 @@ def test_inprocess_bag_equals_dds_bag(tmp_path):
         "/MTMR/measured_js": ("position", "velocity", "effort"),
         "/MTMR/servo_jf": ("effort",),
         "/MTMR/measured_cp": ("position", "orientation"),
-        "/MTMR/setpoint_cp": ("position", "orientation"),
+        "/MTMR/controller/setpoint_cp": ("position", "orientation"),
     }.items():
         a, b = _by_stamp(dds, topic, fields), _by_stamp(inproc, topic, fields)
         stamps = sorted(s for s in b if s <= end)

@@ -3,7 +3,8 @@
 Inputs are the topics of one arm namespace ``/<arm>`` loaded by :func:`.bags.read_bag`:
 
 - ``/<arm>/measured_cp`` (PoseStamped): actual tip position ``y(t)``, m;
-- ``/<arm>/setpoint_cp`` (PoseStamped): desired tip position ``d(t)``, m;
+- ``/<arm>/controller/setpoint_cp`` (PoseStamped; else the arm's ``/<arm>/setpoint_cp``):
+  desired tip position ``d(t)``, m;
 - optional ``/<arm>/spatial/measured_cf`` or ``/<arm>/sim/applied_wrench`` (WrenchStamped): the
   external force on the tip, N; ``/<arm>/measured_cv`` (TwistStamped) and ``/<arm>/servo_jf``
   (JointState efforts) for the plots.
@@ -31,6 +32,7 @@ import numpy as np
 from dvrk_impedance.bags import FAST_TYPES, Bag, BagError, read_bag
 from dvrk_impedance.errors import EXIT_BAD_INPUT
 from dvrk_impedance.experiments import metrics
+from dvrk_impedance.topics import desired_pose
 
 POSE = "geometry_msgs/msg/PoseStamped"
 WRENCH = "geometry_msgs/msg/WrenchStamped"
@@ -81,7 +83,7 @@ def find_arms(bag: Bag) -> list[str]:
     for name in bag.topics:
         if name.endswith("/measured_cp"):
             ns = name[: -len("/measured_cp")]
-            if f"{ns}/setpoint_cp" in bag.topics and ns.count("/") == 1:
+            if ns.count("/") == 1 and desired_pose(bag.topics, ns[1:]):
                 arms.append(ns[1:])
     return sorted(arms)
 
@@ -107,7 +109,8 @@ def _aligned(bag: Bag, arm: str):
     """(t, y, e, t_setpoint, p_setpoint) of one arm: measured stamps inside the setpoint's
     span relative to the first measured stamp, tip (N, 3), error y - d (N, 3), and the setpoints
     sorted by stamp on the same time base."""
-    cp_name, sp_name = f"/{arm}/measured_cp", f"/{arm}/setpoint_cp"
+    cp_name = f"/{arm}/measured_cp"
+    sp_name = desired_pose(bag.topics, arm) or f"/{arm}/controller/setpoint_cp"
     missing = [n for n in (cp_name, sp_name) if n not in bag.topics or not bag.topics[n].count]
     if missing:
         raise AnalysisError(f"{bag.path}: no messages on {', '.join(missing)}")

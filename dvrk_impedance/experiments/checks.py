@@ -15,6 +15,7 @@ import numpy as np
 from dvrk_impedance.bags import read_bag
 from dvrk_impedance.experiments import metrics
 from dvrk_impedance.model.robot import load
+from dvrk_impedance.topics import desired_pose
 
 
 @dataclass
@@ -74,8 +75,9 @@ def trace(bag_path, arm: str) -> Trace:
     cp = bag.topic(f"{ns}/measured_cp")
     tip = _at(cp.stamp, cp.position, t)
     target = np.full_like(tip, np.nan)
-    if f"{ns}/setpoint_cp" in bag.topics and bag.topics[f"{ns}/setpoint_cp"].count:
-        sp = bag.topic(f"{ns}/setpoint_cp")
+    sp_topic = desired_pose(bag.topics, arm)
+    if sp_topic and bag.topics[sp_topic].count:
+        sp = bag.topic(sp_topic)
         target = _at(sp.stamp, sp.position, t)
     jf = bag.topic(f"{ns}/servo_jf")
     tau = _at(jf.stamp, jf.effort, t)

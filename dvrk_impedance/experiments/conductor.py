@@ -11,6 +11,7 @@ import numpy as np
 
 from dvrk_impedance.control.core import SPECS
 from dvrk_impedance.parameter_spec import convert
+from dvrk_impedance.topics import controller_servo_cp
 
 
 def typed(name: str, value):
@@ -116,7 +117,7 @@ class Waypoints:
             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
         )
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.pub = node.create_publisher(PoseStamped, f"{ns}/servo_cp", reliable)
+        self.pub = node.create_publisher(PoseStamped, controller_servo_cp(run.arm), reliable)
         self.reached: list[float] = []  # simulated times the conductor saw the tip arrive
 
     def _on_cp(self, msg):

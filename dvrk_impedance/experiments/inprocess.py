@@ -25,6 +25,7 @@ from dvrk_impedance.bags import BagWriter
 from dvrk_impedance.bags.cdr import Template
 from dvrk_impedance.control.core import Controller
 from dvrk_impedance.model.robot import load
+from dvrk_impedance.topics import controller_setpoint_cp
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -99,7 +100,7 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
         **{f"/sim/{name}/measured_cp": POSE for name in world.objects},
         f"{ns}/measured_js": JOINT_STATE,
         f"{ns}/servo_jf": JOINT_STATE,
-        f"{ns}/setpoint_cp": POSE,
+        controller_setpoint_cp(run.arm): POSE,
         f"{ns}/sim/applied_wrench": WRENCH,
     }
     template = {
@@ -168,7 +169,9 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
             last_ns = t_ns
             tau = controller.update(t_ns * 1e-9, q, v, dt=min(dt, 0.1))
             write(f"{ns}/servo_jf", t_ns, tau)
-            write(f"{ns}/setpoint_cp", t_ns, pose_run(controller.target.oMd, wxyz=False))
+            write(
+                controller_setpoint_cp(run.arm), t_ns, pose_run(controller.target.oMd, wxyz=False)
+            )
             # The simulator's step: clamp, due pushes, one control period.
             command, _ = world.check_effort(world.by_name(names, tau))
             while pushes and pushes[0][0] <= t_ns:

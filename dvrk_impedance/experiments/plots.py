@@ -13,6 +13,7 @@ import numpy as np
 
 from dvrk_impedance.experiments.analyze import find_arms, has_wrenches, sorted_by_stamp
 from dvrk_impedance.experiments.metrics import AXES
+from dvrk_impedance.topics import desired_pose
 
 
 def _pyplot():
@@ -37,8 +38,8 @@ def _save(plt, fig, path: Path, written: list[str], dpi: int = 100) -> None:
 def _position(plt, bag, name, t0):
     ns = f"/{name}"
     t_m, p_m = sorted_by_stamp(bag.topic(f"{ns}/measured_cp"), "position")
-    sp = f"{ns}/setpoint_cp"
-    t_s, p_s = sorted_by_stamp(bag.topic(sp), "position") if sp in bag.topics else (None, None)
+    sp = desired_pose(bag.topics, name)
+    t_s, p_s = sorted_by_stamp(bag.topic(sp), "position") if sp else (None, None)
     fig, axs = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
     for k, axis in enumerate(AXES):
         axs[k].plot(t_m - t0, p_m[:, k] * 1e3, label="measured_cp")

@@ -4,10 +4,10 @@
     dvrk-controller --ros-args --params-file config/controllers/mtm_impedance.yaml
 
 Answers every /<arm>/measured_js with a /<arm>/servo_jf stamped like it (a simulator in
-lockstep matches on the stamp), and publishes /<arm>/setpoint_cp (the desired pose) and
-/<arm>/error, /<arm>/warning. Reads /<arm>/spatial/measured_cf (external wrench, when
-use_measured_wrench) and /<arm>/servo_cp (a new pose to hold). Parameters are the table of
-`dvrk_impedance.control.parameters.PARAMETERS` (`dvrk-controller --help` lists them,
+lockstep matches on the stamp), and publishes /<arm>/controller/setpoint_cp (the desired
+pose) and /<arm>/error, /<arm>/warning. Reads /<arm>/spatial/measured_cf (external wrench,
+when use_measured_wrench) and /<arm>/controller/servo_cp (a new pose to hold). Parameters are
+the table of `dvrk_impedance.control.parameters.PARAMETERS` (`dvrk-controller --help` lists them,
 `--params-template [ROBOT]` prints a params file of their defaults); changes are validated
 atomically (a rejected change says why) and take effect at the next cycle, gains through a
 first-order filter. With no
@@ -41,6 +41,7 @@ from dvrk_impedance.control.parameters import PARAMETERS, ROBOTS, SPECS, robot_k
 from dvrk_impedance.model.robot import DescriptionError, default_arm, load
 from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.ros.declare import declare
+from dvrk_impedance.topics import controller_servo_cp, controller_setpoint_cp
 
 STALE_CHECK_PERIOD = 0.01  # [s, wall]
 
@@ -83,7 +84,7 @@ class ControllerNode(Node):
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         ns = f"/{self.arm}"
-        self.setpoint_cp = self.create_publisher(PoseStamped, f"{ns}/setpoint_cp", qos)
+        self.setpoint_cp = self.create_publisher(PoseStamped, controller_setpoint_cp(self.arm), qos)
         self.error_pub = self.create_publisher(String, f"{ns}/error", 10)
         self.warning_pub = self.create_publisher(String, f"{ns}/warning", 10)
         # Listen before servo_jf exists: a lockstep simulator starts once it sees servo_jf.
@@ -91,7 +92,7 @@ class ControllerNode(Node):
         self.create_subscription(
             WrenchStamped, f"{ns}/spatial/measured_cf", self._on_measured_cf, qos
         )
-        self.create_subscription(PoseStamped, f"{ns}/servo_cp", self._on_servo_cp, qos)
+        self.create_subscription(PoseStamped, controller_servo_cp(self.arm), self._on_servo_cp, qos)
         self.servo_jf = self.create_publisher(JointState, f"{ns}/servo_jf", qos)
         self.create_timer(
             STALE_CHECK_PERIOD, self._check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME)

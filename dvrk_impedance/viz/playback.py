@@ -22,6 +22,7 @@ import numpy as np
 
 from dvrk_impedance.bags import BagError, read_bag
 from dvrk_impedance.model.mujoco_model import EE_SITE
+from dvrk_impedance.topics import desired_pose
 
 __all__ = [
     "RunError",
@@ -187,7 +188,7 @@ def open_run(path, *, robot=None, scene=None, arm: str | None = None) -> Run:
         t=js.t,
         q=q,
         objects=objects,
-        setpoint=_stamped(bag, f"/{arm}/setpoint_cp", "position"),
+        setpoint=_stamped(bag, desired_pose(bag.topics, arm) or "", "position"),
         tip=_stamped(bag, f"/{arm}/measured_cp", "position"),
         applied=_stamped(bag, f"/{arm}/sim/applied_wrench", "force"),
         contact=_stamped(bag, f"/{arm}/spatial/measured_cf", "force"),
