@@ -34,7 +34,7 @@ def config_files():
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(include=["dvrk_impedance*", "sim_bridge*"]),
+    packages=find_packages(include=["dvrk_impedance*", "sim_bridge*", "ambf_client"]),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

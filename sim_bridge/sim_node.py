@@ -45,6 +45,7 @@ from mujoco import mju_mat2Quat
 from sim_bridge.world import CommandError, World
 
 MODES = ("realtime", "lockstep")
+INTERFACES = ("crtk", "ambf")
 THROTTLE = 1.0  # [s, wall] per kind of warning/error: a 1 kHz stream of one mistake says it once
 RATE_PUBLISH_PERIOD = 1.0  # [s, wall]
 RATE_LOG_PERIOD = 5.0  # [s, wall]
@@ -160,6 +161,11 @@ class Simulator:
             WrenchStamped, f"{ns}/sim/applied_wrench", self._on_wrench, qos
         )
         self.srv_reset = node.create_service(Trigger, f"{ns}/sim/reset", self._on_reset)
+        self.ambf = None  # AMBF's topic set, when `interfaces` names it
+        if "ambf" in p["interfaces"]:
+            from sim_bridge.adapters.ambf import AmbfAdapter
+
+            self.ambf = AmbfAdapter(self, node, namespace=p["ambf_namespace"])
 
         # Messages are filled in place every period: no per-period allocation of the shells.
         self.msg_js = JointState()
@@ -235,8 +241,16 @@ class Simulator:
             "lockstep_timeout": 1.0,
             "scene": "",
             "record": "",
+            "ambf_namespace": "/ambf/env/",
         }
         p = {name: node.declare_parameter(name, value).value for name, value in defaults.items()}
+        p["interfaces"] = list(node.declare_parameter("interfaces", ["crtk"]).value)
+        unknown = [i for i in p["interfaces"] if i not in INTERFACES]
+        if unknown or "crtk" not in p["interfaces"]:
+            raise ValueError(
+                f"parameter interfaces must list crtk and optionally ambf {INTERFACES}, "
+                f"got {p['interfaces']}"
+            )
         # Dynamic typing: [0, 1] (integers) is as good as [0.0, 1.0]; empty means robot.home.
         raw = node.declare_parameter("initial_joint_positions", None, dynamic).value
         if raw is not None and not (
@@ -370,15 +384,21 @@ class Simulator:
         self._record(self.sub_wrench.topic_name, msg)
 
     def _on_reset(self, _request, response):
-        with self.lock:
-            self._reset_locked()
+        self.reset()
         response.success = True
         response.message = "reset to the initial state at t = 0"
         self.log.info(response.message)
         return response
 
+    def reset(self) -> None:
+        """Back to the initial state (the reset service, AMBF's World/Command/Reset)."""
+        with self.lock:
+            self._reset_locked()
+
     def _reset_locked(self) -> None:
         self.world.reset()
+        if self.ambf is not None:
+            self.ambf.reset()
         self.scheduled = list(self.initial_schedule)
         self.command = self.zero
         self.armed = self.tripped = False
@@ -431,6 +451,8 @@ class Simulator:
         self.pub_js.publish(js)
         self._record(self.pub_js, js)
         self.published_js += 1
+        if self.ambf is not None:
+            self.ambf.publish()
         return t_ns
 
     @staticmethod
@@ -474,6 +496,9 @@ class Simulator:
                     f"t = {now * 1e-9:.3f} s; applying zero effort until commands resume"
                 )
             tau = self.zero if self.tripped else (self.command if effort is None else effort)
+            if self.ambf is not None:  # AMBF's joint commands add to the CRTK ones
+                self.ambf.before_step()
+                tau = tau + self.ambf.effort(*w.measured_js()[:2])
             w.set_effort(tau)
             stable = w.step()
             if not stable:
@@ -573,6 +598,10 @@ class Simulator:
         start = time.perf_counter()
         k = 0
         while not self.stop.is_set():
+            if self.ambf is not None and self.ambf.throttled():
+                self._throttled_period(rate)
+                start, k = time.perf_counter(), 0  # free running resumes from now
+                continue
             self.publish_state()
             k += 1
             deadline = start + k * period
@@ -584,6 +613,16 @@ class Simulator:
                 start, k = now, 0
             self.advance()
             rate.tick()
+
+    def _throttled_period(self, rate) -> None:
+        """AMBF step throttling: the steps the World client granted, at once, then the state
+        (also published every idle period while no step is granted)."""
+        from sim_bridge.adapters.ambf import IDLE_PERIOD
+
+        for _ in range(self.ambf.wait_for_steps(IDLE_PERIOD)):
+            self.advance()
+            rate.tick()
+        self.publish_state()
 
 
 class Recording:

@@ -78,6 +78,7 @@ class Joint:
     armature: float  # [kg m^2]
     home: float
     role: str = ""  # "actuated", "passive", "fixed", "loop"
+    controller: tuple[float, float, float] | None = None  # AMBF's joint PID (P, I, D) if given
 
     # Derived at parse time; `axis` may be re-aligned for loops (see align_loop_axes).
     placement: np.ndarray = field(default=None, repr=False)  # (4,4) child in parent at q = 0
@@ -533,7 +534,20 @@ def _read_joint(path: Path, key: str, node, bodies_by_key: dict[str, Body]) -> J
         effort_limit=effort,
         armature=armature,
         home=r.number("home", 0.0),
+        controller=_read_controller(path, key, node),
     )
+
+
+def _read_controller(path: Path, key: str, node) -> tuple[float, float, float] | None:
+    """A joint's `controller {P, I, D}` (the gains AMBF's position/velocity commands use)."""
+    if "controller" not in node:
+        return None
+    sub = _Reader(path, f"{key}: controller", node["controller"])
+    gains = tuple(sub.number(k, 0.0) for k in ("P", "I", "D"))
+    for k, g in zip("PID", gains, strict=True):
+        if g < 0:
+            raise sub.error(k, f"must be >= 0, got {g}")
+    return gains
 
 
 def _listed(path: Path, top: dict, kind: str) -> list[str]:

@@ -1,0 +1,1 @@
+"""Interface adapters of the simulator: thin translations between messages and the world core."""

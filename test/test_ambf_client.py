@@ -1,0 +1,144 @@
+"""The AMBF-style client against dvrk-sim over real DDS, used as AMBF scripts use it:
+step throttling (exact step counts, bit-identical runs) and MTM gravity compensation computed
+by the script from the positions the client reads."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+pytest.importorskip("ambf_msgs", reason="ambf_msgs not built (./dev builds interfaces/)")
+
+from ambf_client import Client  # noqa: E402  (as AMBF scripts import it)
+from dvrk_impedance.model import load  # noqa: E402
+
+AMBF = {"interfaces": "[crtk, ambf]"}
+TOGGLES = 10_000
+
+
+@pytest.fixture(scope="module")
+def mtm():
+    return load("mtm")
+
+
+@pytest.fixture
+def client(ros_domain):
+    c = Client("test_ambf_client")
+    yield c
+    c.clean_up()
+
+
+def connect(client, sim):
+    deadline = time.monotonic() + 30
+    while True:
+        try:
+            client.connect(timeout=1.0)
+            return
+        except TimeoutError:
+            if not sim.running() or time.monotonic() > deadline:
+                raise AssertionError(f"no AMBF objects from the sim:\n{sim.output()}") from None
+
+
+def throttled_run(world, base, n_skip: int, toggles: int, probe: int | None = None):
+    """Reset (sim_step 0), then `toggles` updates, each waiting for World/State to show its
+    steps. Returns (final step, root joint positions then, those at sim_step `probe`, seconds)."""
+    world.set_num_step_skips(n_skip)
+    world.reset()
+    deadline = time.monotonic() + 5
+    while world.get_sim_step() != 0:  # idle states (50 Hz) show the reset
+        assert time.monotonic() < deadline, "World/Command/Reset not taken"
+        time.sleep(0.005)
+    step, at_probe = 0, None
+    start = time.perf_counter()
+    for _ in range(toggles):
+        world.update()
+        shown = world.wait_for_step(step + n_skip, timeout=5.0)
+        assert shown == step + n_skip, f"asked for {n_skip} steps after {step}, got {shown}"
+        step = shown
+        if step == probe:
+            at_probe = _root_at(base, step)
+    elapsed = time.perf_counter() - start
+    return step, _root_at(base, step), at_probe, elapsed
+
+
+def held(world, quiet: float = 0.1, timeout: float = 5.0) -> None:
+    """Until World/State stops moving: the throttle has taken the clock."""
+    deadline = time.monotonic() + timeout
+    while True:
+        step = world.get_sim_step()
+        time.sleep(quiet)
+        if world.get_sim_step() == step:
+            return
+        assert time.monotonic() < deadline, "the world never held still under throttling"
+
+
+def _root_at(base, step: int) -> np.ndarray:
+    deadline = time.monotonic() + 5
+    while base.get_sim_step() != step:
+        assert time.monotonic() < deadline, f"root state of step {step} not received"
+        time.sleep(0.0002)
+    return np.array(base.get_all_joint_pos(), dtype=np.float32)
+
+
+def test_step_throttling_counts_exactly_and_runs_are_identical(start_node, client, mtm):
+    sim = start_node("dvrk-sim", robot="mtm", **AMBF)
+    connect(client, sim)
+    world = client.get_obj_handle("World")
+    base = client.get_obj_handle(mtm.description.root)
+    assert base.get_joint_names() == mtm.joint_names
+    # The arm moves during the runs: joint position set points through the joint PID.
+    target = mtm.home + np.array([0.3, 0.2, -0.2, 0.5, 0.3, -0.3, 0.5])
+    base.set_multiple_joint_pos(target.tolist(), list(range(7)))
+    world.enable_throttling(True)
+    held(world)
+
+    step1, q1, _, t1 = throttled_run(world, base, 1, TOGGLES)
+    step5a, q5a, q5a_probe, t5 = throttled_run(world, base, 5, TOGGLES, probe=step1)
+    step5b, q5b, _, _ = throttled_run(world, base, 5, TOGGLES)
+    world.enable_throttling(False)
+    print(
+        f"\n{TOGGLES} toggles over DDS: {t1:.1f} s with n_skip_steps 1 "
+        f"({t1 / TOGGLES * 1e3:.2f} ms each), {t5:.1f} s with 5"
+    )
+    assert (step1, step5a, step5b) == (TOGGLES, 5 * TOGGLES, 5 * TOGGLES)
+    assert np.abs(q1 - target).max() < np.abs(mtm.home - target).max()  # it did move
+    np.testing.assert_array_equal(q5a, q5b)  # two runs: bit-identical
+    # 10,000 single steps and 2,000 five-step grants land on the same state.
+    np.testing.assert_array_equal(q1, q5a_probe)
+
+
+def test_gravity_compensation_through_the_client_holds_the_mtm(start_node, client, mtm):
+    """The seed paper's use: the script reads q, computes G(q) with the model, sends it."""
+    sim = start_node("dvrk-sim", robot="mtm", **AMBF)
+    connect(client, sim)
+    base = client.get_obj_handle(mtm.description.root)
+    world = client.get_obj_handle("World")
+    index = list(range(base.get_num_joints()))
+
+    def compensate():
+        q = np.array(base.get_all_joint_pos())
+        base.set_multiple_joint_effort(mtm.gravity(q).tolist(), index)
+        time.sleep(0.001)
+        return q
+
+    for _ in range(200):  # compensating, then back to rest at home
+        compensate()
+    step = base.get_sim_step()
+    world.reset()
+    while base.get_sim_step() >= step:
+        compensate()
+    settle = time.monotonic() + 0.5
+    while time.monotonic() < settle:
+        compensate()
+    q0, drift, t_end = compensate(), 0.0, time.monotonic() + 5.0
+    sim_start = base.get_sim_time()
+    while time.monotonic() < t_end:
+        drift = max(drift, float(np.abs(compensate() - q0).max()))
+    sim_span = base.get_sim_time() - sim_start
+    print(f"\nAMBF-client gravity compensation: drift {drift:.2e} rad over {sim_span:.2f} s sim")
+    assert sim_span > 2.5, f"the simulator covered only {sim_span:.2f} s in 5 s"
+    assert np.abs(q0 - mtm.home).max() < 1e-3
+    assert drift < 1e-3
