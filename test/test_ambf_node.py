@@ -80,7 +80,7 @@ def test_states_carry_the_multibody_and_the_bodies(start_node, peer, mtm):
     arm = seen["upper_arm"]
     assert arm.mass == pytest.approx(d.bodies["upper_arm"].mass, rel=1e-6)
     moments = np.linalg.eigvalsh(d.bodies["upper_arm"].inertia)
-    got = sorted([arm.pInertia.x, arm.pInertia.y, arm.pInertia.z])
+    got = sorted([arm.p_inertia.x, arm.p_inertia.y, arm.p_inertia.z])
     np.testing.assert_allclose(got, moments, rtol=1e-5)
     assert not seen["upper_arm"].joint_names  # joints ride on the root body only
     # The tip body's pose is the forward kinematics of the joint positions it came with.

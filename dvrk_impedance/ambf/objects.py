@@ -244,7 +244,7 @@ class RigidBody(_Handle):
 
     def get_inertia(self):
         """Principal inertia (geometry_msgs/Point x, y, z) [kg m^2]."""
-        return self.state().pInertia
+        return self.state().p_inertia
 
     def get_pos(self):
         return self.state().pose.position

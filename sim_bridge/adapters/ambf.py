@@ -4,7 +4,7 @@ Under `namespace` (default /ambf/env/), for every body of the robot (names with 
 stripped, as AMBF does):
 
 - `<body>/State` (ambf_msgs/RigidBodyState): world-frame pose and twist, the Cartesian wrench
-  applied to the body, mass, principal inertia `pInertia`, `sim_step`, `sim_time`,
+  applied to the body, mass, principal inertia `p_inertia` (AMBF: pInertia), `sim_step`, `sim_time`,
   `wall_time` (since the simulator started); the root body also carries `joint_names`,
   `joint_positions`, `joint_velocities`, `joint_efforts` of the multibody's actuated joints.
 - `<body>/Command` (ambf_msgs/RigidBodyCmd): `joint_cmds` with per-joint `joint_cmds_types`
@@ -301,7 +301,7 @@ class AmbfAdapter:
             m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
             m.sim_step, m.sim_time, m.wall_time = steps, t_ns * 1e-9, wall
             m.mass = s.mass
-            m.pInertia.x, m.pInertia.y, m.pInertia.z = s.inertia.tolist()
+            m.p_inertia.x, m.p_inertia.y, m.p_inertia.z = s.inertia.tolist()
             p, o = m.pose.position, m.pose.orientation
             p.x, p.y, p.z = s.position.tolist()
             o.w, o.x, o.y, o.z = s.quaternion.tolist()
