@@ -165,7 +165,7 @@ class Simulator:
         if "ambf" in p["interfaces"]:
             from sim_bridge.adapters.ambf import AmbfAdapter
 
-            self.ambf = AmbfAdapter(self, node, namespace=p["ambf_namespace"])
+            self.ambf = AmbfAdapter(self, node)
 
         # Messages are filled in place every period: no per-period allocation of the shells.
         self.msg_js = JointState()
@@ -452,7 +452,7 @@ class Simulator:
         self._record(self.pub_js, js)
         self.published_js += 1
         if self.ambf is not None:
-            self.ambf.publish()
+            self.ambf.publish_state(t_ns)
         return t_ns
 
     @staticmethod

@@ -54,15 +54,19 @@ def _floats(x: np.ndarray) -> array.array:
 class AmbfAdapter:
     """AMBF's topics on a Simulator (its world, lock, error reporting and stamps).
 
-    The simulator calls, from its physics thread: `effort(q, v)` and `before_step()` inside
-    each control period (under its lock), `publish()` after it, and in realtime mode
-    `throttled()` / `wait_for_steps()` to let the World client gate the clock."""
+    The simulator calls, from its physics thread: `before_step()` and `effort(q, v)` inside
+    each control period (under its lock), `publish_state(t_ns)` after it, `reset()` with the
+    world's, and in realtime mode `throttled()` / `wait_for_steps()` to let the World client
+    gate the clock. namespace: default the node's `ambf_namespace` parameter."""
 
-    def __init__(self, sim, node, *, namespace: str = DEFAULT_NAMESPACE):
+    def __init__(self, sim, node=None, *, namespace: str | None = None):
         from ambf_msgs.msg import RigidBodyCmd, RigidBodyState, WorldCmd, WorldState
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Empty
 
+        node = node or sim.node
+        if namespace is None:
+            namespace = node.get_parameter("ambf_namespace").value
         self.sim, self.world = sim, sim.world
         w = self.world
         d = w.robot.description
@@ -271,11 +275,12 @@ class AmbfAdapter:
             self._world_listened = bool(self.pub_world.get_subscription_count())
             self._listeners_at = now
 
-    def publish(self, *, force: bool = False) -> None:
+    def publish_state(self, t_ns: int | None = None) -> None:
         """States of the world and the bodies, at the physics rate while something is
-        commanded or the world is throttled (or `force`), else every IDLE_PERIOD."""
+        commanded or the world is throttled, else every IDLE_PERIOD. (t_ns: the simulated
+        time the simulator is publishing; the sample is taken here, under its lock.)"""
         now = time.monotonic()
-        busy = force or self._throttled or not self.servo.expired or bool(self.wrenches)
+        busy = self._throttled or not self.servo.expired or bool(self.wrenches)
         if not busy and now - self._published_at < IDLE_PERIOD:
             return
         self._published_at = now
@@ -289,7 +294,8 @@ class AmbfAdapter:
             ids = [self.body_ids[k] for k in self._listened]
             states = body_states(w.model, w.data, ids)
             wrenches = [self.wrenches.get(b) for b in ids]
-        sec, nanosec = divmod(t_ns, 1_000_000_000)
+        stamp = self.sim.stamp_ns(t_ns) if hasattr(self.sim, "stamp_ns") else t_ns
+        sec, nanosec = divmod(stamp, 1_000_000_000)
         wall = now - self.start
         if self._world_listened:
             m = self.msg_world
