@@ -127,10 +127,12 @@ def test_body_watchdog_counts_wall_time(start_node, peer, mtm):
     sent = time.monotonic()
     ears.cmd.publish(body_cmd([0], [0.5]))  # +0.5 N m on outer_yaw, nothing else
     ears.wait(sim, "the effort applied", lambda: ears.root[-1][1].joint_efforts[0] == 0.5)
-    on = next(m for t, m in ears.root if t > sent and m.joint_efforts[0] == 0.5)
+    t_on, on = next((t, m) for t, m in ears.root if t > sent and m.joint_efforts[0] == 0.5)
     ears.wait(sim, "the watchdog", lambda: ears.root[-1][1].joint_efforts[0] == 0.0, timeout=5)
-    t_off, off = next((t, m) for t, m in ears.root if t > sent and m.joint_efforts[0] == 0.0)
-    assert 0.5 <= t_off - sent < 0.5 + 0.25, t_off - sent
+    t_off, off = next((t, m) for t, m in ears.root if t > t_on and m.joint_efforts[0] == 0.0)
+    # The sim's own wall clock (wall_time) times it: this process may read its backlog late.
+    wall = off.wall_time - on.wall_time
+    assert t_off - sent >= 0.5 and 0.5 - 0.02 <= wall < 0.5 + 0.1, (t_off - sent, wall)
     sim_elapsed = off.sim_time - on.sim_time
     assert sim_elapsed < 0.3, f"{sim_elapsed} s of simulated time: the watchdog counted sim time"
     assert any("watchdog" in e and f"{root}/Command" in e for e in ears.errors), ears.errors
@@ -143,8 +145,8 @@ def test_silent_world_client_releases_the_throttle(start_node, peer, mtm):
     held = WorldCmd(enable_step_throttling=True, step_clock=False, n_skip_steps=1)
     for _ in range(3):  # the world is held from the first message on
         ears.world_cmd.publish(held)
+        last = time.monotonic()
         ears.spin_for(0.05)
-    last = time.monotonic()
     ears.spin_for(0.2)
     frozen = {m.sim_step for t, m in ears.world if last + 0.05 < t}
     assert len(frozen) == 1, f"the world stepped while throttled: {sorted(frozen)}"
