@@ -124,21 +124,25 @@ def test_gravity_compensation_through_the_client_holds_the_mtm(start_node, clien
         time.sleep(0.001)
         return q
 
-    for _ in range(200):  # compensating, then back to rest at home
+    for _ in range(200):
         compensate()
+    # Back to rest at home, with the command already G(home): the command of a fallen pose
+    # would kick the light wrist joints during the first steps after the reset.
+    base.set_multiple_joint_effort(mtm.gravity(mtm.home).tolist(), index)
+    time.sleep(0.05)
     step = base.get_sim_step()
     world.reset()
-    while base.get_sim_step() >= step:
-        compensate()
+    while base.get_sim_step() >= step:  # pre-reset states would give G of the fallen pose
+        time.sleep(0.001)
     settle = time.monotonic() + 0.5
     while time.monotonic() < settle:
         compensate()
-    q0, drift, t_end = compensate(), 0.0, time.monotonic() + 5.0
-    sim_start = base.get_sim_time()
-    while time.monotonic() < t_end:
+    # 5 s of simulated time, however long the (shared, loaded) machine takes for them.
+    q0, drift, sim_start = compensate(), 0.0, base.get_sim_time()
+    deadline = time.monotonic() + 60.0
+    while base.get_sim_time() - sim_start < 5.0:
+        assert time.monotonic() < deadline, "5 s of simulated time took over 60 s"
         drift = max(drift, float(np.abs(compensate() - q0).max()))
-    sim_span = base.get_sim_time() - sim_start
-    print(f"\nAMBF-client gravity compensation: drift {drift:.2e} rad over {sim_span:.2f} s sim")
-    assert sim_span > 2.5, f"the simulator covered only {sim_span:.2f} s in 5 s"
+    print(f"\nAMBF-client gravity compensation: drift {drift:.2e} rad over 5 s simulated")
     assert np.abs(q0 - mtm.home).max() < 1e-3
     assert drift < 1e-3
