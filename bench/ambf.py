@@ -60,16 +60,21 @@ def main() -> int:
         time.sleep(0.3)
         step = world.get_sim_step()
         start = time.perf_counter()
+        trips = []
         for _ in range(args.toggles):
+            t0 = time.perf_counter()
             world.update()
             step = world.wait_for_step(step + args.skip, timeout=5.0)
+            trips.append(time.perf_counter() - t0)
         elapsed = time.perf_counter() - start
+        p50, p90, p99 = (sorted(trips)[int(f * (len(trips) - 1))] * 1e3 for f in (0.5, 0.9, 0.99))
         rate = args.toggles / elapsed
         print(
             f"step throttling, n_skip_steps {args.skip}: {args.toggles} toggles in {elapsed:.2f} s"
             f" = {rate:.0f} toggles/s ({elapsed / args.toggles * 1e3:.2f} ms round trip), "
             f"{rate * args.skip:.0f} steps/s; target {TARGET:.0f} toggles/s, ratio "
-            f"{rate / TARGET:.2f}; 10,000 toggles take {10_000 / rate:.1f} s"
+            f"{rate / TARGET:.2f}; 10,000 toggles take {10_000 / rate:.1f} s; round trip p50 "
+            f"{p50:.2f} ms, p90 {p90:.2f} ms, p99 {p99:.2f} ms"
         )
     finally:
         client.clean_up()

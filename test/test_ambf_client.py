@@ -4,6 +4,7 @@ by the script from the positions the client reads."""
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -16,7 +17,8 @@ from ambf_client import Client  # noqa: E402  (as AMBF scripts import it)
 from dvrk_impedance.model import load  # noqa: E402
 
 AMBF = {"interfaces": "[crtk, ambf]"}
-TOGGLES = 10_000
+# 10,000 toggles (each a DDS round trip to the simulator and back); fewer for a quick local run.
+TOGGLES = int(os.environ.get("DVRK_AMBF_TOGGLES", "10000"))
 
 
 @pytest.fixture(scope="module")
@@ -96,18 +98,18 @@ def test_step_throttling_counts_exactly_and_runs_are_identical(start_node, clien
     held(world)
 
     step1, q1, _, t1 = throttled_run(world, base, 1, TOGGLES)
-    step5a, q5a, q5a_probe, t5 = throttled_run(world, base, 5, TOGGLES, probe=step1)
-    step5b, q5b, _, _ = throttled_run(world, base, 5, TOGGLES)
+    step5, _, q5_probe, t5 = throttled_run(world, base, 5, TOGGLES, probe=TOGGLES)
+    step5b, q5b, _, _ = throttled_run(world, base, 5, TOGGLES // 5)
     world.enable_throttling(False)
     print(
         f"\n{TOGGLES} toggles over DDS: {t1:.1f} s with n_skip_steps 1 "
         f"({t1 / TOGGLES * 1e3:.2f} ms each), {t5:.1f} s with 5"
     )
-    assert (step1, step5a, step5b) == (TOGGLES, 5 * TOGGLES, 5 * TOGGLES)
+    assert (step1, step5, step5b) == (TOGGLES, 5 * TOGGLES, TOGGLES)
     assert np.abs(q1 - target).max() < np.abs(mtm.home - target).max()  # it did move
-    np.testing.assert_array_equal(q5a, q5b)  # two runs: bit-identical
-    # 10,000 single steps and 2,000 five-step grants land on the same state.
-    np.testing.assert_array_equal(q1, q5a_probe)
+    # Three runs reach sim_step TOGGLES: by single steps, and twice by five-step grants.
+    np.testing.assert_array_equal(q1, q5_probe)
+    np.testing.assert_array_equal(q1, q5b)
 
 
 def test_gravity_compensation_through_the_client_holds_the_mtm(start_node, client, mtm):

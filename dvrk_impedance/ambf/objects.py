@@ -1,8 +1,10 @@
 """The object handles of the AMBF-style client: `RigidBody` and `World`, AMBF's method names.
 
 A handle keeps the latest State its topic delivered and the Command it publishes. Setters only
-change the Command; the client's background thread publishes every commanded handle at the
-client's rate (AMBF's 1 kHz), as AMBF's client does. Getters read the latest State (a handle is
+change the Command; the client's background thread publishes each changed Command at most at
+the client's rate (AMBF's 1 kHz) and repeats an unchanged one every KEEPALIVE (AMBF's client
+repeats every Command at 1 kHz: here that stream alone would saturate a loaded machine), well
+inside the simulator's 0.5 s watchdog. Getters read the latest State (a handle is
 handed out once its first State arrived). As in AMBF's client, a body's wrench is dropped when
 no setter was called for 0.1 s and the World's throttling when `update()` was not called for
 2 s (client-side watchdogs); the simulator's own 0.5 s watchdogs cover a client that died.
@@ -16,10 +18,11 @@ import time
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["RigidBody", "World", "BODY_WATCHDOG", "WORLD_WATCHDOG"]
+__all__ = ["RigidBody", "World", "BODY_WATCHDOG", "KEEPALIVE", "WORLD_WATCHDOG"]
 
 BODY_WATCHDOG = 0.1  # [s] AMBF's client: wrench commands expire after this
 WORLD_WATCHDOG = 2.0  # [s] AMBF's client: throttling expires after this without update()
+KEEPALIVE = 0.1  # [s] an unchanged Command is published again after this
 
 
 class _Handle:
@@ -36,6 +39,8 @@ class _Handle:
         self._watchdog = watchdog
         self._acknowledged = time.monotonic()
         self._commanded = False  # published once a setter was called
+        self._changed = False  # a setter was called since the last publication
+        self._published_at = -1e9
 
     def ros_cb(self, msg) -> None:
         with self._received:
@@ -75,16 +80,21 @@ class _Handle:
 
     def _acknowledge(self) -> None:
         self._acknowledged = time.monotonic()
-        self._commanded = True
+        self._commanded = self._changed = True
 
     def run_publisher(self, now: float) -> None:
-        """Publish the Command (the client's thread, at its rate), watchdog first."""
-        if not self._commanded:
+        """Publish the Command if it changed or KEEPALIVE passed (the client's thread, at its
+        rate), the client-side watchdog first."""
+        if not self._commanded or not (self._changed or now - self._published_at >= KEEPALIVE):
             return
         with self._lock:
             if now - self._acknowledged > self._watchdog:
                 self._clear_command()
-            self._pub.publish(self._cmd)
+            self._publish(now)
+
+    def _publish(self, now: float) -> None:
+        self._pub.publish(self._cmd)
+        self._published_at, self._changed = now, False
 
     def _clear_command(self) -> None:
         raise NotImplementedError
@@ -112,10 +122,10 @@ class World(_Handle):
 
     def update(self) -> None:
         """Toggle step_clock and publish now: one grant of n_skip_steps steps."""
+        self._acknowledge()
         with self._lock:
             self._cmd.step_clock = not self._cmd.step_clock
-            self._pub.publish(self._cmd)
-        self._acknowledge()
+            self._publish(time.monotonic())
 
     def wait_for_step(self, sim_step: int, timeout: float = 1.0) -> int:
         """Block until World/State shows sim_step >= `sim_step`; returns the step shown.
