@@ -16,7 +16,7 @@ pytest.importorskip("ambf_msgs", reason="ambf_msgs not built (./dev builds inter
 from ambf_client import Client  # noqa: E402  (as AMBF scripts import it)
 from dvrk_impedance.model import load  # noqa: E402
 
-AMBF = {"interfaces": "[crtk, ambf]"}
+AMBF = {"interfaces": "[crtk, ambf]", "start_enabled": True}  # effort-driven arm, no brakes
 # 10,000 toggles (each a DDS round trip to the simulator and back); fewer for a quick local run.
 TOGGLES = int(os.environ.get("DVRK_AMBF_TOGGLES", "10000"))
 
@@ -130,8 +130,12 @@ def test_gravity_compensation_through_the_client_holds_the_mtm(start_node, clien
         compensate()
     # Back to rest at home, with the command already G(home): the command of a fallen pose
     # would kick the light wrist joints during the first steps after the reset.
-    base.set_multiple_joint_effort(mtm.gravity(mtm.home).tolist(), index)
-    time.sleep(0.05)
+    g_home = mtm.gravity(mtm.home)
+    base.set_multiple_joint_effort(g_home.tolist(), index)
+    deadline = time.monotonic() + 10.0
+    while np.abs(np.array(base.get_all_joint_effort()) - g_home).max() > 1e-6:  # applied
+        assert time.monotonic() < deadline, "the simulator never applied G(home)"
+        time.sleep(0.001)
     step = base.get_sim_step()
     world.reset()
     while base.get_sim_step() >= step:  # pre-reset states would give G of the fallen pose

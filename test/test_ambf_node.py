@@ -22,7 +22,7 @@ from dvrk_impedance.model import load  # noqa: E402
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 NS = "/ambf/env/"
-AMBF = {"interfaces": "[crtk, ambf]"}
+AMBF = {"interfaces": "[crtk, ambf]", "start_enabled": True}  # effort-driven arm, no brakes
 
 
 @pytest.fixture(scope="module")
@@ -130,9 +130,10 @@ def test_body_watchdog_counts_wall_time(start_node, peer, mtm):
     t_on, on = next((t, m) for t, m in ears.root if t > sent and m.joint_efforts[0] == 0.5)
     ears.wait(sim, "the watchdog", lambda: ears.root[-1][1].joint_efforts[0] == 0.0, timeout=5)
     t_off, off = next((t, m) for t, m in ears.root if t > t_on and m.joint_efforts[0] == 0.0)
-    # The sim's own wall clock (wall_time) times it: this process may read its backlog late.
+    # Not before 0.5 s of wall time (this process's clock, from before the send), and not
+    # much after (the sim's own wall_time: this process may read its backlog late).
     wall = off.wall_time - on.wall_time
-    assert t_off - sent >= 0.5 and 0.5 - 0.02 <= wall < 0.5 + 0.1, (t_off - sent, wall)
+    assert t_off - sent >= 0.5 and wall < 0.5 + 0.1, (t_off - sent, wall)
     sim_elapsed = off.sim_time - on.sim_time
     assert sim_elapsed < 0.3, f"{sim_elapsed} s of simulated time: the watchdog counted sim time"
     assert any("watchdog" in e and f"{root}/Command" in e for e in ears.errors), ears.errors

@@ -202,7 +202,8 @@ class AmbfAdapter:
             self.condition.notify_all()
 
     def _on_reset(self, _msg) -> None:
-        self.sim.reset()
+        with self.sim.lock:
+            self.sim.reset_locked()
         self.sim.log.info("AMBF World/Command/Reset: back to the initial state at t = 0")
 
     # --- the control period (physics thread, under the simulator's lock) --------------
