@@ -156,3 +156,33 @@ def test_silent_world_client_releases_the_throttle(start_node, peer, mtm):
     t_free = next(t for t, m in ears.world if m.sim_step > step)
     assert 0.5 <= t_free - last < 0.5 + 0.3, t_free - last
     assert any("World/Command" in e and "released" in e for e in ears.errors), ears.errors
+
+
+def test_body_wrench_is_applied_and_joints_only_on_the_root(start_node, peer, mtm):
+    """A wrench on the forearm is reported on its State while commanded and dropped by the
+    watchdog (how it enters the dynamics: test_ambf_multibody); joint_cmds on a body other
+    than the root are refused."""
+    root = mtm.description.root
+    sim = start_node("dvrk-sim", robot="mtm", **AMBF)
+    ears = Listener(peer, root)
+    forearm = []
+    peer.node.create_subscription(
+        RigidBodyState, f"{NS}forearm/State", lambda m: forearm.append(m), QOS
+    )
+    push = peer.node.create_publisher(RigidBodyCmd, f"{NS}forearm/Command", QOS)
+    ears.wait(sim, "the forearm's State", lambda: forearm and push.get_subscription_count())
+    bad = body_cmd([0], [0.1])
+    push.publish(bad)
+    ears.wait(sim, "an error", lambda: ears.errors)
+    assert "joint_cmds" in ears.errors[0] and f"{NS}forearm/Command" in ears.errors[0]
+    cmd = RigidBodyCmd()
+    cmd.wrench.force.z = 5.0
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.3:  # AMBF's client repeats its commands
+        push.publish(cmd)
+        ears.spin_for(0.02)
+    ears.wait(sim, "the wrench on the State", lambda: forearm[-1].wrench.force.z == 5.0)
+    pushed = forearm[-1].wall_time
+    # The watchdog drops it 0.5 s (wall) after the last command.
+    ears.wait(sim, "the wrench dropped", lambda: forearm[-1].wrench.force.z == 0.0, timeout=10)
+    assert forearm[-1].wall_time - pushed >= 0.5 - 0.05
