@@ -19,6 +19,8 @@ States go out after every physics step while the world is throttled or a body is
 at 50 Hz otherwise (AMBF's idle rate), and only on topics somebody subscribes to. A body
 Command older than 0.5 s (wall) drops that body's commands (zero effort). Bad commands are
 refused whole, with a message naming the topic and the field on the arm's `error` topic.
+The watchdogs count wall time while the simulator runs (a stall of its own process, e.g. on a
+loaded machine, does not count: the commands may be queued, unread).
 """
 
 from __future__ import annotations
@@ -45,6 +47,10 @@ __all__ = ["AmbfAdapter", "DEFAULT_NAMESPACE", "IDLE_PERIOD"]
 DEFAULT_NAMESPACE = "/ambf/env/"
 IDLE_PERIOD = 0.02  # [s, wall] AMBF's 50 Hz state rate when nothing is commanded
 LISTENERS_PERIOD = 0.1  # [s, wall] how often who-subscribes-to-what is re-read
+# [s, wall] a gap this long between two turns of the physics loop (which turns at least every
+# IDLE_PERIOD) means the process was not running: that time does not count toward the
+# watchdogs, since the client's commands may be waiting, unread, in the queue.
+STALL_GAP = 0.1
 
 
 def _floats(x: np.ndarray) -> array.array:
@@ -87,6 +93,7 @@ class AmbfAdapter:
         self._world_listened = False
         self._throttled = False
         self._said: set[str] = set()
+        self._alive_at = time.monotonic()
 
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.topics = {name: ns + topic_name(name) for name in self.body_names}
@@ -212,9 +219,21 @@ class AmbfAdapter:
         """(n,) the AMBF joint commands' torque for this control period [N m]."""
         return self.servo.effort(q, v)
 
+    def _alive(self, now: float) -> None:
+        """Push the watchdogs' clocks past a stall of this process (see STALL_GAP); physics
+        thread, under the simulator's lock."""
+        gap, self._alive_at = now - self._alive_at, now
+        if gap > STALL_GAP:
+            for name in self.commanded_at:
+                self.commanded_at[name] += gap
+            self.servo.commanded_at += gap
+            with self.condition:
+                self.throttle.commanded_at += gap
+
     def before_step(self) -> None:
         """Watchdogs (wall clock), then the bodies' wrenches into the world."""
         now = time.monotonic()
+        self._alive(now)
         for name, b in zip(self.body_names, self.body_ids, strict=True):
             if name in self._said or now - self.commanded_at[name] <= WATCHDOG_TIMEOUT:
                 continue
@@ -241,6 +260,8 @@ class AmbfAdapter:
 
     def throttled(self) -> bool:
         """Whether a World client holds the clock (logs when it takes or releases it)."""
+        with self.sim.lock:
+            self._alive(time.monotonic())
         with self.condition:
             now = time.monotonic()
             silent = self.throttle.enabled and now - self.throttle.commanded_at > WATCHDOG_TIMEOUT
