@@ -144,6 +144,10 @@ def _realtime_loop(sim) -> None:
     pacer = Pacer(period, rate)
     k = 0
     while not sim.stop.is_set():
+        if sim.ambf is not None and sim.ambf.throttled():
+            _throttled_period(sim, rate)
+            pacer.restart()  # free running resumes from now
+            continue
         if k % sim.state_every == 0:
             sim.publish_state()
         k += 1
@@ -152,6 +156,17 @@ def _realtime_loop(sim) -> None:
             time.sleep(wait)
         sim.advance()
         rate.tick()
+
+
+def _throttled_period(sim, rate) -> None:
+    """AMBF step throttling: the steps the World client granted, at once, then the state
+    (also published every idle period while no step is granted)."""
+    from sim_bridge.adapters.ambf import IDLE_PERIOD
+
+    for _ in range(sim.ambf.wait_for_steps(IDLE_PERIOD)):
+        sim.advance()
+        rate.tick()
+    sim.publish_state()
 
 
 class RateMeter:

@@ -83,7 +83,16 @@ PARAMETERS = (
         "",
         None,
         True,
-        "interface adapters (sim_bridge.adapters); crtk is always on",
+        "interface adapters (sim_bridge.adapters): crtk (always on), ambf",
+    ),
+    Parameter(
+        "ambf_namespace",
+        "string",
+        "/ambf/env/",
+        "",
+        None,
+        True,
+        "AMBF interface: topic namespace of the bodies and the World",
     ),
     Parameter(
         "start_enabled",

@@ -126,6 +126,8 @@ class Simulator:
         names = [n for n in p["interfaces"] if n != "crtk"] + ["crtk"]
         self.adapters = [self.control] + [adapter_class(name)(self) for name in names]
         self.crtk = self.adapters[-1]
+        # AMBF's interface also takes part in each period: joint commands, step throttling.
+        self.ambf = self.adapters[1 + names.index("ambf")] if "ambf" in names else None
         if self.recording is not None:
             self.recording.subscribe(
                 p["record_topics"]
@@ -291,6 +293,8 @@ class Simulator:
     def reset_locked(self) -> None:
         self.world.reset()
         self.core.reset(self.world.initial_joint_positions)
+        if self.ambf is not None:
+            self.ambf.reset()
         self.scheduled = list(self.initial_schedule)
         self.armed = self.tripped = False
         self.reset_requested = True
@@ -327,6 +331,9 @@ class Simulator:
                 )
             q, v, _ = w.measured_js()
             tau = arm.update(q, v)
+            if self.ambf is not None:  # AMBF's joint efforts add to the arm's own torque
+                self.ambf.before_step()
+                tau = tau + self.ambf.effort(q, v)
             w.set_effort(tau if effort is None else effort)
             stable = w.step()
             if not stable:

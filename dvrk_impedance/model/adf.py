@@ -253,7 +253,20 @@ def _read_joint(path: Path, key: str, node, bodies_by_key: dict[str, Body]) -> J
         stiffness=stiffness,
         equilibrium=equilibrium,
         declared_type=declared,
+        controller=_controller(path, key, node),
     )
+
+
+def _controller(path: Path, key: str, node) -> tuple[float, float, float] | None:
+    """A joint's `controller {P, I, D}` (the gains AMBF's position/velocity commands use)."""
+    if "controller" not in node:
+        return None
+    sub = Reader(path, f"{key}: controller", node["controller"])
+    gains = tuple(sub.number(k, 0.0) for k in ("P", "I", "D"))
+    for k, g in zip("PID", gains, strict=True):
+        if g < 0:
+            raise sub.error(k, f"must be >= 0, got {g}")
+    return gains
 
 
 def _spring(r: Reader, limits) -> tuple[float, float]:

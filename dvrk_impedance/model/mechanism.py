@@ -116,6 +116,7 @@ class Joint:
     armature: float  # [kg m^2]
     home: float
     role: str = ""  # "actuated", "passive", "fixed", "loop"
+    controller: tuple[float, float, float] | None = None  # AMBF's joint PID (P, I, D) if given
     # A spring joint pulls towards `equilibrium` (q, rad or m) with `stiffness` [N m/rad, N/m].
     stiffness: float = 0.0
     equilibrium: float = 0.0

@@ -14,7 +14,10 @@ from __future__ import annotations
 import importlib
 
 # name -> "module:Class"
-ADAPTERS = {"crtk": "sim_bridge.adapters.crtk:CrtkAdapter"}
+ADAPTERS = {
+    "crtk": "sim_bridge.adapters.crtk:CrtkAdapter",
+    "ambf": "sim_bridge.adapters.ambf:AmbfAdapter",
+}
 
 
 def adapter_class(name: str):
