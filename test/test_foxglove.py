@@ -13,6 +13,7 @@ from rosbags.highlevel import AnyReader
 from world_bags import AMBF_ROBOTS, record
 
 from dvrk_impedance.bags import read_bag
+from dvrk_impedance.model import mujoco_model
 from dvrk_impedance.model.robot import load
 from dvrk_impedance.viz import foxglove, playback, urdf
 from dvrk_impedance.viz.tf import LinkFrames
@@ -147,7 +148,7 @@ def test_urdf_is_the_description(name):
     text = urdf.urdf(robot)
     model = pin.buildModelFromXML(text)
     data = model.createData()
-    mj = robot.mujoco_model()
+    mj = mujoco_model.compile_model(robot.description)
     mjd = mujoco.MjData(mj)
     frames = LinkFrames(robot, mj, base_frame="base")
     tree = [robot.model.names[i] for i in range(1, robot.model.njoints)]

@@ -21,6 +21,7 @@ import mujoco
 import numpy as np
 
 from dvrk_impedance.bags import BagError, read_bag
+from dvrk_impedance.model import mujoco_model
 from dvrk_impedance.model.mujoco_model import EE_SITE
 from dvrk_impedance.topics import desired_pose
 
@@ -199,7 +200,7 @@ def drawing_spec(robot, scene=None) -> mujoco.MjSpec:
     """The simulator's MjSpec of the robot and scene, with meshes, lights and a floor."""
     from dvrk_impedance.model.adf import read_stl
 
-    spec = robot.mujoco_spec(scene=scene or [])
+    spec = mujoco_model.build(robot.description, scene=scene or [])
     d = robot.description
     for body in spec.bodies:
         b = d.bodies.get(body.name)
