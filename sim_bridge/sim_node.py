@@ -102,6 +102,7 @@ class Simulator:
             from sim_bridge.recording import Recording
 
             self.recording = Recording(node, p["record"])
+            self._record_frames(p)
         names = self._interfaces(p)
         self.steps_done = 0  # control steps since start (not reset), for the rate
         self.instabilities = 0
@@ -134,6 +135,18 @@ class Simulator:
                 or [f"{controller_setpoint_cp(self.arm)}:geometry_msgs/msg/PoseStamped"]
             )
         return names
+
+    def _record_frames(self, p: dict) -> None:
+        """The bag also gets what Foxglove shows in 3D, from the world's own state: /tf of
+        every link, the URDF on /robot_description, the scene as markers; and which robot and
+        scene ran (dvrk-render reads it)."""
+        from dvrk_impedance.viz.foxglove import Recorder
+
+        writer = self.recording.writer
+        self.frames = Recorder(writer, self.world, base_frame=self.frame_id)
+        writer.add_metadata(
+            "dvrk_impedance", {"robot": p["robot"], "scene": p["scene"], "arm": self.arm}
+        )
 
     def _make_arm(self, p: dict, robot) -> Arm:
         arm = parameters.make_arm(p, self.world, robot.copy())
@@ -306,6 +319,8 @@ class Simulator:
         t_ns = self.world.time_ns
         for adapter in self.adapters:
             adapter.publish_state(t_ns)
+        if self.recording is not None:
+            self.frames.record(t_ns)
         self.published_js += 1
         return t_ns
 

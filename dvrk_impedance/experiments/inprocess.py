@@ -19,13 +19,14 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
-import pinocchio as pin
 
 from dvrk_impedance.bags import BagWriter
 from dvrk_impedance.bags.cdr import Template
 from dvrk_impedance.control.core import Controller
 from dvrk_impedance.model.robot import load
+from dvrk_impedance.ros.conversions import fill_pose
 from dvrk_impedance.topics import controller_setpoint_cp
+from dvrk_impedance.viz.foxglove import Recorder
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -81,7 +82,7 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
     """Run one scenario `Run` (see experiments.scenarios) and record it to `bag_path`;
     returns the message counts per topic. `typed(name, value)` converts a `set` event's values
     as the parameter service would (the runner's)."""
-    from sim_bridge.sim_node import _quaternion, load_scene
+    from sim_bridge.sim_node import load_scene
     from sim_bridge.world import World
 
     robot = load(run.robot)
@@ -122,21 +123,22 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
     gains = [e for e in run.events if "set" in e]
     waypoints = _Waypoints(run.waypoints) if run.waypoints else None
     end_ns = round(run.duration * 1e9)
-    quat = np.zeros(4)
     pose = np.zeros(7)
 
-    def pose_run(T, wxyz=True):
-        pose[:3] = T[:3, 3]
-        if wxyz:  # the simulator's conversion (MuJoCo's), reordered to x, y, z, w
-            w, x, y, z = _quaternion(T[:3, :3], quat)
-            pose[3:] = (x, y, z, w)
-        else:  # the controller node's (Pinocchio's)
-            pose[3:] = pin.Quaternion(T[:3, :3]).coeffs()
+    shell = _shell(frame, POSE).pose
+
+    def pose_run(T):
+        """The pose as the nodes write it (conversions.fill_pose), as one run of 7."""
+        fill_pose(shell, T)
+        p, o = shell.position, shell.orientation
+        pose[:] = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
         return pose
 
     with BagWriter(bag_path) as bag:
         for topic, kind in topics.items():
             bag.add_topic(topic, kind)
+        frames = Recorder(bag, world, base_frame=frame)
+        bag.add_metadata("dvrk_impedance", {"robot": run.robot, "scene": run.scene, "arm": run.arm})
 
         def write(topic, t_ns, *runs, stamp_ns=None):
             data = template[topic].fill(t_ns if stamp_ns is None else stamp_ns, *runs)
@@ -155,6 +157,7 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
             q, v, effort = world.measured_js()
             q, v = q.copy(), v.copy()
             write(f"{ns}/measured_js", t_ns, q, v, effort)
+            frames.record(t_ns)
             if t_ns >= end_ns:
                 break
             if waypoints is not None:
@@ -169,9 +172,7 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
             last_ns = t_ns
             tau = controller.update(t_ns * 1e-9, q, v, dt=min(dt, 0.1))
             write(f"{ns}/servo_jf", t_ns, tau)
-            write(
-                controller_setpoint_cp(run.arm), t_ns, pose_run(controller.target.oMd, wxyz=False)
-            )
+            write(controller_setpoint_cp(run.arm), t_ns, pose_run(controller.target.oMd))
             # The simulator's step: clamp, due pushes, one control period.
             command, _ = world.check_effort(world.by_name(names, tau))
             while pushes and pushes[0][0] <= t_ns:

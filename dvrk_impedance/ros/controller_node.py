@@ -25,7 +25,6 @@ import sys
 import time
 
 import numpy as np
-import pinocchio as pin
 import rclpy
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
@@ -40,28 +39,11 @@ from dvrk_impedance.control.core import Controller
 from dvrk_impedance.control.parameters import PARAMETERS, ROBOTS, SPECS, robot_key
 from dvrk_impedance.model.robot import DescriptionError, default_arm, load
 from dvrk_impedance.parameter_spec import cli
+from dvrk_impedance.ros import conversions as cv
 from dvrk_impedance.ros.declare import declare
 from dvrk_impedance.topics import controller_servo_cp, controller_setpoint_cp
 
 STALE_CHECK_PERIOD = 0.01  # [s, wall]
-
-
-def pose_to_matrix(pose) -> np.ndarray:
-    """geometry_msgs/Pose -> (4,4)."""
-    o = pose.orientation
-    T = np.eye(4)
-    T[:3, :3] = pin.Quaternion(o.w, o.x, o.y, o.z).normalized().toRotationMatrix()
-    T[:3, 3] = (pose.position.x, pose.position.y, pose.position.z)
-    return T
-
-
-def matrix_to_pose(T: np.ndarray, pose) -> None:
-    """(4,4) -> geometry_msgs/Pose, in place."""
-    x, y, z, w = pin.Quaternion(T[:3, :3]).coeffs()
-    pose.position.x, pose.position.y, pose.position.z = (float(c) for c in T[:3, 3])
-    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (
-        float(x), float(y), float(z), float(w),
-    )  # fmt: skip
 
 
 class ControllerNode(Node):
@@ -132,7 +114,7 @@ class ControllerNode(Node):
 
     def _on_servo_cp(self, msg):
         try:
-            self.controller.servo_cp(pose_to_matrix(msg.pose))
+            self.controller.servo_cp(cv.pose_matrix(msg.pose))
         except ValueError as exc:
             self.report_warning(f"servo_cp rejected: {exc}")
 
@@ -187,7 +169,7 @@ class ControllerNode(Node):
         self.servo_jf.publish(command)
         setpoint = self._setpoint
         setpoint.header.stamp = msg.header.stamp
-        matrix_to_pose(self.controller.target.oMd, setpoint.pose)
+        cv.fill_pose(setpoint.pose, self.controller.target.oMd)
         self.setpoint_cp.publish(setpoint)
 
     def _check_stale(self):
