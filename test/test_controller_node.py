@@ -266,3 +266,50 @@ def test_out_of_bounds_at_start_up_is_refused_with_the_reason(ros_domain):
         )  # fmt: skip
         assert run.returncode == 2 and reason in run.stderr, (arg, run.stderr)
         assert "Traceback" not in run.stderr, run.stderr
+
+
+def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_node, peer):
+    """As on a real dVRK arm: the arm starts DISABLED; the controller enables and homes it,
+    commands only once it is ENABLED and homed, turns the arm's own gravity compensation off
+    (it adds its own), and stops when the arm leaves ENABLED, saying so."""
+    from crtk_msgs.msg import OperatingState, StringStamped
+    from rclpy.qos import DurabilityPolicy
+    from std_msgs.msg import Bool
+
+    watch = Watch(peer, "MTMR")
+    latched = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
+    states, commands, gravity = [], [], []
+    node = peer.node
+    node.create_subscription(OperatingState, "/MTMR/operating_state", states.append, latched)
+    node.create_subscription(StringStamped, "/MTMR/state_command", commands.append, QOS)
+    node.create_subscription(Bool, "/MTMR/use_gravity_compensation", gravity.append, QOS)
+    state_command = node.create_publisher(StringStamped, "/MTMR/state_command", QOS)
+    home = load("mtm").home
+    sim = start_node(
+        "dvrk-sim", robot="mtm", mode="lockstep", initial_joint_positions=list(home + 0.05)
+    )
+    ctl = start_node("dvrk-controller", robot="mtm", mode="gravity", **SIM_TIME)
+    peer.spin_until(lambda: watch.commands, 60.0, "the controller's first servo_jf", (sim, ctl))
+    sent = [c.string for c in commands]
+    assert "enable" in sent and "home" in sent, sent
+    last = states[-1]
+    assert last.state == "ENABLED" and last.is_homed and not last.is_busy, last
+    assert gravity and gravity[-1].data is False  # the controller adds gravity: the arm not
+    # Homed: the arm was driven to its home pose before the controller took over.
+    t0 = watch.commands[0]
+    q_first = next(q for t, q in watch.states if t >= t0)
+    assert np.max(np.abs(q_first - home)) < 2e-3, q_first - home
+    watch.until(watch.t + 1.0, (sim, ctl))
+    assert not watch.errors, watch.errors
+
+    msg = StringStamped(string="disable")
+    state_command.publish(msg)
+    peer.spin_until(
+        lambda: any("left ENABLED" in e for e in watch.errors), 30.0, "the stop report", (ctl,)
+    )
+    n = len(watch.commands)
+    t_stop = time.monotonic()
+    peer.spin_until(lambda: time.monotonic() > t_stop + 1.0, 5.0, "a second without commands")
+    assert len(watch.commands) <= n + 2, (n, len(watch.commands))  # at most what was in flight

@@ -44,6 +44,10 @@ PARAMETERS = (
          read_only=True, variants={"kuka": "kuka"}),
     Spec("arm", Type.STRING, "", "topic namespace; empty: MTMR for the MTM, KUKA for the KUKA",
          read_only=True),
+    Spec("crtk_handshake", Type.BOOL, True,
+         "enable and home the arm (operating_state / state_command) and command it only while "
+         "ENABLED; also sets the arm's use_gravity_compensation to the opposite of ours",
+         read_only=True),
     Spec("mode", Type.STRING, "gravity", "control law", choices=MODES, rebuilds=MODE),
     Spec("stiffness", Type.DOUBLE_ARRAY, [200.0, 200.0, 200.0, 0.2, 0.2, 0.2],
          "impedance stiffness K, base frame", _TASK, 0.0, MAX_STIFFNESS, length=6,
@@ -75,7 +79,8 @@ PARAMETERS = (
          "pd_baseline Kd", _TASK_DAMPING, 0.0, MAX_DAMPING, length=6, rebuilds=GAINS,
          variants={"kuka": [800.0, 800.0, 800.0, 20.0, 20.0, 20.0]}),
     Spec("use_gravity_compensation", Type.BOOL, True,
-         "add g(q); false when the arm adds its own (a dVRK with use_gravity_compensation)",
+         "the controller adds g(q); with crtk_handshake the arm's own use_gravity_compensation "
+         "is set to the opposite, so gravity is added once",
          rebuilds=LAWS),
     Spec("damping_design", Type.STRING, "diagonal",
          "with M_d = Lambda: diagonal (2 zeta sqrt(Lambda_ii K_ii)) or modal (every mode damped)",

@@ -82,8 +82,7 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
     """Run one scenario `Run` (see experiments.scenarios) and record it to `bag_path`;
     returns the message counts per topic. `typed(name, value)` converts a `set` event's values
     as the parameter service would (the runner's)."""
-    from sim_bridge.sim_node import load_scene
-    from sim_bridge.world import World
+    from sim_bridge.world import World, load_scene
 
     robot = load(run.robot)
     world = World(

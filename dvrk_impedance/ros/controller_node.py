@@ -44,6 +44,7 @@ from dvrk_impedance.ros.declare import declare
 from dvrk_impedance.topics import controller_servo_cp, controller_setpoint_cp
 
 STALE_CHECK_PERIOD = 0.01  # [s, wall]
+HANDSHAKE_PERIOD = 0.2  # [s, wall] between enable / home requests until the arm is ready
 
 
 class ControllerNode(Node):
@@ -79,6 +80,9 @@ class ControllerNode(Node):
         self.create_timer(
             STALE_CHECK_PERIOD, self._check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
+        self._ready = not values["crtk_handshake"]  # may command the arm
+        if values["crtk_handshake"]:
+            self._start_handshake(ns, qos)
         self._command = JointState(name=list(self.joint_names))
         self._setpoint = PoseStamped()
         self._setpoint.header.frame_id = f"{self.arm}_base"
@@ -86,6 +90,62 @@ class ControllerNode(Node):
             f"{self.robot.name} on /{self.arm}: mode {values['mode']}, "
             f"trajectory {values['trajectory']}"
         )
+
+    # --- the dVRK arm's handshake: enable, home, command only while ENABLED ---------------
+
+    def _start_handshake(self, ns: str, qos) -> None:
+        from crtk_msgs.msg import OperatingState, StringStamped
+        from rclpy.qos import DurabilityPolicy
+        from std_msgs.msg import Bool
+
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self._StringStamped, self._Bool = StringStamped, Bool
+        self._arm_state = None  # the last operating_state
+        self.state_command = self.create_publisher(StringStamped, f"{ns}/state_command", qos)
+        self.arm_gravity = self.create_publisher(Bool, f"{ns}/use_gravity_compensation", qos)
+        self.create_subscription(
+            OperatingState, f"{ns}/operating_state", self._on_operating_state, latched
+        )
+        self.create_timer(
+            HANDSHAKE_PERIOD, self._handshake, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+        self.get_logger().info(f"waiting for /{self.arm} to be ENABLED and homed")
+
+    def _handshake(self) -> None:
+        """Until the arm is ready: ask it to enable, then to home (again every period, as
+        late joiners and lost requests need)."""
+        if self._ready:
+            return
+        state = self._arm_state
+        if state is None or state.state != "ENABLED":
+            self._send_state_command("enable")
+        elif not state.is_homed and not state.is_busy:
+            self._send_state_command("home")
+
+    def _send_state_command(self, command: str) -> None:
+        msg = self._StringStamped(string=command)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.state_command.publish(msg)
+
+    def _on_operating_state(self, msg) -> None:
+        self._arm_state = msg
+        ready = msg.state == "ENABLED" and msg.is_homed and not msg.is_busy
+        if ready and not self._ready:
+            # Gravity once: the arm adds its own exactly when we do not.
+            own = bool(self.controller.params["use_gravity_compensation"])
+            self.arm_gravity.publish(self._Bool(data=not own))
+            self._ready = True
+            self.get_logger().info(f"/{self.arm} is ENABLED and homed: commanding servo_jf")
+        elif self._ready and msg.state != "ENABLED":
+            self._ready = False
+            self.report_error(
+                f"/{self.arm} left ENABLED ({msg.state}): stopped commanding servo_jf; "
+                "enable it again to resume"
+            )
 
     def report_error(self, text: str) -> None:
         """Log an error and publish it on /<arm>/error."""
@@ -135,6 +195,8 @@ class ControllerNode(Node):
         return index
 
     def _on_measured_js(self, msg):
+        if not self._ready:
+            return  # the arm is not ENABLED and homed: nothing is commanded
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         q, v = np.asarray(msg.position, dtype=float), np.asarray(msg.velocity, dtype=float)
         try:

@@ -117,11 +117,13 @@ def _robot_of(bag, names: list[str], robot):
 
 
 def _scene_of(bag, objects: list[str], scene) -> list[dict]:
-    from sim_bridge.sim_node import load_scene
+    from sim_bridge.world import load_scene
 
     meta = bag.metadata.get(METADATA, {})
     if scene is None and "scene" in meta:
         scene = meta["scene"]
+    if scene == "":  # recorded as run without a scene
+        return []
     if isinstance(scene, str | Path):
         path = Path(scene)
         shipped = [p for p in _shipped("scenes") if p.name in (path.name, f"{path.name}.yaml")]
