@@ -268,9 +268,19 @@ def verdict(result: dict) -> str:
     return "\n".join(lines)
 
 
-def results_table(results: list[dict], out: Path) -> Path:
+def _relative(path: str, out: Path) -> Path:
+    return Path(path).relative_to(out.resolve()) if Path(path).is_absolute() else Path(path)
+
+
+def results_table(results: list[dict], out: Path, engine: str = "dds") -> Path:
+    how = {
+        "dds": "simulator and controller as processes over DDS, in lockstep",
+        "inprocess": "the in-process engine: the same world and controller core, one process",
+    }[engine]
     lines = [
         "# Results of `dvrk-run --all`",
+        "",
+        f"Engine: {engine} ({how}). Each figure is followed by the run's keyframes.",
         "",
         "| scenario | claim | verdict | measured | figure |",
         "| --- | --- | --- | --- | --- |",
@@ -282,13 +292,10 @@ def results_table(results: list[dict], out: Path) -> Path:
         )
         if len(r["runs"]) > 4:
             measured += f"; ... ({len(r['runs'])} runs)"
-        figure = (
-            Path(r["figure"]).relative_to(out.resolve())
-            if Path(r["figure"]).is_absolute()
-            else r["figure"]
-        )
+        images = [f"![{r['scenario']}]({_relative(r['figure'], out)})"]
+        images += [f"![keyframes]({_relative(k, out)})" for k in (r.get("keyframes") or [])[:2]]
         verdict = "pass" if r["passed"] else "FAIL"
-        row = [r["scenario"], r["title"], verdict, measured, f"![{r['scenario']}]({figure})"]
+        row = [r["scenario"], r["title"], verdict, measured, " ".join(images)]
         lines.append("| " + " | ".join(row) + " |")
     papers = [r for r in results if r.get("paper")]
     if papers:
@@ -345,7 +352,7 @@ def main(argv=None) -> int:
         for bag in result["bags"][:1]:
             print(f"  recorded: {bag}")
     if args.all:
-        print(f"results: {results_table(results, out)}")
+        print(f"results: {results_table(results, out, args.engine)}")
     return 0 if all(r["passed"] for r in results) else EXIT_FAILED
 
 
