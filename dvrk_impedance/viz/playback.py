@@ -200,7 +200,7 @@ def open_run(path, *, robot=None, scene=None, arm: str | None = None) -> Run:
 
 def drawing_spec(robot, scene=None) -> mujoco.MjSpec:
     """The simulator's MjSpec of the robot and scene, with meshes, lights and a floor."""
-    from dvrk_impedance.model.adf import read_stl
+    from dvrk_impedance.model.geometry import read_stl
 
     spec = mujoco_model.build(robot.description, scene=scene or [])
     d = robot.description
