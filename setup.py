@@ -19,6 +19,8 @@ EXECUTABLES = [
     ("controller", "dvrk-controller", "dvrk_impedance.ros.controller_node:main"),
     ("gains", "dvrk-gains", "dvrk_impedance.ros.gains:main"),
     ("run", "dvrk-run", "dvrk_impedance.experiments.runner:main"),
+    ("teleop", "dvrk-teleop", "dvrk_impedance.ros.teleop_node:main"),
+    ("teleop_sim", "dvrk-teleop-sim", "dvrk_impedance.ros.teleop_sim:main"),
 ]
 
 

@@ -43,6 +43,8 @@ MODULES = {
     "dvrk-gains": "dvrk_impedance.ros.gains",
     "dvrk-analyze": "dvrk_impedance.experiments.analyze",
     "dvrk-run": "dvrk_impedance.experiments.runner",
+    "dvrk-teleop": "dvrk_impedance.ros.teleop_node",
+    "dvrk-teleop-sim": "dvrk_impedance.ros.teleop_sim",
 }
 
 

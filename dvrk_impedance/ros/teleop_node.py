@@ -1,0 +1,264 @@
+"""dvrk-teleop: an MTM drives a PSM over CRTK topics, with force feedback (thin ROS shell
+over dvrk_impedance.teleop).
+
+Inputs: /<mtm>/measured_cp, operating_state; /<psm>/measured_cp, measured_js (insertion),
+operating_state, spatial/measured_cf; the console's foot pedals /console/operator_present and
+/console/clutch (std_msgs/Bool). Outputs: /<psm>/servo_cp (following), /<psm>/hold (stale
+stream or an arm lost), /<mtm>/move_cp (alignment), /<mtm>/spatial/servo_cf (force feedback,
+with /<mtm>/use_gravity_compensation true), and the teleop's own /<mtm>_<psm>/current_state
+(String, transient local), following (Bool), error and warning (String).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from dvrk_impedance.errors import EXIT_BAD_INPUT
+from dvrk_impedance.ros import conversions as cv
+from dvrk_impedance.teleop import (
+    DVRK_REGISTRATION,
+    NonFinite,
+    Settings,
+    Teleop,
+    TeleopState,
+    feedback_wrench,
+)
+
+# name: (default, description)
+PARAMETERS = {
+    "mtm": ("MTMR", "MTM namespace"),
+    "psm": ("PSM1", "PSM namespace"),
+    "registration": (
+        [float(x) for row in DVRK_REGISTRATION for x in row],
+        "rotation MTM base -> PSM base, 9 values row-major",
+    ),
+    "scale": (0.2, "PSM translation per MTM translation"),
+    "orientation_tolerance": (5.0, "[deg] MTM-PSM orientation difference to start following"),
+    "min_insertion": (0.05, "[m] PSM insertion past the remote centre before following"),
+    "stale_timeout": (0.25, "[s] a measured_cp older than this stops the PSM"),
+    "align_mtm": (True, "turn the MTM's wrist onto the PSM's orientation (move_cp)"),
+    "period": (0.002, "[s] teleoperation period"),
+    "force_feedback": (True, "PSM contact wrench onto the MTM (spatial/servo_cf)"),
+    "force_scale": (0.2, "MTM feedback force per PSM contact force"),
+    "max_force": (5.0, "[N] bound on the feedback force's norm"),
+}
+
+
+def _parameters(node) -> dict:
+    return {
+        name: node.declare_parameter(name, default, _descriptor(text)).value
+        for name, (default, text) in PARAMETERS.items()
+    }
+
+
+def _descriptor(text: str):
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    return ParameterDescriptor(description=text)
+
+
+def settings_from(p: dict) -> Settings:
+    """Settings from the parameters; ValueError naming the parameter otherwise."""
+    for name in ("period", "force_scale", "max_force"):
+        value = float(p[name])
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"parameter {name} must be a positive finite number, got {value}")
+    s = Settings(
+        registration=p["registration"],
+        scale=float(p["scale"]),
+        orientation_tolerance=np.radians(float(p["orientation_tolerance"])),
+        min_insertion=float(p["min_insertion"]),
+        stale_timeout=float(p["stale_timeout"]),
+        align_mtm=bool(p["align_mtm"]),
+    )
+    s.check()
+    return s
+
+
+class TeleopNode:
+    def __init__(self, node):
+        from geometry_msgs.msg import PoseStamped, WrenchStamped
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Bool, Empty, String
+
+        self.node, self.log = node, node.get_logger()
+        p = _parameters(node)
+        self.teleop = Teleop(settings_from(p), p["mtm"], p["psm"])
+        self.p = p
+        mtm, psm = f"/{p['mtm']}", f"/{p['psm']}"
+        me = f"/{p['mtm']}_{p['psm']}"
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self._Bool, self._String, self._Empty = Bool, String, Empty
+        t = self.teleop
+        sub = node.create_subscription
+        self._subs = [
+            sub(PoseStamped, f"{mtm}/measured_cp", lambda m: self._pose(t.mtm, m), qos),
+            sub(PoseStamped, f"{psm}/measured_cp", lambda m: self._pose(t.psm, m), qos),
+            sub(JointState, f"{psm}/measured_js", self._on_psm_js, qos),
+            sub(WrenchStamped, f"{psm}/spatial/measured_cf", self._on_cf, qos),
+            sub(Bool, "/console/operator_present", self._on_operator, qos),
+            sub(Bool, "/console/clutch", self._on_clutch, qos),
+        ]
+        try:
+            from crtk_msgs.msg import OperatingState
+
+            self._subs += [
+                sub(
+                    OperatingState, f"{mtm}/operating_state", lambda m: self._op(t.mtm, m), latched
+                ),
+                sub(
+                    OperatingState, f"{psm}/operating_state", lambda m: self._op(t.psm, m), latched
+                ),
+            ]
+        except ImportError:
+            self.log.warning("crtk_msgs is not installed: arms taken as ENABLED and homed")
+            for arm in (t.mtm, t.psm):
+                arm.state, arm.is_homed = "ENABLED", True
+        pub = node.create_publisher
+        self.pub_servo_cp = pub(PoseStamped, f"{psm}/servo_cp", qos)
+        self.pub_hold = pub(Empty, f"{psm}/hold", qos)
+        self.pub_align = pub(PoseStamped, f"{mtm}/move_cp", qos)
+        self.pub_cf = pub(WrenchStamped, f"{mtm}/spatial/servo_cf", qos)
+        self.pub_gc = pub(Bool, f"{mtm}/use_gravity_compensation", qos)
+        self.pub_state = pub(String, f"{me}/current_state", latched)
+        self.pub_following = pub(Bool, f"{me}/following", qos)
+        self.pub_error = pub(String, f"{me}/error", qos)
+        self.pub_warning = pub(String, f"{me}/warning", qos)
+        self.msg_cp = PoseStamped()
+        self.msg_cp.header.frame_id = f"{p['psm']}_base"
+        self.msg_align = PoseStamped()
+        self.msg_align.header.frame_id = f"{p['mtm']}_base"
+        self.msg_cf = WrenchStamped()
+        self.msg_cf.header.frame_id = f"{p['mtm']}_base"
+        self.cf_psm = np.zeros(6)
+        self.dropped = 0
+        self.feeding = False  # the MTM is in servo_cf under our feedback
+        self._publish_state()
+        self.timer = node.create_timer(float(p["period"]), self._tick)
+        self.log.info(
+            f"teleop {mtm} -> {psm}: scale {t.s.scale:g}, registration "
+            f"{t.s.registration.tolist()}, force_feedback {p['force_feedback']}"
+        )
+
+    # --- inputs -------------------------------------------------------------------------
+
+    def _pose(self, arm, msg) -> None:
+        try:
+            arm.pose = cv.pose_matrix(msg.pose)
+        except ValueError as exc:
+            self._say(self.pub_warning, f"{arm.name}/measured_cp dropped: {exc}")
+            return
+        arm.pose_time = time.monotonic()
+
+    def _op(self, arm, msg) -> None:
+        arm.state, arm.is_homed, arm.is_busy = msg.state, msg.is_homed, msg.is_busy
+
+    def _on_psm_js(self, msg) -> None:
+        if "outer_insertion" in msg.name:
+            self.teleop.insertion = float(msg.position[list(msg.name).index("outer_insertion")])
+
+    def _on_cf(self, msg) -> None:
+        self.cf_psm = cv.wrench_vector(msg.wrench)
+
+    def _on_operator(self, msg) -> None:
+        self.teleop.operator_present = bool(msg.data)
+
+    def _on_clutch(self, msg) -> None:
+        self.teleop.clutch = bool(msg.data)
+
+    # --- one period ---------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        t = self.teleop
+        cmd = t.update(time.monotonic())
+        stamp = self.node.get_clock().now().nanoseconds
+        if cmd.psm_hold:
+            self.pub_hold.publish(self._Empty())
+        if cmd.mtm_align is not None:
+            cv.set_stamp(self.msg_align.header, stamp)
+            cv.fill_pose(self.msg_align.pose, cmd.mtm_align)
+            self.pub_align.publish(self.msg_align)
+        if cmd.psm_servo_cp is not None:
+            cv.set_stamp(self.msg_cp.header, stamp)
+            cv.fill_pose(self.msg_cp.pose, cmd.psm_servo_cp)
+            self.pub_servo_cp.publish(self.msg_cp)
+        if self.p["force_feedback"]:
+            self._feedback(t.state, stamp)
+        if cmd.changed:
+            self._publish_state()
+            if t.state in (TeleopState.STALE, TeleopState.WAITING) and t.reason:
+                self._say(self.pub_error if t.state is TeleopState.STALE else None, t.reason)
+
+    def _feedback(self, state: TeleopState, stamp: int) -> None:
+        """While following or clutched, the MTM is wrench-driven: the scaled PSM contact
+        force while following, zero (free to reposition) while clutched."""
+        if state not in (TeleopState.FOLLOWING, TeleopState.CLUTCHED):
+            self.feeding = False
+            return
+        if not self.feeding:
+            self.pub_gc.publish(self._Bool(data=True))
+            self.feeding = True
+        w = np.zeros(6)
+        if state is TeleopState.FOLLOWING:
+            try:
+                w = feedback_wrench(
+                    self.cf_psm,
+                    self.teleop.s.registration,
+                    scale=float(self.p["force_scale"]),
+                    max_force=float(self.p["max_force"]),
+                )
+            except NonFinite as exc:
+                self.dropped += 1
+                self._say(self.pub_error, f"feedback dropped ({self.dropped} so far): {exc}")
+        cv.set_stamp(self.msg_cf.header, stamp)
+        cv.fill_wrench(self.msg_cf.wrench, w)
+        self.pub_cf.publish(self.msg_cf)
+
+    def _publish_state(self) -> None:
+        t = self.teleop
+        text = t.state.value + (f": {t.reason}" if t.reason else "")
+        self.pub_state.publish(self._String(data=text))
+        self.pub_following.publish(self._Bool(data=t.state is TeleopState.FOLLOWING))
+        self.log.info(f"teleop {text}")
+
+    def _say(self, pub, text: str) -> None:
+        if pub is not None:
+            pub.publish(self._String(data=text))
+        self.log.warning(text)
+
+
+def main(args: list[str] | None = None) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    rclpy.init(args=args)
+    node = rclpy.create_node("dvrk_teleop")
+    try:
+        try:
+            TeleopNode(node)
+        except ValueError as exc:
+            node.get_logger().error(f"dvrk-teleop: {exc}")
+            return EXIT_BAD_INPUT
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,225 @@
+"""Teleoperation over real DDS: two realtime simulators (/MTMR, /PSM1) and dvrk-teleop as
+separate processes. Measured: what each simulator reports of its own arm.
+
+Tolerances hold on a loaded 2-core machine: positions are compared once settled, rates are
+not asserted."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("crtk_msgs.msg", reason="crtk_msgs not built (interfaces/build .venv)")
+
+from dvrk_impedance.ros import conversions as cv  # noqa: E402
+from dvrk_impedance.teleop import DVRK_REGISTRATION  # noqa: E402
+
+R_REG = np.array(DVRK_REGISTRATION)
+SCALE = 0.2
+SIM = {"mode": "realtime", "state_rate": 200.0}
+
+
+class Rig:
+    """The test's view of both arms and the teleop: latest messages, commands, histories."""
+
+    def __init__(self, peer, procs):
+        from crtk_msgs.msg import OperatingState, StringStamped
+        from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import Bool, String
+
+        self.peer, self.procs = peer, procs
+        node = peer.node
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
+        self.last: dict[str, object] = {}
+        self.history: dict[str, list] = {}
+        self.errors: list[str] = []
+
+        def keep(topic, msg_type, qos=10):
+            def store(msg):
+                self.last[topic] = msg
+                self.history.setdefault(topic, []).append((time.monotonic(), msg))
+
+            node.create_subscription(msg_type, topic, store, qos)
+
+        for arm in ("MTMR", "PSM1"):
+            keep(f"/{arm}/measured_cp", PoseStamped)
+            keep(f"/{arm}/measured_cv", TwistStamped)
+            keep(f"/{arm}/operating_state", OperatingState, latched)
+        keep("/PSM1/spatial/measured_cf", WrenchStamped)
+        keep("/MTMR/spatial/servo_cf", WrenchStamped)
+        keep("/MTMR_PSM1/current_state", String, latched)
+        node.create_subscription(
+            String, "/MTMR_PSM1/error", lambda m: self.errors.append(m.data), 10
+        )
+        self.state_cmd = {
+            a: node.create_publisher(StringStamped, f"/{a}/state_command", 10)
+            for a in ("MTMR", "PSM1")
+        }
+        self.operator = node.create_publisher(Bool, "/console/operator_present", 10)
+        self.clutch = node.create_publisher(Bool, "/console/clutch", 10)
+        self.mtm_servo_cp = node.create_publisher(PoseStamped, "/MTMR/servo_cp", 10)
+        self.psm_servo_cp = node.create_publisher(PoseStamped, "/PSM1/servo_cp", 10)
+        self.push = node.create_publisher(WrenchStamped, "/MTMR/sim/applied_wrench", 10)
+        self.fake_cf = node.create_publisher(WrenchStamped, "/PSM1/spatial/measured_cf", 10)
+        self._Bool, self._StringStamped = Bool, StringStamped
+        self._PoseStamped, self._WrenchStamped = PoseStamped, WrenchStamped
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.peer.executor.spin_once(timeout_sec=0.005)
+
+    def until(self, condition, timeout: float, what: str) -> None:
+        self.peer.spin_until(condition, timeout, what, self.procs)
+
+    def teleop_state(self) -> str:
+        msg = self.last.get("/MTMR_PSM1/current_state")
+        return msg.data if msg else ""
+
+    def tip(self, arm: str) -> np.ndarray:
+        return cv.pose_matrix(self.last[f"/{arm}/measured_cp"].pose)
+
+    def home_both(self) -> None:
+        for arm in ("MTMR", "PSM1"):
+            self.state_cmd[arm].publish(self._StringStamped(string="home"))
+
+        def homed():
+            states = [self.last.get(f"/{a}/operating_state") for a in ("MTMR", "PSM1")]
+            return all(s is not None and s.is_homed and not s.is_busy for s in states)
+
+        self.until(homed, 40.0, "both arms homed")
+
+    def pedals(self, *, operator: bool, clutch: bool = False) -> None:
+        self.operator.publish(self._Bool(data=operator))
+        self.clutch.publish(self._Bool(data=clutch))
+
+    def servo_mtm(self, T: np.ndarray) -> None:
+        msg = self._PoseStamped()
+        msg.header.frame_id = "MTMR_base"
+        cv.fill_pose(msg.pose, T)
+        self.mtm_servo_cp.publish(msg)
+
+    def line(self, start: np.ndarray, delta, seconds: float, rate: float = 100.0) -> None:
+        """Drive the MTM by servo_cp from `start` along delta (3,) [m], smoothly."""
+        n = int(seconds * rate)
+        for k in range(1, n + 1):
+            s = k / n
+            T = start.copy()
+            T[:3, 3] = start[:3, 3] + np.asarray(delta) * (3 * s**2 - 2 * s**3)
+            self.servo_mtm(T)
+            self.spin(1.0 / rate)
+
+    def settled(self, arm: str, seconds: float = 0.3, band: float = 1e-4) -> np.ndarray:
+        """Wait until the tip stays within band [m] for `seconds`; its position."""
+        deadline = time.monotonic() + 10.0
+        while True:
+            self.spin(seconds)
+            recent = [
+                cv.pose_matrix(m.pose)[:3, 3]
+                for t, m in self.history[f"/{arm}/measured_cp"]
+                if t > time.monotonic() - seconds
+            ]
+            if recent and np.ptp(np.array(recent), axis=0).max() < band:
+                return recent[-1]
+            assert time.monotonic() < deadline, f"{arm} did not settle"
+
+
+def start_rig(start_node, peer, *, scene: str = "", **teleop):
+    mtm = start_node("dvrk-sim", robot="mtm", **SIM)
+    psm = start_node("dvrk-sim", robot="psm", **SIM, **({"scene": scene} if scene else {}))
+    tele = start_node("dvrk-teleop", stale_timeout=0.5, **teleop)  # a loaded machine
+    return Rig(peer, [mtm, psm, tele]), (mtm, psm, tele)
+
+
+def test_teleop_waits_follows_at_scale_clutch_freezes_stale_stops(start_node, peer):
+    rig, (mtm, psm, tele) = start_rig(start_node, peer, force_feedback=False)
+    # Both arms start DISABLED: the teleop waits and says why.
+    rig.until(lambda: "is DISABLED" in rig.teleop_state(), 30.0, "the teleop waiting")
+    assert rig.teleop_state().startswith("WAITING")
+    rig.home_both()
+    # Aligned by the teleop's own move_cp on the MTM's wrist, then ready.
+    rig.until(lambda: rig.teleop_state().startswith("READY"), 30.0, "the teleop ready")
+    rig.pedals(operator=True)
+    rig.until(lambda: rig.teleop_state() == "FOLLOWING", 10.0, "the teleop following")
+    m0, p0 = rig.settled("MTMR"), rig.settled("PSM1")
+    start = rig.tip("MTMR")
+    delta = 0.05 * np.array([1.0, -1.0, -0.9]) / np.linalg.norm([1.0, -1.0, -0.9])  # 5 cm
+    rig.line(start, delta, 1.5)
+    m1, p1 = rig.settled("MTMR"), rig.settled("PSM1")
+    expected = SCALE * R_REG @ (m1 - m0)
+    assert np.linalg.norm(m1 - m0) > 0.045
+    error = np.linalg.norm((p1 - p0) - expected)
+    print(
+        f"PSM displacement {(p1 - p0) * 1e3} mm, expected {expected * 1e3} mm, "
+        f"error {error * 1e3:.3f} mm"
+    )
+    assert error < 5e-4
+
+    # Clutch: the MTM moves, the PSM stays; released, it follows again from there.
+    rig.pedals(operator=True, clutch=True)
+    rig.until(lambda: rig.teleop_state() == "CLUTCHED", 5.0, "clutched")
+    start = rig.tip("MTMR")
+    rig.line(start, [0.0, 0.0, 0.03], 0.8)
+    m2, p2 = rig.settled("MTMR"), rig.settled("PSM1")
+    assert np.linalg.norm(m2 - m1) > 0.025
+    assert np.linalg.norm(p2 - p1) < 2e-4
+    rig.pedals(operator=True, clutch=False)
+    rig.until(lambda: rig.teleop_state() == "FOLLOWING", 5.0, "following after the clutch")
+    rig.line(rig.tip("MTMR"), [0.0, 0.02, 0.0], 0.8)
+    m3, p3 = rig.settled("MTMR"), rig.settled("PSM1")
+    assert np.linalg.norm((p3 - p2) - SCALE * R_REG @ (m3 - m2)) < 5e-4
+
+    # The stock CRTK client (master measured_cp -> puppet servo_cp at 500 Hz) drives the PSM
+    # too, once the teleop lets go.
+    rig.pedals(operator=False)
+    rig.until(lambda: rig.teleop_state().startswith("READY"), 5.0, "the operator gone")
+    stock_client(rig, seconds=2.0)
+
+    # A lost MTM stream stops the PSM, and the teleop says so.
+    rig.pedals(operator=True)
+    rig.until(lambda: rig.teleop_state() == "FOLLOWING", 10.0, "following again")
+    assert mtm.stop() == 0
+    rig.procs.remove(mtm)
+    rig.until(lambda: rig.teleop_state().startswith("STALE"), 5.0, "the stale state")
+    rig.until(lambda: any("MTMR measured_cp stale" in e for e in rig.errors), 5.0, "the error")
+    held = rig.settled("PSM1")
+    rig.spin(0.5)
+    assert np.linalg.norm(rig.tip("PSM1")[:3, 3] - held) < 1e-4
+
+
+def stock_client(rig: Rig, seconds: float) -> None:
+    """What the CRTK teleoperation examples do, with only rclpy and the message packages: at
+    500 Hz, the master's measured_cp increment, scaled and registered, onto the puppet's
+    servo_cp (orientation kept). The master is moved meanwhile by servo_cp."""
+    from geometry_msgs.msg import PoseStamped
+
+    master0, puppet0 = rig.tip("MTMR"), rig.tip("PSM1")
+    p_m0, p_p0 = rig.settled("MTMR"), rig.settled("PSM1")
+    out = PoseStamped()
+    out.header.frame_id = "PSM1_base"
+    delta = np.array([-0.02, 0.02, 0.0])
+    t0 = time.monotonic()
+    last_master_cmd = 0.0
+    while (now := time.monotonic()) - t0 < seconds:
+        s = min(1.0, (now - t0) / (0.6 * seconds))
+        if now - last_master_cmd > 0.01:  # the hand on the master
+            T = master0.copy()
+            T[:3, 3] += delta * (3 * s**2 - 2 * s**3)
+            rig.servo_mtm(T)
+            last_master_cmd = now
+        m = rig.last["/MTMR/measured_cp"].pose.position
+        goal = puppet0.copy()
+        goal[:3, 3] += SCALE * R_REG @ (np.array([m.x, m.y, m.z]) - master0[:3, 3])
+        cv.fill_pose(out.pose, goal)
+        rig.psm_servo_cp.publish(out)
+        rig.spin(0.002)
+    p_m1, p_p1 = rig.settled("MTMR"), rig.settled("PSM1")
+    assert np.linalg.norm(p_m1 - p_m0) > 0.025
+    assert np.linalg.norm((p_p1 - p_p0) - SCALE * R_REG @ (p_m1 - p_m0)) < 1e-3
