@@ -87,14 +87,19 @@ class Rig:
         return cv.pose_matrix(self.last[f"/{arm}/measured_cp"].pose)
 
     def home_both(self) -> None:
-        for arm in ("MTMR", "PSM1"):
-            self.state_cmd[arm].publish(self._StringStamped(string="home"))
-
-        def homed():
-            states = [self.last.get(f"/{a}/operating_state") for a in ("MTMR", "PSM1")]
-            return all(s is not None and s.is_homed and not s.is_busy for s in states)
-
-        self.until(homed, 40.0, "both arms homed")
+        """Home both arms, re-sending `home` to an idle, unhomed arm every 3 s (a command
+        sent before the arm's subscription matched is lost)."""
+        arms = ("MTMR", "PSM1")
+        deadline = time.monotonic() + 45.0
+        while True:
+            states = [self.last.get(f"/{a}/operating_state") for a in arms]
+            if all(s is not None and s.is_homed and not s.is_busy for s in states):
+                return
+            assert time.monotonic() < deadline, f"arms not homed: {states}"
+            for arm, state in zip(arms, states, strict=True):
+                if state is not None and not state.is_homed and not state.is_busy:
+                    self.state_cmd[arm].publish(self._StringStamped(string="home"))
+            self.spin(3.0)
 
     def pedals(self, *, operator: bool, clutch: bool = False) -> None:
         self.operator.publish(self._Bool(data=operator))
@@ -131,9 +136,10 @@ class Rig:
             assert time.monotonic() < deadline, f"{arm} did not settle"
 
 
-def start_rig(start_node, peer, *, scene: str = "", **teleop):
-    mtm = start_node("dvrk-sim", robot="mtm", **SIM)
-    psm = start_node("dvrk-sim", robot="psm", **SIM, **({"scene": scene} if scene else {}))
+def start_rig(start_node, peer, *, scene: str = "", state_rate: float = 200.0, **teleop):
+    sim = dict(SIM, state_rate=state_rate)
+    mtm = start_node("dvrk-sim", robot="mtm", **sim)
+    psm = start_node("dvrk-sim", robot="psm", **sim, **({"scene": scene} if scene else {}))
     tele = start_node("dvrk-teleop", stale_timeout=0.5, **teleop)  # a loaded machine
     return Rig(peer, [mtm, psm, tele]), (mtm, psm, tele)
 

@@ -167,7 +167,17 @@ class TeleopNode:
             self.teleop.insertion = float(msg.position[list(msg.name).index("outer_insertion")])
 
     def _on_cf(self, msg) -> None:
-        self.cf_psm = cv.wrench_vector(msg.wrench)
+        """The PSM's contact wrench; a non-finite one is dropped (the last finite one stays)."""
+        w = cv.wrench_vector(msg.wrench)
+        if np.all(np.isfinite(w)):
+            self.cf_psm = w
+            return
+        self.dropped += 1
+        self._say(
+            self.pub_error,
+            f"feedback dropped ({self.dropped} so far): non-finite {self.p['psm']}/spatial/"
+            f"measured_cf {w.tolist()}",
+        )
 
     def _on_operator(self, msg) -> None:
         self.teleop.operator_present = bool(msg.data)
@@ -202,6 +212,10 @@ class TeleopNode:
         """While following or clutched, the MTM is wrench-driven: the scaled PSM contact
         force while following, zero (free to reposition) while clutched."""
         if state not in (TeleopState.FOLLOWING, TeleopState.CLUTCHED):
+            if self.feeding:  # the MTM keeps the last wrench it got: leave it free, not pushed
+                cv.set_stamp(self.msg_cf.header, stamp)
+                cv.fill_wrench(self.msg_cf.wrench, np.zeros(6))
+                self.pub_cf.publish(self.msg_cf)
             self.feeding = False
             return
         if not self.feeding:
