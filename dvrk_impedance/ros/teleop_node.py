@@ -258,14 +258,25 @@ def main(args: list[str] | None = None) -> int:
     node = rclpy.create_node("dvrk_teleop")
     try:
         try:
-            TeleopNode(node)
+            teleop = TeleopNode(node)
         except ValueError as exc:
             node.get_logger().error(f"dvrk-teleop: {exc}")
             return EXIT_BAD_INPUT
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:
-            executor.spin()
+            while rclpy.ok():
+                try:
+                    executor.spin_once()
+                except RuntimeError as exc:
+                    # rclpy fails to take a sample while SIGINT shuts the context down: a
+                    # clean exit then; otherwise one message is lost, not the teleop.
+                    if not rclpy.ok():
+                        break
+                    try:
+                        teleop._say(teleop.pub_warning, f"dropped a message: {exc}")
+                    except Exception:  # noqa: BLE001 - the context went down meanwhile
+                        break
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
     finally:

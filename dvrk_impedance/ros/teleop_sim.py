@@ -26,7 +26,14 @@ def commands(args) -> list[tuple[str, list[str]]]:
 
     def sim(robot: str, arm: str, scene: str) -> list[str]:
         line = [*executable("dvrk-sim"), "--ros-args", "-p", f"robot:={robot}"]
-        line += ["-p", f"arm:={arm}", "-p", "mode:=realtime"]
+        line += [
+            "-p",
+            f"arm:={arm}",
+            "-p",
+            "mode:=realtime",
+            "-p",
+            f"state_rate:={args.state_rate}",
+        ]
         return line + (["-p", f"scene:={scene}"] if scene else [])
 
     teleop = [*executable("dvrk-teleop"), "--ros-args"]
@@ -95,6 +102,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mtm-scene", default="", help="scene YAML for the MTM's simulator")
     parser.add_argument("--psm-scene", default="", help="scene YAML for the PSM's simulator")
     parser.add_argument("--record", default="", help="record both arms into this MCAP bag")
+    parser.add_argument(
+        "--state-rate",
+        type=float,
+        default=200.0,
+        help="the simulators' state rate [Hz] (200; the real arms publish at 100 Hz)",
+    )
     parser.add_argument("--home", action="store_true", help="enable and home both arms")
     parser.add_argument(
         "-p", "--param", action="append", default=[], help="teleop parameter NAME:=VALUE"
