@@ -131,10 +131,10 @@ def test_stale_stream_stops_the_psm_and_says_which(teleop):
     tick(t), tick(t)
     t.now += 0.05
     t.psm.pose_time = t.now  # the MTM falls silent
-    cmd = t.update(t.now + 0.2)
+    cmd = t.update(t.now + 0.3)  # stale_timeout 0.25 s
     assert cmd.psm_hold and cmd.psm_servo_cp is None and t.state is TeleopState.STALE
     assert "MTMR measured_cp stale" in t.reason
-    assert not t.update(t.now + 0.3).psm_hold  # once
+    assert not t.update(t.now + 0.4).psm_hold  # once
     tick(t)  # fresh again: re-aligned and re-anchored, no jump
     assert t.state is TeleopState.READY
 
