@@ -140,7 +140,7 @@ def start_rig(start_node, peer, *, scene: str = "", state_rate: float = 200.0, *
     sim = dict(SIM, state_rate=state_rate)
     mtm = start_node("dvrk-sim", robot="mtm", **sim)
     psm = start_node("dvrk-sim", robot="psm", **sim, **({"scene": scene} if scene else {}))
-    tele = start_node("dvrk-teleop", stale_timeout=0.5, **teleop)  # a loaded machine
+    tele = start_node("dvrk-teleop", stale_timeout=1.0, **teleop)  # stalls of 0.5 s seen here
     return Rig(peer, [mtm, psm, tele]), (mtm, psm, tele)
 
 
@@ -187,6 +187,15 @@ def test_teleop_waits_follows_at_scale_clutch_freezes_stale_stops(start_node, pe
     rig.pedals(operator=False)
     rig.until(lambda: rig.teleop_state().startswith("READY"), 5.0, "the operator gone")
     stock_client(rig, seconds=2.0)
+
+    # A non-finite PSM contact wrench is dropped and reported (never fed back).
+    bad = rig._WrenchStamped()
+    bad.wrench.force.z = float("inf")
+    for _ in range(10):  # among the simulator's 200 Hz samples (keep-last 10 queues)
+        rig.fake_cf.publish(bad)
+        rig.spin(0.02)
+    rig.until(lambda: any("feedback dropped" in e for e in rig.errors), 5.0, "the drop")
+    assert "inf" in next(e for e in rig.errors if "feedback dropped" in e)
 
     # A lost MTM stream stops the PSM, and the teleop says so.
     rig.pedals(operator=True)
