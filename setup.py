@@ -21,6 +21,8 @@ EXECUTABLES = [
     ("run", "dvrk-run", "dvrk_impedance.experiments.runner:main"),
     ("render", "dvrk-render", "dvrk_impedance.viz.render:main"),
     ("sweep", "dvrk-sweep", "dvrk_impedance.experiments.sweep:main"),
+    ("teleop", "dvrk-teleop", "dvrk_impedance.ros.teleop_node:main"),
+    ("teleop_sim", "dvrk-teleop-sim", "dvrk_impedance.ros.teleop_sim:main"),
 ]
 
 
