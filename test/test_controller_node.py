@@ -299,6 +299,7 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
     assert gravity and gravity[-1].data is False  # the controller adds gravity: the arm not
     # Homed: the arm was driven to its home pose before the controller took over.
     t0 = watch.commands[0]
+    watch.until(t0, (sim, ctl))
     q_first = next(q for t, q in watch.states if t >= t0)
     assert np.max(np.abs(q_first - home)) < 2e-3, q_first - home
     watch.until(watch.t + 1.0, (sim, ctl))
