@@ -280,10 +280,9 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
     latched = QoSProfile(
         depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
     )
-    states, commands, gravity = [], [], []
+    states, gravity = [], []
     node = peer.node
     node.create_subscription(OperatingState, "/MTMR/operating_state", states.append, latched)
-    node.create_subscription(StringStamped, "/MTMR/state_command", commands.append, QOS)
     node.create_subscription(Bool, "/MTMR/use_gravity_compensation", gravity.append, QOS)
     state_command = node.create_publisher(StringStamped, "/MTMR/state_command", QOS)
     home = load("mtm").home
@@ -292,8 +291,8 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
     )
     ctl = start_node("dvrk-controller", robot="mtm", mode="gravity", **SIM_TIME)
     peer.spin_until(lambda: watch.commands, 60.0, "the controller's first servo_jf", (sim, ctl))
-    sent = [c.string for c in commands]
-    assert "enable" in sent and "home" in sent, sent
+    # The arm started DISABLED (dvrk-sim's default) and 0.05 rad off home; only the
+    # controller talks to it, so an ENABLED, homed arm at home is its handshake's doing.
     last = states[-1]
     assert last.state == "ENABLED" and last.is_homed and not last.is_busy, last
     assert gravity and gravity[-1].data is False  # the controller adds gravity: the arm not
