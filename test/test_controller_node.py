@@ -293,6 +293,12 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
     peer.spin_until(lambda: watch.commands, 60.0, "the controller's first servo_jf", (sim, ctl))
     # The arm started DISABLED (dvrk-sim's default) and 0.05 rad off home; only the
     # controller talks to it, so an ENABLED, homed arm at home is its handshake's doing.
+    peer.spin_until(
+        lambda: states and states[-1].state == "ENABLED" and states[-1].is_homed and gravity,
+        10.0,
+        "operating_state ENABLED and homed, and the arm's gravity compensation set",
+        (sim, ctl),
+    )
     last = states[-1]
     assert last.state == "ENABLED" and last.is_homed and not last.is_busy, last
     assert gravity and gravity[-1].data is False  # the controller adds gravity: the arm not
