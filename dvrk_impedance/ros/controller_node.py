@@ -105,6 +105,7 @@ class ControllerNode(Node):
         )
         self._StringStamped, self._Bool = StringStamped, Bool
         self._arm_state = None  # the last operating_state
+        self._was_ready = False
         self.state_command = self.create_publisher(StringStamped, f"{ns}/state_command", qos)
         self.arm_gravity = self.create_publisher(Bool, f"{ns}/use_gravity_compensation", qos)
         self.create_subscription(
@@ -116,9 +117,10 @@ class ControllerNode(Node):
         self.get_logger().info(f"waiting for /{self.arm} to be ENABLED and homed")
 
     def _handshake(self) -> None:
-        """Until the arm is ready: ask it to enable, then to home (again every period, as
-        late joiners and lost requests need)."""
-        if self._ready:
+        """Until the arm is first ready: ask it to enable, then to home (again every period, as
+        late joiners and lost requests need). Once it has been ready, leaving ENABLED is the
+        operator's decision: the controller waits to be enabled again, it does not insist."""
+        if self._ready or self._was_ready:
             return
         state = self._arm_state
         if state is None or state.state != "ENABLED":
@@ -138,7 +140,7 @@ class ControllerNode(Node):
             # Gravity once: the arm adds its own exactly when we do not.
             own = bool(self.controller.params["use_gravity_compensation"])
             self.arm_gravity.publish(self._Bool(data=not own))
-            self._ready = True
+            self._ready = self._was_ready = True
             self.get_logger().info(f"/{self.arm} is ENABLED and homed: commanding servo_jf")
         elif self._ready and msg.state != "ENABLED":
             self._ready = False
