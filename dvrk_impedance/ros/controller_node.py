@@ -119,7 +119,10 @@ class ControllerNode(Node):
     def _handshake(self) -> None:
         """Until the arm is first ready: ask it to enable, then to home (again every period, as
         late joiners and lost requests need). Once it has been ready, leaving ENABLED is the
-        operator's decision: the controller waits to be enabled again, it does not insist."""
+        operator's decision: the controller waits to be enabled again, it does not insist.
+        The arm's own gravity compensation is set every period (a late-matched arm gets it)."""
+        own = bool(self.controller.params["use_gravity_compensation"])
+        self.arm_gravity.publish(self._Bool(data=not own))
         if self._ready or self._was_ready:
             return
         state = self._arm_state
