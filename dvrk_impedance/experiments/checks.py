@@ -296,6 +296,11 @@ def _completion(run, tr: Trace, band: float) -> dict:
     offsets = np.array(run.waypoints["offsets"], dtype=float)
     goals = tr.tip[0] + np.tile(offsets, (int(run.waypoints.get("loops", 1)), 1))
     arrivals = metrics.arrival_times(tr.time, tr.tip, goals, band)
+    # The loops start when the first goal is commanded (over DDS the conductor may reach the
+    # controller some time into the run): the first target away from the start.
+    away = np.linalg.norm(tr.target - tr.tip[0], axis=1) > 1e-4
+    t0 = float(tr.time[np.flatnonzero(away)[0]]) if away.any() else 0.0
+    arrivals = [a - t0 for a in arrivals]
     done = len(arrivals) == len(goals)
     return {
         "completion_time_s": arrivals[-1] if done else None,
