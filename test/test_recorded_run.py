@@ -129,7 +129,10 @@ def test_sample_bag_is_a_whole_disturbance_run_that_dvrk_analyze_reads():
     y = result["arms"]["MTMR"]["axes"]["y"]
     assert y["event"] == "push" and abs(y["event_time_s"] - pushes[0]["at"]) < 2e-3
     # its peak error along y, recomputed here from the poses themselves
-    cp, target = bag.topic("/MTMR/measured_cp"), bag.topic("/MTMR/controller/setpoint_cp")
+    cp, target = (
+        bag.topic("/MTMR/measured_cp"),
+        bag.topic("/MTMR/setpoint_cp"),
+    )  # recorded before the controller topics moved under /MTMR/controller
     _, i, k = np.intersect1d(np.round(cp.stamp, 6), np.round(target.stamp, 6), return_indices=True)
     peak = np.max(np.abs(cp.position[i, 1] - target.position[k, 1]))
     assert abs(y["max_error_m"] - peak) < 1e-9 and 1e-3 < peak < 1e-2
