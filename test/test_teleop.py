@@ -147,9 +147,9 @@ def start_rig(start_node, peer, *, scene: str = "", state_rate: float = 200.0, *
 
 @pytest.mark.skipif(
     not os.environ.get("DVRK_TELEOP_DDS"),
-    reason="opt-in (DVRK_TELEOP_DDS=1): after the merge into main the MTM's alignment move "
-    "ends 7.3 deg short of the 5 deg tolerance, so the teleop never gets ready; it passes on "
-    "its own branch and the cause is not yet found (see the teleoperation issue)",
+    reason="opt-in (DVRK_TELEOP_DDS=1): on some runs the MTM's alignment move ends 7.3 deg "
+    "from the PSM's orientation (tolerance 5 deg), the same on every retry, so the teleop never "
+    "gets ready; it passed and then failed on the same code; cause not found yet",
 )
 def test_teleop_waits_follows_at_scale_clutch_freezes_stale_stops(start_node, peer):
     rig, (mtm, psm, tele) = start_rig(start_node, peer, force_feedback=False)
