@@ -100,15 +100,17 @@ def scenario_paths() -> list[Path]:
     return sorted((config_dir() / "scenarios").glob("*.yaml"))
 
 
-def find(name_or_path: str) -> Path:
+def find(name_or_path: str, folder: str = "scenarios") -> Path:
+    """A file given by path, or by the name of a shipped one in config/<folder>."""
     path = Path(name_or_path)
     if path.is_file():
         return path
-    shipped = config_dir() / "scenarios" / f"{name_or_path}.yaml"
+    shipped = config_dir() / folder / f"{name_or_path}.yaml"
     if shipped.is_file():
         return shipped
-    names = ", ".join(p.stem for p in scenario_paths())
-    raise ScenarioError(f"{name_or_path}: no such scenario file (shipped: {names})")
+    names = ", ".join(p.stem for p in sorted((config_dir() / folder).glob("*.yaml")))
+    kind = folder.rstrip("s")
+    raise ScenarioError(f"{name_or_path}: no such {kind} file (shipped: {names})")
 
 
 # --- validation -----------------------------------------------------------------------------

@@ -31,7 +31,6 @@ import yaml
 
 from dvrk_impedance.experiments import scenarios
 from dvrk_impedance.experiments.scenarios import ScenarioError
-from dvrk_impedance.model.robot import config_dir
 
 EXIT_BAD_INPUT = 2
 # One BLAS thread per worker: the workers are the parallelism, and oversubscribed BLAS pools
@@ -63,20 +62,9 @@ class Sweep:
         ]
 
 
-def find(name_or_path: str) -> Path:
-    path = Path(name_or_path)
-    if path.is_file():
-        return path
-    shipped = config_dir() / "sweeps" / f"{name_or_path}.yaml"
-    if shipped.is_file():
-        return shipped
-    names = ", ".join(p.stem for p in sorted((config_dir() / "sweeps").glob("*.yaml")))
-    raise ScenarioError(f"{name_or_path}: no such sweep file (shipped: {names})")
-
-
 def load_sweep(name_or_path: str) -> Sweep:
     """Read and check a sweep file completely, before anything runs."""
-    path = find(name_or_path)
+    path = scenarios.find(name_or_path, folder="sweeps")
     try:
         doc = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
