@@ -30,3 +30,27 @@ def set_fifo(enabled: bool, program: str) -> bool:
     except (OSError, AttributeError) as exc:
         print(f"{program}: warning: --realtime: {exc}", file=sys.stderr)
         return False
+
+
+def spin(node, report) -> None:
+    """Spin `node` until the context shuts down (SIGINT, external shutdown). A sample rclpy
+    fails to take is reported through `report(text)` and lost alone, not the node; while the
+    context goes down it simply ends the loop."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok():
+            try:
+                executor.spin_once()
+            except RuntimeError as exc:
+                if not rclpy.ok():
+                    break
+                try:
+                    report(f"dropped a message rclpy could not take: {exc}")
+                except Exception:  # noqa: BLE001 - the context went down meanwhile
+                    break
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass

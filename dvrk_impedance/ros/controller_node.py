@@ -29,7 +29,6 @@ import rclpy
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -40,6 +39,7 @@ from dvrk_impedance.control.parameters import PARAMETERS, ROBOTS, SPECS, robot_k
 from dvrk_impedance.model.robot import DescriptionError, default_arm, load
 from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.ros import conversions as cv
+from dvrk_impedance.ros.common import spin
 from dvrk_impedance.ros.declare import declare
 from dvrk_impedance.topics import controller_servo_cp, controller_setpoint_cp
 
@@ -269,23 +269,8 @@ def main(args=None) -> int:
         print(f"dvrk-controller: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
     try:
-        while rclpy.ok():
-            try:
-                executor.spin_once()
-            except RuntimeError as exc:
-                # rclpy fails to take a sample while SIGINT shuts the context down: a clean
-                # exit then; otherwise one message is lost, not the arm's controller.
-                if not rclpy.ok():
-                    break
-                try:
-                    node.report_error(f"dropped a message rclpy could not take: {exc}")
-                except Exception:  # noqa: BLE001 - the context went down meanwhile
-                    break
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin(node, node.report_error)
     finally:
         # A KeyboardInterrupt landing during clean-up must neither skip freeing the
         # shared-memory transport nor turn a requested stop into an exit by signal.

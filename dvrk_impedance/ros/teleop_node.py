@@ -18,6 +18,7 @@ import numpy as np
 
 from dvrk_impedance.errors import EXIT_BAD_INPUT
 from dvrk_impedance.ros import conversions as cv
+from dvrk_impedance.ros.common import spin
 from dvrk_impedance.teleop import (
     DVRK_REGISTRATION,
     NonFinite,
@@ -252,7 +253,6 @@ class TeleopNode:
 
 def main(args: list[str] | None = None) -> int:
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     rclpy.init(args=args)
     node = rclpy.create_node("dvrk_teleop")
@@ -262,23 +262,7 @@ def main(args: list[str] | None = None) -> int:
         except ValueError as exc:
             node.get_logger().error(f"dvrk-teleop: {exc}")
             return EXIT_BAD_INPUT
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        try:
-            while rclpy.ok():
-                try:
-                    executor.spin_once()
-                except RuntimeError as exc:
-                    # rclpy fails to take a sample while SIGINT shuts the context down: a
-                    # clean exit then; otherwise one message is lost, not the teleop.
-                    if not rclpy.ok():
-                        break
-                    try:
-                        teleop._say(teleop.pub_warning, f"dropped a message: {exc}")
-                    except Exception:  # noqa: BLE001 - the context went down meanwhile
-                        break
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
+        spin(node, lambda text: teleop._say(teleop.pub_warning, text))
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
