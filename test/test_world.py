@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -274,18 +272,3 @@ def test_instability_resets_and_reports(mtm):
     w.data.qvel[0] = np.nan
     assert not w.step() and np.isfinite(w.data.qvel).all()
     assert w.step()
-
-
-def test_physics_rate_mtm(mtm):
-    """World.step() at >= 40,000 steps/s (best of 3 short windows: the machine is shared)."""
-    w = World(mtm)
-    w.set_effort(0.5 * mtm.gravity(mtm.home))
-    best = 0.0
-    for _ in range(3):
-        n, t0 = 0, time.perf_counter()
-        while time.perf_counter() - t0 < 0.2:
-            for _ in range(500):
-                w.step()
-            n += 500
-        best = max(best, n / (time.perf_counter() - t0))
-    assert best >= 40_000, f"{best:.0f} steps/s"

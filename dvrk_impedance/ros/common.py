@@ -37,14 +37,17 @@ def spin(node, report) -> None:
     fails to take is reported through `report(text)` and lost alone, not the node; while the
     context goes down it simply ends the loop."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
 
-    executor = SingleThreadedExecutor()
+    # A fraction of SingleThreadedExecutor's cost per callback (no wait set rebuilt each
+    # time): the control loop's round trip. Its spin() fires no callbacks here; spin_once does.
+    executor = EventsExecutor()
     executor.add_node(node)
     try:
         while rclpy.ok():
             try:
-                executor.spin_once()
+                executor.spin_once(timeout_sec=0.1)
             except RuntimeError as exc:
                 if not rclpy.ok():
                     break

@@ -1,0 +1,187 @@
+"""The DDS control loop with the real controller: lockstep factor and realtime under load.
+
+    .venv/bin/python bench/dds_loop.py                        # both
+    .venv/bin/python bench/dds_loop.py --only lockstep        # or realtime
+    .venv/bin/python bench/dds_loop.py --only realtime --seconds 60 --record loop
+
+(a) lockstep: `dvrk-sim` (MTM, lockstep) and `dvrk-controller` (impedance, the MTM's shipped
+gains) as separate processes: simulated seconds per wall second, from the simulator's own rate
+lines (target >= 2.5x).
+(b) realtime at 1 kHz: simulator, controller and `dvrk-record` all running, `--seconds` long
+(the issue's figure is 60 s). From the bag: the rate the controller answers at (servo_jf per
+second of the recorder's clock, target >= 995 Hz), the simulator's watchdog trips (its
+/<arm>/error, target 0), the measured_js inter-arrival p99 at the recorder (target <= 2 ms),
+and what the recorder lost (target 0): the controller stamps each servo_jf with the stamp of
+the measured_js it answers, so a servo_jf in the bag whose measured_js is not is a state the
+recorder lost, and the simulator's own count of servo_jf received against the bag's says
+what it lost of those. `--record loop` records the loop's topics, `--record all` the arm's
+whole namespace (every topic the simulator has, which it then publishes each step).
+Every run gets its own ROS_DOMAIN_ID; processes are stopped with SIGINT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from sim_node import stop  # noqa: E402
+
+from dvrk_impedance.experiments.runner import executable  # noqa: E402
+
+LOCKSTEP_TARGET = 2.5  # [simulated s / wall s]
+RATE_TARGET = 995.0  # [Hz]
+P99_TARGET = 2.0  # [ms]
+ARM = "MTMR"
+LOOP_TOPICS = [
+    f"/{ARM}/{t}" for t in ("measured_js", "servo_jf", "error", "controller/setpoint_cp")
+]
+
+
+def line(name: str, value: float, target: float, unit: str, higher_is_better=True) -> None:
+    if higher_is_better:
+        ratio, sense = (value / target if target else float("inf")), ">="
+    else:
+        ratio, sense = (target / value if value else float("inf")), "<="
+    print(f"  {name:<40} {value:10.2f} {unit:<5} target {sense} {target:g}  ratio {ratio:.2f}")
+
+
+def start(name: str, argv: list[str], env: dict, log_dir: Path):
+    import subprocess
+
+    log = open(log_dir / f"{name}.log", "w+")  # noqa: SIM115 - closed with the process
+    proc = subprocess.Popen(
+        argv, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+    )
+    return proc, log
+
+
+def nodes(mode: str) -> dict[str, list[str]]:
+    sim = [*executable("dvrk-sim"), "--ros-args", "-p", "robot:=mtm", "-p", f"mode:={mode}"]
+    sim += ["-p", "start_enabled:=true"]
+    controller = [*executable("dvrk-controller"), "--ros-args", "-p", "robot:=mtm"]
+    controller += ["-p", "mode:=impedance"]
+    return {"sim": sim, "controller": controller}
+
+
+def sim_rates(text: str) -> list[float]:
+    """The simulator's logged real-time factors, in order."""
+    return [float(x) for x in re.findall(r"\(([\d.]+)x real time\)", text)]
+
+
+def bench_lockstep(seconds: float, domain: int) -> float:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    with tempfile.TemporaryDirectory() as tmp:
+        procs = [start(n, a, env, Path(tmp)) for n, a in nodes("lockstep").items()]
+        try:
+            time.sleep(seconds + 6.0)  # start-up, then the 5 s log periods
+        finally:
+            for proc, _ in reversed(procs):
+                stop(proc)
+        log = procs[0][1]
+        log.seek(0)
+        rates = sim_rates(log.read())
+        for _, f in procs:
+            f.close()
+    if len(rates) < 2:
+        raise SystemExit(f"lockstep: the simulator logged {len(rates)} rate lines: too short a run")
+    return float(np.median(rates[1:]))  # the first window holds the start-up
+
+
+def bench_realtime(seconds: float, domain: int, record: str) -> dict:
+    from dvrk_impedance.bags import read_bag
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "realtime.mcap"
+        rec = [*executable("dvrk-record"), "-o", str(bag)]
+        rec += ["--namespace", f"/{ARM}"] if record == "all" else LOOP_TOPICS
+        procs = [start("record", rec, env, Path(tmp))]
+        time.sleep(2.0)  # the recorder listens before the loop starts
+        procs += [start(n, a, env, Path(tmp)) for n, a in nodes("realtime").items()]
+        try:
+            time.sleep(seconds + 5.0)
+        finally:
+            for proc, _ in reversed(procs):
+                stop(proc, timeout=30.0)
+        texts = {}
+        for name, (_, f) in zip(("record", "sim", "controller"), procs, strict=True):
+            f.seek(0)
+            texts[name] = f.read()
+            f.close()
+        data = read_bag(bag, [f"/{ARM}/measured_js", f"/{ARM}/servo_jf", f"/{ARM}/error"])
+        js, jf = data.topic(f"/{ARM}/measured_js"), data.topic(f"/{ARM}/servo_jf")
+        errors = (
+            [m.data for m in data.topic(f"/{ARM}/error").messages]
+            if f"/{ARM}/error" in data
+            else []
+        )
+        js_stamps, jf_stamps = set(js.stamp.tolist()), jf.stamp.tolist()
+        js_t, jf_t = js.t, jf.t
+    # The window: the last `seconds` of the run, once the controller answers.
+    t_end = jf_t[-1]
+    t0 = max(jf_t[0], t_end - seconds)
+    keep_js, keep_jf = js_t >= t0, jf_t >= t0
+    window = t_end - t0
+    answered = int(np.count_nonzero(keep_jf))
+    gaps = np.diff(js_t[keep_js]) * 1e3
+    lost_js = sum(1 for s, k in zip(jf_stamps, keep_jf, strict=True) if k and s not in js_stamps)
+    received = re.findall(r"servo_jf received (\d+)", texts["sim"])
+    trips = [e for e in errors if "watchdog" in e]
+    return {
+        "window": window,
+        "answer_rate": answered / window,
+        "p99_ms": float(np.percentile(gaps, 99)),
+        "max_ms": float(gaps.max()),
+        "trips": len(trips),
+        "lost_measured_js": lost_js,
+        "servo_jf_bag": int(jf_t.size),
+        "servo_jf_sim": int(received[-1]) if received else None,
+        "sim_log": [s for s in texts["sim"].splitlines() if "realtime:" in s][-1:],
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", choices=("lockstep", "realtime"))
+    parser.add_argument("--seconds", type=float, default=20.0, help="measured wall seconds")
+    parser.add_argument("--record", choices=("loop", "all"), default="loop")
+    args = parser.parse_args()
+    domain = os.getpid() % 100 + 101
+    print(f"dds loop, MTM impedance, load average {os.getloadavg()[0]:.2f} at start")
+    if args.only in (None, "lockstep"):
+        print("(a) lockstep: dvrk-sim + dvrk-controller")
+        line("simulated s per wall s", bench_lockstep(args.seconds, domain), LOCKSTEP_TARGET, "x")
+    if args.only in (None, "realtime"):
+        print(f"(b) realtime: dvrk-sim + dvrk-controller + dvrk-record ({args.record} topics)")
+        r = bench_realtime(args.seconds, domain + 1, args.record)
+        line(f"controller answers over {r['window']:.1f} s", r["answer_rate"], RATE_TARGET, "Hz")
+        line("measured_js inter-arrival p99", r["p99_ms"], P99_TARGET, "ms", False)
+        for name, key in (
+            ("watchdog trips", "trips"),
+            ("measured_js lost by the recorder", "lost_measured_js"),
+        ):
+            print(f"  {name:<40} {r[key]:10d}        target 0")
+        sim_count = r["servo_jf_sim"]
+        print(
+            f"  servo_jf: simulator received {sim_count}, bag holds {r['servo_jf_bag']} "
+            f"(the recorder starts first; max inter-arrival {r['max_ms']:.1f} ms)"
+        )
+        for s in r["sim_log"]:
+            print("  sim: " + s.split("realtime: ", 1)[1])
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
