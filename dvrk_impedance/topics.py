@@ -21,6 +21,12 @@ def controller_servo_cp(arm: str) -> str:
     return f"/{arm}/controller/servo_cp"
 
 
+def controller_servo_cf(arm: str) -> str:
+    """A wrench the controller adds at the tip, base axes (geometry_msgs/WrenchStamped): the
+    teleoperation's force feedback on an impedance-controlled MTM."""
+    return f"/{arm}/controller/servo_cf"
+
+
 def desired_pose(topics: Container[str], arm: str) -> str | None:
     """The topic of a bag holding the desired tip pose of `arm`: our controller's, else the
     arm's own setpoint (a bag recorded on a real dVRK arm); None when neither is there."""

@@ -71,6 +71,7 @@ class Controller:
         self.tau = np.zeros(self.n)
         self.target = None
         self._F_ext = None
+        self._servo_cf = None  # (6,) spatial wrench added at the tip (servo_cf), or None
         self.configure(values, initial=True)
 
     # --- configuration --------------------------------------------------------------------
@@ -202,6 +203,16 @@ class Controller:
         reports the contact force the robot exerts; the law wants the one it receives."""
         self._F_ext = -np.asarray(wrench, dtype=float)
 
+    def servo_cf(self, wrench) -> None:
+        """Add a wrench (6,) [N; N m], base axes at the tip, to every cycle's torque
+        (tau += J^T w) until replaced, as the dVRK's spatial/servo_cf on top of the arm's own
+        law: the teleoperation's force feedback reaches the operator's hand this way while
+        the impedance law keeps running. A zero wrench clears it; ValueError if malformed."""
+        w = np.asarray(wrench, dtype=float)
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            raise ValueError(f"servo_cf: expected 6 finite values [N; N m], got {w.tolist()}")
+        self._servo_cf = w.copy() if w.any() else None
+
     # --- one cycle ------------------------------------------------------------------------
 
     def update(self, t: float, q, v, *, dt: float | None = None) -> np.ndarray:
@@ -228,6 +239,8 @@ class Controller:
         else:
             F_ext = self._F_ext if self.params["use_measured_wrench"] else None
             tau = law.torque(q, v, self.target, F_ext, dt=dt, terms=terms)
+        if self._servo_cf is not None:
+            tau = tau + terms.J.T @ self._servo_cf
         self.tau = tau
         return tau
 

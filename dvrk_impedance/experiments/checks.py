@@ -31,6 +31,8 @@ class Trace:
     contact: np.ndarray  # (N, 3) contact force the scene puts on the tip [N]
     tip_velocity: np.ndarray  # (N, 3) [m/s]
     objects: dict  # name -> (N, 3) positions
+    peer: Trace | None = None  # teleop: the PSM's trace on the same stamps
+    feedback: np.ndarray | None = None  # teleop: (N, 3) feedback force sent to this arm [N]
 
     @property
     def error(self) -> np.ndarray:
@@ -79,8 +81,10 @@ def trace(bag_path, arm: str) -> Trace:
     if sp_topic and bag.topics[sp_topic].count:
         sp = bag.topic(sp_topic)
         target = _at(sp.stamp, sp.position, t)
-    jf = bag.topic(f"{ns}/servo_jf")
-    tau = _at(jf.stamp, jf.effort, t)
+    tau = np.full_like(js.position, np.nan)  # a servo_cp-driven arm (a PSM) has no servo_jf
+    if bag.topics.get(f"{ns}/servo_jf") and bag.topics[f"{ns}/servo_jf"].count:
+        jf = bag.topic(f"{ns}/servo_jf")
+        tau = _at(jf.stamp, jf.effort, t)
     cf = bag.topic(f"{ns}/spatial/measured_cf")
     contact = _at(cf.stamp, cf.force, t, fill=0.0)
     cv = bag.topic(f"{ns}/measured_cv")
@@ -92,6 +96,20 @@ def trace(bag_path, arm: str) -> Trace:
             objects[topic.split("/")[2]] = _at(obj.stamp, obj.position, t)
     push = _applied_push(bag, ns, t)
     return Trace(t, js.position, tau, tip, target, push, contact, velocity, objects)
+
+
+def trace_run(run, bag_path) -> Trace:
+    """A run's trace; a teleop run's has its PSM's (`peer`) and the MTM's feedback force."""
+    tr = trace(bag_path, run.arm)
+    if run.teleop is None:
+        return tr
+    from dvrk_impedance.model.robot import default_arm
+    from dvrk_impedance.topics import controller_servo_cf
+
+    tr.peer = trace(bag_path, default_arm(run.teleop.get("psm", "psm")))
+    w = read_bag(bag_path).topic(controller_servo_cf(run.arm))
+    tr.feedback = _at(w.stamp, w.force, tr.t, fill=0.0)
+    return tr
 
 
 def resisting_force(robot, q: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -365,6 +383,13 @@ def check_obstacle(scenario, runs, traces):
     return ok, {k: c[k] for k in ("impedance_moved_max", "baseline_moved_min")}, rows
 
 
+def check_teleop(scenario, runs, traces):
+    """The two-arm contact scenario (experiments.teleop_check)."""
+    from dvrk_impedance.experiments.teleop_check import check_teleop as check
+
+    return check(scenario, runs, traces)
+
+
 CHECKS = {
     "hold": check_hold,
     "tracking": check_tracking,
@@ -374,6 +399,7 @@ CHECKS = {
     "selective": check_selective,
     "gain_sweep": check_gain_sweep,
     "obstacle": check_obstacle,
+    "teleop": check_teleop,
 }
 
 

@@ -167,6 +167,14 @@ def _signal(kind: str, check: dict, run, tr, ax) -> str:
             ax.plot(theory["t"], 1e3 * theory["full"], ":", color=line.get_color(),
                     label=f"{label} second-order model")  # fmt: skip
         return f"{'xyz'[a]} - {'xyz'[a]}_d [mm]"
+    if kind == "teleop":  # the PSM follows scale x the MTM, until the block stops it
+        d = int(np.argmax(np.abs(run.controller.get("trajectory_direction", [1, 0, 0]))))
+        scale = float(run.teleop.get("scale", 0.2))
+        ax.plot(t, 1e3 * (tr.tip[:, d] - tr.tip[0, d]), label=f"{label} MTM tip")
+        ax.plot(t, 1e3 * (tr.target[:, d] - tr.target[0, d]), ":", label=f"{label} MTM target")
+        psm = tr.peer.tip[:, d] - tr.peer.tip[0, d]
+        ax.plot(t, 1e3 * psm / scale, "--", label=f"{label} PSM tip / scale")
+        return f"{'xyz'[d]} - {'xyz'[d]}(0) [mm]"
     if kind == "selective":
         for i, name in enumerate("xyz"):
             ax.plot(t, 1e3 * tr.error[:, i], label=f"{label} {name}")
@@ -186,7 +194,7 @@ def scenario_figure(scenario, traces: list, path) -> Path:
     pushed or touched something, the forces on the tip below it."""
     plt = _pyplot()
     kind = scenario.check["kind"]
-    forces = any(np.any(tr.push) or np.any(tr.contact) for tr in traces)
+    forces = any(np.any(tr.push) or np.any(tr.contact) or tr.peer is not None for tr in traces)
     if forces:
         fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), height_ratios=(3, 1))
     else:
@@ -202,6 +210,9 @@ def scenario_figure(scenario, traces: list, path) -> Path:
             bottom.plot(
                 t, np.linalg.norm(tr.contact, axis=1), label=f"{run.label}: contact on the tip"
             )
+        if tr.peer is not None:
+            bottom.plot(t, np.linalg.norm(tr.peer.contact, axis=1), label="PSM contact force")
+            bottom.plot(t, np.linalg.norm(tr.feedback, axis=1), label="MTM feedback force")
     top.set_title("\n".join(textwrap.wrap(scenario.title, 85)), fontsize=10)
     top.grid(True, alpha=0.3)
     if len(scenario.runs) <= 6 or kind != "hold":

@@ -40,6 +40,7 @@ from dvrk_impedance.experiments import checks, plots, scenarios
 from dvrk_impedance.experiments.analyze import format_summary, summarize
 from dvrk_impedance.experiments.conductor import Conductor, typed
 from dvrk_impedance.experiments.inprocess import run_inprocess
+from dvrk_impedance.experiments.teleop_inprocess import run_teleop
 
 ENGINES = ("dds", "inprocess")
 MODULES = {
@@ -210,19 +211,23 @@ def run_scenario(
     bags = []
     t_start = time.monotonic()
     run_domains = []
-    if engine == "dds":
+    if engine == "dds" and not all(run.teleop for run in scenario.runs):
         domains = domains or Domains()
         run_domains = [domains() for _ in scenario.runs]
         log(f"  ROS domains: {_describe(run_domains)}")
     for k, run in enumerate(scenario.runs):
         bag = (bags_dir / f"{scenario.name}_{run.label}_{stamp}.mcap").resolve()
         log(f"  run {k + 1}/{len(scenario.runs)} {run.label}: {run.duration:g} s simulated")
-        if engine == "inprocess":
+        if run.teleop is not None:
+            if engine != "inprocess":  # two lockstep simulators over DDS need one clock master
+                log("    teleop: two arms on one clock, in-process (over DDS: dvrk-teleop-sim)")
+            run_teleop(run, bag, typed=typed)
+        elif engine == "inprocess":
             run_inprocess(run, bag, typed=typed)
         else:
             run_dds(run, bag, work, env, run_domains[k])
         bags.append(bag)
-    traces = [checks.trace(bag, run.arm) for run, bag in zip(scenario.runs, bags, strict=True)]
+    traces = [checks.trace_run(run, bag) for run, bag in zip(scenario.runs, bags, strict=True)]
     result = checks.evaluate(scenario, traces)
     result["bags"] = [str(b) for b in bags]
     result["ros_domains"] = run_domains

@@ -44,11 +44,16 @@ CHECK_KEYS = {
         {"impedance_moved_max": NUMBER, "baseline_moved_min": NUMBER},
         {"object": str, "contact_min": NUMBER, "target_speed_max": NUMBER},
     ),
+    "teleop": (
+        {"ratio_tolerance": NUMBER, "slowdown_max": NUMBER, "energy_decay_max": NUMBER},
+        {"contact_min": NUMBER, "correlation_min": NUMBER, "settle": NUMBER},
+    ),
 }
 CHECKS = tuple(CHECK_KEYS)
 PUSHES_NEEDED = {"disturbance": 2, "damping": 2, "selective": 2, "stiffness": 1}
 RUN_KEYS = {
-    "robot", "duration", "controller", "initial_joint_positions", "scene", "events", "waypoints"
+    "robot", "duration", "controller", "initial_joint_positions", "scene", "events", "waypoints",
+    "teleop",
 }  # fmt: skip
 TOP_KEYS = RUN_KEYS | {"name", "title", "paper", "check", "runs", "quick", "random_configurations"}
 
@@ -70,6 +75,7 @@ class Run:
     events: list[dict] = field(default_factory=list)
     values: dict = field(default_factory=dict)  # what the check needs to know of this run
     waypoints: dict | None = None  # offsets [m], band [m], loops: the target follows the tip
+    teleop: dict | None = None  # this arm (an MTM) drives a PSM: experiments.teleop_inprocess
 
     @property
     def arm(self) -> str:
@@ -263,6 +269,7 @@ def _validate_run(error, where: str, values: dict, kind: str, robots: dict) -> N
             f"check kind '{kind}' needs {PUSHES_NEEDED[kind]} push events, got {pushes}",
         )
     _waypoints(error, f"{where}waypoints", values.get("waypoints"))
+    _teleop(error, f"{where}teleop", values.get("teleop"), kind)
     q0 = values.get("initial_joint_positions")
     if q0 is not None and not _numbers(q0, (robot.nv,)):
         error(f"{where}initial_joint_positions", f"expected {robot.nv} numbers [rad], got {q0!r}")
@@ -271,6 +278,27 @@ def _validate_run(error, where: str, values: dict, kind: str, robots: dict) -> N
         error(
             f"{where}scene", f"no such scene file {scene!r} (looked in {config_dir() / 'scenes'})"
         )
+
+
+def _teleop(error, where: str, block, kind: str) -> None:
+    """A teleop block (and only a teleop check has one): keys, kinds, its PSM and scene."""
+    if (block is None) != (kind != "teleop"):
+        error(where, "a teleop check needs a teleop block, and only it takes one")
+    if block is None:
+        return
+    from dvrk_impedance.experiments.teleop_inprocess import TeleopSpec
+
+    try:
+        spec = TeleopSpec.from_dict(block, where)
+    except ValueError as exc:
+        error(where, str(exc).removeprefix(f"{where}: "))
+    try:
+        load(spec.psm)
+    except Exception as exc:  # noqa: BLE001 - any reason the description cannot load
+        error(f"{where}.psm", f"cannot load {spec.psm!r}: {exc}")
+    if spec.scene and not _scene_path(spec.scene).is_file():
+        error(f"{where}.scene", f"no such scene file {spec.scene!r}")
+    block["scene"] = str(_scene_path(spec.scene)) if spec.scene else ""
 
 
 def _scene_path(scene: str) -> Path:
@@ -355,6 +383,7 @@ def plan_document(doc, *, path: Path, quick: bool = False) -> Scenario:
         "scene": doc.get("scene") or "",
         "events": doc.get("events") or [],
         "waypoints": doc.get("waypoints"),
+        "teleop": doc.get("teleop"),
         "values": {},
     }
     robots: dict = {}
@@ -374,6 +403,7 @@ def plan_document(doc, *, path: Path, quick: bool = False) -> Scenario:
                 events=sorted(values["events"], key=lambda e: e["at"]),
                 values=values["values"],
                 waypoints=values["waypoints"],
+                teleop=values.get("teleop"),
             )
         )
     return Scenario(

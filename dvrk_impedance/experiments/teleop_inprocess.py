@@ -1,0 +1,360 @@
+"""Teleoperation in lockstep, in one process: an MTM World under the impedance controller core,
+a PSM World under the simulated arm's own servo_cp loop, and the teleop core between them, all
+stepped on one clock. No DDS, no delays but the one control period each message takes.
+
+Each period, in the order the nodes would: both simulators' states (recorded as they publish
+them), the teleop's update on those states (PSM servo_cp, hold, MTM alignment), the force
+feedback (the PSM's spatial/measured_cf through `teleop.feedback_wrench` onto the MTM
+controller's `servo_cf`: tau += J^T w on top of the impedance law), the MTM controller's answer
+(servo_jf), then one step of each world. The PSM's servo_cp goes through the simulator's own
+arm (`sim_bridge.arm.Arm`: inverse kinematics, joint PID and gravity compensation), as
+`dvrk-sim` runs it. The operator is the MTM controller's own trajectory (its target moving
+along a line: a hand holding the handle through a spring-damper) and/or timed pushes.
+
+Both arms go into one bag under the topics the DDS set-up has (/MTMR/..., /PSM1/..., the
+block's /sim/block/measured_cp, /MTMR_PSM1/current_state), so `dvrk-analyze` reports both.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from dvrk_impedance.bags import BagWriter
+from dvrk_impedance.bags.cdr import Template, serialize
+from dvrk_impedance.control.core import Controller
+from dvrk_impedance.experiments.inprocess import JOINT_STATE, POSE, TWIST, WRENCH, _shell
+from dvrk_impedance.model.robot import default_arm, load
+from dvrk_impedance.ros.conversions import fill_pose
+from dvrk_impedance.teleop import (
+    DVRK_REGISTRATION,
+    NonFinite,
+    Settings,
+    Teleop,
+    TeleopState,
+    feedback_wrench,
+    registration_matrix,
+)
+from dvrk_impedance.topics import controller_servo_cf, controller_setpoint_cp
+
+STRING = "std_msgs/msg/String"
+
+# The stable defaults (see docs/results/RESULTS.md, teleop_contact): the loop gain of the
+# contact, force_scale x scale x k_psm (k_psm ~ 2.2 kN/m: the PSM's joint servo in series with
+# the rigid block), stays under the MTM's stiffness, and max_force bounds an impact's spike.
+FORCE_SCALE = 0.2
+MAX_FORCE = 5.0  # [N]
+
+TELEOP_KEYS = {
+    "psm": str,  # robot of the PSM (shipped name or ADF path)
+    "scene": str,  # the PSM's scene (config/scenes/...)
+    "psm_initial_joint_positions": list,
+    "registration": list,
+    "scale": float,
+    "force_feedback": bool,
+    "force_scale": float,
+    "max_force": float,
+    "operator_at": float,  # [s] operator present from then on
+    "clutch": list,  # [[t_on, t_off], ...] [s]
+    "align": bool,  # start the MTM with its orientation on the PSM's (inverse kinematics)
+    "feedback_delay": float,  # [s] the feedback held back this long (a transport's latency)
+}
+
+
+@dataclass
+class TeleopSpec:
+    """A scenario's `teleop` block, checked (`from_dict`)."""
+
+    psm: str = "psm"
+    scene: str = ""
+    psm_initial_joint_positions: list | None = None
+    registration: list = field(default_factory=lambda: [x for r in DVRK_REGISTRATION for x in r])
+    scale: float = 0.2
+    force_feedback: bool = True
+    force_scale: float = FORCE_SCALE
+    max_force: float = MAX_FORCE
+    operator_at: float = 0.0
+    clutch: list = field(default_factory=list)
+    align: bool = True
+    feedback_delay: float = 0.0
+
+    @classmethod
+    def from_dict(cls, block: dict, where: str = "teleop") -> TeleopSpec:
+        """ValueError naming `where`.key for an unknown key or a value of the wrong kind."""
+        if not isinstance(block, dict):
+            raise ValueError(f"{where}: expected a mapping, got {block!r}")
+        for key, value in block.items():
+            kind = TELEOP_KEYS.get(key)
+            if kind is None:
+                raise ValueError(f"{where}.{key}: unknown key (teleop takes {sorted(TELEOP_KEYS)})")
+            ok = isinstance(value, kind) and not (kind is not bool and isinstance(value, bool))
+            if kind is float:
+                ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+                ok = ok and bool(np.isfinite(value))
+            if not ok:
+                raise ValueError(f"{where}.{key}: expected {kind.__name__}, got {value!r}")
+        spec = cls(**block)
+        if spec.feedback_delay < 0:
+            raise ValueError(f"{where}.feedback_delay: must be >= 0 [s], got {spec.feedback_delay}")
+        for name in ("scale", "force_scale", "max_force"):
+            if not getattr(spec, name) > 0:
+                raise ValueError(f"{where}.{name}: must be > 0, got {getattr(spec, name)!r}")
+        for k, window in enumerate(spec.clutch):
+            if not (
+                isinstance(window, list)
+                and len(window) == 2
+                and all(isinstance(x, (int, float)) for x in window)
+                and window[0] < window[1]
+            ):
+                raise ValueError(f"{where}.clutch[{k}]: expected [t_on, t_off] [s], got {window!r}")
+        try:
+            Settings(registration=spec.registration, scale=spec.scale).check()
+        except ValueError as exc:
+            raise ValueError(f"{where}.registration: {exc}") from None
+        return spec
+
+    def clutched(self, t: float) -> bool:
+        return any(a <= t < b for a, b in self.clutch)
+
+
+class _Topics:
+    """Fixed-layout messages of one bag: per topic a CDR template, rewritten in place."""
+
+    def __init__(self, bag: BagWriter):
+        self.bag, self.template = bag, {}
+        self._pose = _shell("", POSE).pose
+        self._run7 = np.zeros(7)
+
+    def add(self, topic: str, kind: str, frame: str, names=(), efforts_only=False) -> None:
+        msg = _shell(frame, kind, names)
+        if efforts_only:  # servo_jf carries efforts only, as the controller sends it
+            msg.position = msg.velocity = []
+        self.template[topic] = Template(msg, kind)
+        self.bag.add_topic(topic, kind)
+
+    def pose(self, T) -> np.ndarray:
+        """The pose as the nodes write it (conversions.fill_pose), as one run of 7."""
+        fill_pose(self._pose, T)
+        p, o = self._pose.position, self._pose.orientation
+        self._run7[:] = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+        return self._run7
+
+    def write(self, topic: str, t_ns: int, *runs, stamp_ns=None) -> None:
+        data = self.template[topic].fill(t_ns if stamp_ns is None else stamp_ns, *runs)
+        self.bag.write(topic, data, t_ns)
+
+
+def _state_topics(topics: _Topics, ns: str, frame: str, world) -> None:
+    for suffix, kind in (("measured_cp", POSE), ("measured_cv", TWIST)):
+        topics.add(f"{ns}/{suffix}", kind, frame)
+    topics.add(f"{ns}/spatial/measured_cf", WRENCH, frame)
+    for name in world.objects:
+        topics.add(f"/sim/{name}/measured_cp", POSE, frame)
+    topics.add(f"{ns}/measured_js", JOINT_STATE, frame, world.joint_names)
+
+
+def _publish_state(topics: _Topics, ns: str, world, t_ns: int):
+    """The simulator's state in its publishing order (measured_js last); (T, q, v, cf)."""
+    T = world.measured_cp()
+    topics.write(f"{ns}/measured_cp", t_ns, topics.pose(T))
+    topics.write(f"{ns}/measured_cv", t_ns, world.measured_cv())
+    cf = world.measured_cf()
+    topics.write(f"{ns}/spatial/measured_cf", t_ns, cf)
+    for name, T_obj in world.object_poses().items():
+        topics.write(f"/sim/{name}/measured_cp", t_ns, topics.pose(T_obj))
+    q, v, effort = world.measured_js()
+    q, v = q.copy(), v.copy()
+    topics.write(f"{ns}/measured_js", t_ns, q, v, effort)
+    return T, q, v, cf
+
+
+def aligned_start(mtm_robot, psm_robot, q_mtm, q_psm, registration) -> np.ndarray:
+    """MTM joints near q_mtm with its tip where it is and its orientation on the PSM's
+    (R_reg R_mtm = R_psm): the operator starts with the handle aligned."""
+    from sim_bridge.motion import inverse_kinematics
+
+    T = mtm_robot.forward_kinematics(q_mtm).copy()
+    T[:3, :3] = np.asarray(registration).T @ psm_robot.forward_kinematics(q_psm)[:3, :3]
+    return inverse_kinematics(mtm_robot, T, np.asarray(q_mtm, dtype=float))
+
+
+class TeleopRun:
+    """One lockstep teleoperation run (see the module's doc); `run()` records it."""
+
+    def __init__(self, run, spec: TeleopSpec, *, typed=None):
+        from sim_bridge.arm import Arm
+        from sim_bridge.world import World, load_scene
+
+        self.run, self.spec, self.typed = run, spec, typed
+        self.mtm_robot, self.psm_robot = load(run.robot), load(spec.psm)
+        self.mtm_arm, self.psm_arm_name = run.arm, default_arm(spec.psm, self.psm_robot)
+        q_psm = spec.psm_initial_joint_positions or self.psm_robot.home
+        self.psm_world = World(
+            self.psm_robot,
+            scene=load_scene(spec.scene) if spec.scene else None,
+            initial_joint_positions=q_psm,
+        )
+        q_mtm = run.initial_joint_positions or self.mtm_robot.home
+        if spec.align:
+            R_reg = registration_matrix(spec.registration)
+            q_mtm = aligned_start(self.mtm_robot, self.psm_robot, q_mtm, q_psm, R_reg)
+        self.mtm_world = World(
+            self.mtm_robot,
+            scene=load_scene(run.scene) if run.scene else None,
+            initial_joint_positions=q_mtm,
+        )
+        if self.mtm_world.period_ns != self.psm_world.period_ns:
+            raise ValueError("the MTM and PSM worlds must share one control period")
+        self.controller = Controller(self.mtm_robot, dict(run.controller))
+        # The PSM simulator's own arm, enabled and homed where it starts (its servo_cp path).
+        self.psm = Arm(
+            self.psm_robot.copy(),
+            control_period=self.psm_world.control_period,
+            start_enabled=True,
+        )
+        self.psm.reset(self.psm_world.initial_joint_positions)
+        self.psm.use_gravity_compensation = True
+        self.psm.hold()  # position mode where it stands until the teleop commands it
+        self.teleop = Teleop(
+            Settings(registration=spec.registration, scale=spec.scale),
+            self.mtm_arm,
+            self.psm_arm_name,
+        )
+        for arm in (self.teleop.mtm, self.teleop.psm):  # both arms ENABLED and homed
+            arm.state, arm.is_homed = "ENABLED", True
+        self.insertion = list(self.psm_world.joint_names).index("outer_insertion")
+        self.feedback = np.zeros(6)
+        lag = round(spec.feedback_delay / self.psm_world.control_period)
+        self.in_transit = deque([np.zeros(6)] * lag)  # feedback_delay: what is on its way
+        self.dropped = 0  # non-finite PSM wrenches not fed back
+        self.errors: list[str] = []  # what the PSM's arm refused, what was dropped
+        self.states: list[tuple[float, str]] = []  # (t, teleop state text) on every change
+
+    def _feedback(self, cf_psm: np.ndarray) -> np.ndarray:
+        """The wrench for the MTM this period: the scaled contact force while following,
+        zero otherwise (clutched: the MTM free of it); a non-finite one is dropped."""
+        s = self.spec
+        w = np.zeros(6)
+        if s.force_feedback and self.teleop.state is TeleopState.FOLLOWING:
+            try:
+                self.feedback = feedback_wrench(
+                    cf_psm, self.teleop.s.registration, scale=s.force_scale, max_force=s.max_force
+                )
+            except NonFinite as exc:
+                self.dropped += 1
+                self.errors.append(f"feedback dropped ({self.dropped} so far): {exc}")
+            w = self.feedback
+        if not self.in_transit:
+            return w
+        self.in_transit.append(w)
+        return self.in_transit.popleft()
+
+    def _teleop(self, t: float, T_mtm, T_psm, q_psm, topics, t_ns) -> None:
+        from sim_bridge.arm import Refused
+
+        tel, spec = self.teleop, self.spec
+        tel.mtm.pose, tel.psm.pose = T_mtm, T_psm
+        tel.mtm.pose_time = tel.psm.pose_time = t  # one clock, every state fresh
+        tel.mtm.is_busy = False
+        tel.insertion = float(q_psm[self.insertion])
+        tel.operator_present = t >= spec.operator_at
+        tel.clutch = spec.clutched(t)
+        cmd = tel.update(t)
+        try:
+            if cmd.psm_hold:
+                self.psm.hold()
+            if cmd.mtm_align is not None:  # the MTM's move_cp: its impedance target turns
+                self.controller.servo_cp(cmd.mtm_align)
+            if cmd.psm_servo_cp is not None:
+                self.psm.servo_cp(cmd.psm_servo_cp)
+                topics.write(f"/{self.psm_arm_name}/servo_cp", t_ns, topics.pose(cmd.psm_servo_cp))
+        except Refused as exc:
+            self.errors.append(f"t = {t:.3f} s: {exc}")
+        if cmd.changed or not self.states:
+            text = tel.state.value + (f": {tel.reason}" if tel.reason else "")
+            self.states.append((t, text))
+            data = serialize(SimpleNamespace(data=text), STRING)
+            topics.bag.write(f"/{self.mtm_arm}_{self.psm_arm_name}/current_state", data, t_ns)
+
+    def run_to(self, bag_path: Path) -> dict:
+        """Run for the scenario's duration, recording to bag_path; message counts per topic."""
+        run, mtm_w, psm_w = self.run, self.mtm_world, self.psm_world
+        m, p = f"/{self.mtm_arm}", f"/{self.psm_arm_name}"
+        fm, fp = f"{self.mtm_arm}_base", f"{self.psm_arm_name}_base"
+        pushes = sorted(
+            (round(float(e["at"]) * 1e9), mtm_w.check_wrench((list(e["push"]) + [0.0] * 6)[:6]))
+            for e in run.events
+            if "push" in e
+        )
+        gains = [e for e in run.events if "set" in e]
+        end_ns = round(run.duration * 1e9)
+        with BagWriter(bag_path) as bag:
+            topics = _Topics(bag)
+            _state_topics(topics, m, fm, mtm_w)
+            topics.add(f"{m}/servo_jf", JOINT_STATE, fm, mtm_w.joint_names, efforts_only=True)
+            topics.add(controller_setpoint_cp(self.mtm_arm), POSE, fm)
+            topics.add(controller_servo_cf(self.mtm_arm), WRENCH, fm)
+            topics.add(f"{m}/sim/applied_wrench", WRENCH, fm)
+            _state_topics(topics, p, fp, psm_w)
+            topics.add(f"{p}/setpoint_cp", POSE, fp)
+            topics.add(f"{p}/servo_cp", POSE, fp)
+            bag.add_topic(f"{m}_{self.psm_arm_name}/current_state", STRING)
+            bag.add_metadata(
+                "dvrk_impedance",
+                {"robot": run.robot, "scene": run.scene, "arm": self.mtm_arm,
+                 "psm_robot": self.spec.psm, "psm_scene": self.spec.scene,
+                 "psm_arm": self.psm_arm_name},
+            )  # fmt: skip
+            last_ns = None
+            while True:
+                t_ns = mtm_w.time_ns
+                T_m, q_m, v_m, _ = _publish_state(topics, m, mtm_w, t_ns)
+                T_p, q_p, v_p, cf_p = _publish_state(topics, p, psm_w, t_ns)
+                if t_ns >= end_ns:
+                    break
+                t = t_ns * 1e-9
+                self._teleop(t, T_m, T_p, q_p, topics, t_ns)
+                w = self._feedback(cf_p)
+                self.controller.servo_cf(w)
+                topics.write(controller_servo_cf(self.mtm_arm), t_ns, w)
+                while gains and t_ns >= round(float(gains[0]["at"]) * 1e9):
+                    changes = gains.pop(0)["set"]
+                    self.controller.configure(
+                        {k: self.typed(k, x) if self.typed else x for k, x in changes.items()}
+                    )
+                dt = self.controller.dt if last_ns is None else (t_ns - last_ns) * 1e-9
+                last_ns = t_ns
+                tau = self.controller.update(t, q_m, v_m, dt=min(dt, 0.1))
+                topics.write(f"{m}/servo_jf", t_ns, tau)
+                topics.write(
+                    controller_setpoint_cp(self.mtm_arm), t_ns,
+                    topics.pose(self.controller.target.oMd),
+                )  # fmt: skip
+                while pushes and pushes[0][0] <= t_ns:
+                    at, wrench = pushes.pop(0)
+                    mtm_w.set_applied_wrench(wrench)
+                    topics.write(f"{m}/sim/applied_wrench", t_ns, wrench, stamp_ns=at)
+                mtm_w.set_effort(mtm_w.check_effort(mtm_w.by_name(mtm_w.joint_names, tau))[0])
+                # The PSM simulator's period: its arm's servo loop on its measured state.
+                psm_w.set_effort(self.psm.update(q_p, v_p))
+                setpoint = self.psm.setpoint_js()
+                if setpoint is not None:
+                    T_sp = self.psm.robot.forward_kinematics(setpoint[0])
+                    topics.write(f"{p}/setpoint_cp", t_ns, topics.pose(T_sp))
+                for kind, payload in self.psm.outbox:
+                    if kind == "error":
+                        self.errors.append(f"{p}: {payload}")
+                self.psm.outbox.clear()
+                for world in (mtm_w, psm_w):
+                    if not world.step():
+                        raise RuntimeError(f"run {run.label}: {world.instability}")
+            return dict(bag.message_counts)
+
+
+def run_teleop(run, bag_path: Path, *, typed=None) -> dict:
+    """Run one teleop scenario `Run` (its `teleop` block) into bag_path; message counts."""
+    return TeleopRun(run, TeleopSpec.from_dict(run.teleop or {}), typed=typed).run_to(bag_path)
