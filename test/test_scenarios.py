@@ -22,6 +22,7 @@ def test_every_claim_has_a_scenario():
     assert set(NAMES) == {
         "gravity_hold", "line_following", "disturbance_mtm", "stiffness_sweep",
         "selective_stiffness", "gain_sweep", "gain_sweep_timed", "obstacle", "damping_mtm",
+        "teleop_contact",
     }  # fmt: skip
 
 
