@@ -159,3 +159,20 @@ def test_dvrk_run_accepts_the_scenario(tmp_path):
     assert Path(SCENARIO).is_file()
     scenario = scenarios.plan("teleop_contact")
     assert scenario.runs[0].teleop["scene"].endswith("psm_box.yaml")
+
+
+def test_controller_servo_cf_adds_the_wrench_through_the_jacobian():
+    """The feedback path on the MTM: the same state, with and without a servo_cf wrench, differ
+    by J^T w (the Jacobian from the model, not from the controller)."""
+    from dvrk_impedance.control.core import Controller
+    from dvrk_impedance.model.robot import load
+
+    robot = load("mtm")
+    q, v = robot.home, np.zeros(robot.nv)
+    w = np.array([0.5, -1.0, 2.0, 0.0, 0.0, 0.0])
+    plain, pushed = (Controller(robot, {"mode": "impedance"}) for _ in range(2))
+    pushed.servo_cf(w)
+    delta = pushed.update(0.0, q, v) - plain.update(0.0, q, v)
+    np.testing.assert_allclose(delta, robot.jacobian(q).T @ w, atol=1e-9)
+    with pytest.raises(ValueError, match="servo_cf"):
+        pushed.servo_cf([np.nan] * 6)
