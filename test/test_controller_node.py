@@ -152,6 +152,17 @@ def test_impedance_resists_a_push_in_proportion_to_stiffness(start_node, peer, r
     watch.until(t_change + 2.5, procs)
     d2 = watch.tip_mean(t_change + 2.3, t_change + 2.5) - x0
     assert abs(d2[1] - 1.0 / K) < 0.05 * 1.0 / K, d2
+
+    # controller/servo_cf (the teleoperation's force feedback) adds its wrench at the tip: the
+    # opposite of the simulator's push cancels it, and the tip goes back to where it was.
+    feedback = peer.node.create_publisher(WrenchStamped, "/MTMR/controller/servo_cf", QOS)
+    msg = WrenchStamped()
+    msg.wrench.force.y = -2.0
+    feedback.publish(msg)
+    t_cf = watch.t
+    watch.until(t_cf + 2.5, procs)
+    d3 = watch.tip_mean(t_cf + 2.3, t_cf + 2.5) - x0
+    assert np.abs(d3).max() < 0.1 * 1.0 / K, d3
     assert not watch.errors, watch.errors  # no lockstep timeout: every state was answered
 
 

@@ -6,7 +6,9 @@
 Answers every /<arm>/measured_js with a /<arm>/servo_jf stamped like it (a simulator in
 lockstep matches on the stamp), and publishes /<arm>/controller/setpoint_cp (the desired
 pose) and /<arm>/error, /<arm>/warning. Reads /<arm>/spatial/measured_cf (external wrench,
-when use_measured_wrench) and /<arm>/controller/servo_cp (a new pose to hold). Parameters are
+when use_measured_wrench), /<arm>/controller/servo_cp (a new pose to hold) and
+/<arm>/controller/servo_cf (a wrench added at the tip on top of the law: the teleoperation's
+force feedback). Parameters are
 the table of `dvrk_impedance.control.parameters.PARAMETERS` (`dvrk-controller --help` lists them,
 `--params-template [ROBOT]` prints a params file of their defaults); changes are validated
 atomically (a rejected change says why) and take effect at the next cycle, gains through a
@@ -41,7 +43,7 @@ from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.ros import conversions as cv
 from dvrk_impedance.ros.common import spin
 from dvrk_impedance.ros.declare import declare
-from dvrk_impedance.topics import controller_servo_cp, controller_setpoint_cp
+from dvrk_impedance.topics import controller_servo_cf, controller_servo_cp, controller_setpoint_cp
 
 STALE_CHECK_PERIOD = 0.01  # [s, wall]
 HANDSHAKE_PERIOD = 0.2  # [s, wall] between enable / home requests until the arm is ready
@@ -76,6 +78,9 @@ class ControllerNode(Node):
             WrenchStamped, f"{ns}/spatial/measured_cf", self._on_measured_cf, qos
         )
         self.create_subscription(PoseStamped, controller_servo_cp(self.arm), self._on_servo_cp, qos)
+        self.create_subscription(
+            WrenchStamped, controller_servo_cf(self.arm), self._on_servo_cf, qos
+        )
         self.servo_jf = self.create_publisher(JointState, f"{ns}/servo_jf", qos)
         self.create_timer(
             STALE_CHECK_PERIOD, self._check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME)
@@ -182,6 +187,12 @@ class ControllerNode(Node):
             self.controller.servo_cp(cv.pose_matrix(msg.pose))
         except ValueError as exc:
             self.report_warning(f"servo_cp rejected: {exc}")
+
+    def _on_servo_cf(self, msg):
+        try:
+            self.controller.servo_cf(cv.wrench_vector(msg.wrench))
+        except ValueError as exc:
+            self.report_warning(f"{controller_servo_cf(self.arm)} dropped: {exc}")
 
     def _order(self, names):
         """Index from measured_js order to ours; None when already ours (the usual case)."""

@@ -4,9 +4,11 @@ over dvrk_impedance.teleop).
 Inputs: /<mtm>/measured_cp, operating_state; /<psm>/measured_cp, measured_js (insertion),
 operating_state, spatial/measured_cf; the console's foot pedals /console/operator_present and
 /console/clutch (std_msgs/Bool). Outputs: /<psm>/servo_cp (following), /<psm>/hold (stale
-stream or an arm lost), /<mtm>/move_cp (alignment), /<mtm>/spatial/servo_cf (force feedback,
-with /<mtm>/use_gravity_compensation true), and the teleop's own /<mtm>_<psm>/current_state
-(String, transient local), following (Bool), error and warning (String).
+stream or an arm lost), /<mtm>/move_cp (alignment), the force feedback on
+/<mtm>/spatial/servo_cf (with /<mtm>/use_gravity_compensation true: a dVRK MTM) or, with
+feedback_via:=controller, on /<mtm>/controller/servo_cf (dvrk-controller adds it to its
+impedance law), and the teleop's own /<mtm>_<psm>/current_state (String, transient local),
+following (Bool), error and warning (String).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from dvrk_impedance.teleop import (
     TeleopState,
     feedback_wrench,
 )
+from dvrk_impedance.topics import controller_servo_cf
 
 # name: (default, description)
 PARAMETERS = {
@@ -42,7 +45,12 @@ PARAMETERS = {
     "stale_timeout": (0.25, "[s] a measured_cp older than this stops the PSM"),
     "align_mtm": (True, "turn the MTM's wrist onto the PSM's orientation (move_cp)"),
     "period": (0.002, "[s] teleoperation period"),
-    "force_feedback": (True, "PSM contact wrench onto the MTM (spatial/servo_cf)"),
+    "force_feedback": (True, "PSM contact wrench onto the MTM (see feedback_via)"),
+    "feedback_via": (
+        "arm",
+        "arm: the MTM's spatial/servo_cf (a dVRK MTM, its own gravity compensation); "
+        "controller: controller/servo_cf, added by dvrk-controller's impedance law",
+    ),
     "force_scale": (0.2, "MTM feedback force per PSM contact force"),
     "max_force": (5.0, "[N] bound on the feedback force's norm"),
 }
@@ -63,6 +71,10 @@ def _descriptor(text: str):
 
 def settings_from(p: dict) -> Settings:
     """Settings from the parameters; ValueError naming the parameter otherwise."""
+    if p["feedback_via"] not in ("arm", "controller"):
+        raise ValueError(
+            f"parameter feedback_via must be 'arm' or 'controller', got {p['feedback_via']!r}"
+        )
     for name in ("period", "force_scale", "max_force"):
         value = float(p[name])
         if not (np.isfinite(value) and value > 0):
@@ -128,7 +140,11 @@ class TeleopNode:
         self.pub_servo_cp = pub(PoseStamped, f"{psm}/servo_cp", qos)
         self.pub_hold = pub(Empty, f"{psm}/hold", qos)
         self.pub_align = pub(PoseStamped, f"{mtm}/move_cp", qos)
-        self.pub_cf = pub(WrenchStamped, f"{mtm}/spatial/servo_cf", qos)
+        self.via_controller = p["feedback_via"] == "controller"
+        cf_topic = (
+            controller_servo_cf(p["mtm"]) if self.via_controller else f"{mtm}/spatial/servo_cf"
+        )
+        self.pub_cf = pub(WrenchStamped, cf_topic, qos)
         self.pub_gc = pub(Bool, f"{mtm}/use_gravity_compensation", qos)
         self.pub_state = pub(String, f"{me}/current_state", latched)
         self.pub_following = pub(Bool, f"{me}/following", qos)
@@ -220,7 +236,8 @@ class TeleopNode:
             self.feeding = False
             return
         if not self.feeding:
-            self.pub_gc.publish(self._Bool(data=True))
+            if not self.via_controller:  # wrench-driven, the arm holds itself up
+                self.pub_gc.publish(self._Bool(data=True))
             self.feeding = True
         w = np.zeros(6)
         if state is TeleopState.FOLLOWING:
