@@ -60,3 +60,25 @@ def test_missing_scene_is_refused_before_anything_starts(tmp_path):
         timeout=30,
     )
     assert out.returncode == 2 and "none.yaml not found" in out.stderr
+
+
+def test_teleop_help_lists_its_parameters_and_bad_ones_are_named(ros_domain):
+    from dvrk_impedance.teleop.parameters import PARAMETERS
+
+    out = subprocess.run(
+        [*console_script("dvrk-teleop"), "--help"], capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0 and "usage: dvrk-teleop" in out.stdout, out.stderr
+    assert all(p.name in out.stdout for p in PARAMETERS)
+    assert "[dvrk_teleop]" not in out.stdout + out.stderr  # answered without a node
+    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain)}
+    for assignment, reason in (
+        ("feedback_via:=hand", "feedback_via: expected one of arm, controller, got 'hand'"),
+        ("scale:=-1.0", "scale: expected > 0"),
+        ("registration:=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0]", "not a rotation"),
+    ):
+        out = subprocess.run(
+            [*console_script("dvrk-teleop"), "--ros-args", "-p", assignment],
+            capture_output=True, text=True, timeout=60, env=env,
+        )  # fmt: skip
+        assert out.returncode == 2 and reason in out.stderr, (assignment, out.stderr)

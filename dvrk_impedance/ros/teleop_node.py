@@ -19,76 +19,12 @@ import time
 import numpy as np
 
 from dvrk_impedance.errors import EXIT_BAD_INPUT
+from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.ros import conversions as cv
 from dvrk_impedance.ros.common import spin
-from dvrk_impedance.teleop import (
-    DVRK_REGISTRATION,
-    NonFinite,
-    Settings,
-    Teleop,
-    TeleopState,
-    feedback_wrench,
-)
+from dvrk_impedance.teleop import NonFinite, Teleop, TeleopState, feedback_wrench
+from dvrk_impedance.teleop.parameters import PARAMETERS, settings_from
 from dvrk_impedance.topics import controller_servo_cf
-
-# name: (default, description)
-PARAMETERS = {
-    "mtm": ("MTMR", "MTM namespace"),
-    "psm": ("PSM1", "PSM namespace"),
-    "registration": (
-        [float(x) for row in DVRK_REGISTRATION for x in row],
-        "rotation MTM base -> PSM base, 9 values row-major",
-    ),
-    "scale": (0.2, "PSM translation per MTM translation"),
-    "orientation_tolerance": (5.0, "[deg] MTM-PSM orientation difference to start following"),
-    "min_insertion": (0.05, "[m] PSM insertion past the remote centre before following"),
-    "stale_timeout": (0.25, "[s] a measured_cp older than this stops the PSM"),
-    "align_mtm": (True, "turn the MTM's wrist onto the PSM's orientation (move_cp)"),
-    "period": (0.002, "[s] teleoperation period"),
-    "force_feedback": (True, "PSM contact wrench onto the MTM (see feedback_via)"),
-    "feedback_via": (
-        "arm",
-        "arm: the MTM's spatial/servo_cf (a dVRK MTM, its own gravity compensation); "
-        "controller: controller/servo_cf, added by dvrk-controller's impedance law",
-    ),
-    "force_scale": (0.2, "MTM feedback force per PSM contact force"),
-    "max_force": (5.0, "[N] bound on the feedback force's norm"),
-}
-
-
-def _parameters(node) -> dict:
-    return {
-        name: node.declare_parameter(name, default, _descriptor(text)).value
-        for name, (default, text) in PARAMETERS.items()
-    }
-
-
-def _descriptor(text: str):
-    from rcl_interfaces.msg import ParameterDescriptor
-
-    return ParameterDescriptor(description=text)
-
-
-def settings_from(p: dict) -> Settings:
-    """Settings from the parameters; ValueError naming the parameter otherwise."""
-    if p["feedback_via"] not in ("arm", "controller"):
-        raise ValueError(
-            f"parameter feedback_via must be 'arm' or 'controller', got {p['feedback_via']!r}"
-        )
-    for name in ("period", "force_scale", "max_force"):
-        value = float(p[name])
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"parameter {name} must be a positive finite number, got {value}")
-    s = Settings(
-        registration=p["registration"],
-        scale=float(p["scale"]),
-        orientation_tolerance=np.radians(float(p["orientation_tolerance"])),
-        min_insertion=float(p["min_insertion"]),
-        stale_timeout=float(p["stale_timeout"]),
-        align_mtm=bool(p["align_mtm"]),
-    )
-    s.check()
-    return s
 
 
 class TeleopNode:
@@ -98,8 +34,10 @@ class TeleopNode:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Bool, Empty, String
 
+        from dvrk_impedance.ros.declare import declare
+
         self.node, self.log = node, node.get_logger()
-        p = _parameters(node)
+        p = declare(node, PARAMETERS)
         self.teleop = Teleop(settings_from(p), p["mtm"], p["psm"])
         self.p = p
         mtm, psm = f"/{p['mtm']}", f"/{p['psm']}"
@@ -269,6 +207,11 @@ class TeleopNode:
 
 
 def main(args: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if args is None else list(args)[1:]
+    summary = (__doc__ or "").split("\n\n")[0]
+    code = cli(argv, prog="dvrk-teleop", summary=summary, specs=PARAMETERS)
+    if code is not None:
+        return code
     import rclpy
 
     rclpy.init(args=args)

@@ -1,0 +1,64 @@
+"""dvrk-teleop's parameters: one table (`PARAMETERS`) of `dvrk_impedance.parameter_spec.Spec`,
+from which the node declares and checks them and `dvrk-teleop --help` lists them. All are read
+at start-up (read-only)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dvrk_impedance.parameter_spec import Spec, Type, check_all
+from dvrk_impedance.teleop.core import DVRK_REGISTRATION, Settings
+
+FEEDBACK_VIA = ("arm", "controller")
+
+
+def _ro(*args, **kw) -> Spec:
+    return Spec(*args, read_only=True, **kw)
+
+
+# fmt: off
+PARAMETERS = (
+    _ro("mtm", Type.STRING, "MTMR", "MTM namespace"),
+    _ro("psm", Type.STRING, "PSM1", "PSM namespace"),
+    _ro("registration", Type.DOUBLE_ARRAY, [float(x) for row in DVRK_REGISTRATION for x in row],
+        "rotation MTM base -> PSM base, 9 values row-major", length=9,
+        minimum=-1.0, maximum=1.0),
+    _ro("scale", Type.DOUBLE, 0.2, "PSM translation per MTM translation", minimum=0.0,
+        exclusive_minimum=True, maximum=10.0),
+    _ro("orientation_tolerance", Type.DOUBLE, 5.0,
+        "MTM-PSM orientation difference to start following", unit="deg", minimum=0.0,
+        exclusive_minimum=True, maximum=180.0),
+    _ro("min_insertion", Type.DOUBLE, 0.05,
+        "PSM insertion past the remote centre before following", unit="m", minimum=0.0,
+        maximum=0.3),
+    _ro("stale_timeout", Type.DOUBLE, 0.25, "a measured_cp older than this stops the PSM",
+        unit="s", minimum=0.0, exclusive_minimum=True, maximum=10.0),
+    _ro("align_mtm", Type.BOOL, True, "turn the MTM's wrist onto the PSM's orientation (move_cp)"),
+    _ro("period", Type.DOUBLE, 0.002, "teleoperation period", unit="s", minimum=0.0,
+        exclusive_minimum=True, maximum=0.1),
+    _ro("force_feedback", Type.BOOL, True, "PSM contact wrench onto the MTM (see feedback_via)"),
+    _ro("feedback_via", Type.STRING, "arm",
+        "arm: the MTM's spatial/servo_cf (a dVRK MTM, its own gravity compensation); "
+        "controller: controller/servo_cf, added by dvrk-controller's impedance law",
+        choices=FEEDBACK_VIA),
+    _ro("force_scale", Type.DOUBLE, 0.2, "MTM feedback force per PSM contact force",
+        minimum=0.0, exclusive_minimum=True, maximum=10.0),
+    _ro("max_force", Type.DOUBLE, 5.0, "bound on the feedback force's norm", unit="N",
+        minimum=0.0, exclusive_minimum=True, maximum=40.0),
+)
+# fmt: on
+
+
+def settings_from(values: dict) -> Settings:
+    """The core's Settings from the parameters; ValueError naming the parameter otherwise."""
+    check_all(PARAMETERS, values)
+    s = Settings(
+        registration=values["registration"],
+        scale=float(values["scale"]),
+        orientation_tolerance=np.radians(float(values["orientation_tolerance"])),
+        min_insertion=float(values["min_insertion"]),
+        stale_timeout=float(values["stale_timeout"]),
+        align_mtm=bool(values["align_mtm"]),
+    )
+    s.check()
+    return s
