@@ -1,262 +1,101 @@
-"""The simulator's parameters, declared once: the node declares and validates them from
-`PARAMETERS`, and `dvrk-sim --help` / `--params-template` print them from it.
-
-Each entry: (name, type, default, unit, bounds, read_only, description). `type` is one of
-"string", "bool", "double", "double_array", "string_array"; bounds are "> 0", ">= 0" or
-"(0, 1]" for doubles, a tuple of choices for strings, the group size (an int) or None for
-arrays; numbers given as integers are accepted where doubles are expected.
+"""The simulator's parameters: one table (`PARAMETERS`) of `dvrk_impedance.parameter_spec.Spec`,
+from which the node declares and validates them and `dvrk-sim --help` / `--params-template`
+print them. Only the move ratios may change at run time.
 """
 
 from __future__ import annotations
 
-import array
-import math
-from typing import NamedTuple
-
 import numpy as np
 
+from dvrk_impedance.parameter_spec import Spec, Type
+
 MODES = ("realtime", "lockstep")
+PUSH = 7  # wrench_schedule values per push: t, fx, fy, fz, tx, ty, tz
 
 
-class Parameter(NamedTuple):
-    name: str
-    type: str
-    default: object
-    unit: str
-    bounds: object
-    read_only: bool
-    description: str
+def _ro(*args, **kw) -> Spec:
+    return Spec(*args, read_only=True, **kw)
 
 
-POSITIVE = "> 0"
-RATIO = "(0, 1]"
-NON_NEGATIVE = ">= 0"
-_BOUND_OK = {POSITIVE: lambda x: x > 0, RATIO: lambda x: 0 < x <= 1, NON_NEGATIVE: lambda x: x >= 0}
+def _positive(name, default, description, unit="", maximum=None, **kw) -> Spec:
+    return _ro(name, Type.DOUBLE, default, description, unit, 0.0, maximum,
+               exclusive_minimum=True, **kw)  # fmt: skip
 
+
+def _ratio(name, description) -> Spec:
+    return Spec(name, Type.DOUBLE, 1.0, description, "", 0.0, 1.0, exclusive_minimum=True)
+
+
+# fmt: off
 PARAMETERS = (
-    Parameter("robot", "string", "mtm", "", None, True, "mtm, kuka or a path to an ADF file"),
-    Parameter("arm", "string", "", "", None, True, "topic namespace; empty: MTMR / KUKA"),
-    Parameter("physics_dt", "double", 0.001, "s", POSITIVE, True, "MuJoCo time step"),
-    Parameter(
-        "control_period",
-        "double",
-        0.001,
-        "s",
-        POSITIVE,
-        True,
-        "time one control step advances (a whole multiple of physics_dt)",
-    ),
-    Parameter(
-        "mode",
-        "string",
-        "realtime",
-        "",
-        MODES,
-        True,
+    _ro("robot", Type.STRING, "mtm", "mtm, kuka or a path to an ADF file"),
+    _ro("arm", Type.STRING, "", "topic namespace; empty: MTMR / KUKA"),
+    _positive("physics_dt", 0.001, "MuJoCo time step", "s", 0.1),
+    _positive("control_period", 0.001,
+              "time one control step advances (a whole multiple of physics_dt)", "s", 1.0),
+    _ro("mode", Type.STRING, "realtime",
         "realtime: paced by the wall clock; lockstep: stepped by the servo_jf answers",
-    ),
-    Parameter(
-        "real_time_factor", "double", 1.0, "", POSITIVE, True, "simulated s per wall s (pacing)"
-    ),
-    Parameter(
-        "watchdog_timeout",
-        "double",
-        0.030,
-        "s",
-        POSITIVE,
-        True,
-        "zero effort after this long (simulated) without a valid servo_jf",
-    ),
-    Parameter(
-        "lockstep_timeout",
-        "double",
-        1.0,
-        "s",
-        POSITIVE,
-        True,
-        "lockstep: wall time to wait for an answer before stepping on with zero effort",
-    ),
-    Parameter(
-        "interfaces",
-        "string_array",
-        ["crtk"],
-        "",
-        None,
-        True,
-        "interface adapters (sim_bridge.adapters): crtk (always on), ambf",
-    ),
-    Parameter(
-        "ambf_namespace",
-        "string",
-        "/ambf/env/",
-        "",
-        None,
-        True,
-        "AMBF interface: topic namespace of the bodies and the World",
-    ),
-    Parameter(
-        "start_enabled",
-        "bool",
-        False,
-        "",
-        None,
-        True,
-        "start (and reset) ENABLED, homed and effort-driven (scenarios); else DISABLED",
-    ),
-    Parameter(
-        "home_joint_positions",
-        "double_array",
-        None,
-        "rad",
-        None,
-        True,
-        "the pose `home` drives to; empty: the description's home",
-    ),
-    Parameter(
-        "servo_p",
-        "double_array",
-        None,
-        "N m/rad",
-        None,
-        True,
+        choices=MODES),
+    _positive("real_time_factor", 1.0, "simulated s per wall s (pacing)", "", 1000.0),
+    _positive("watchdog_timeout", 0.030,
+              "zero effort after this long (simulated) without a valid servo_jf", "s", 10.0),
+    _positive("lockstep_timeout", 1.0,
+              "lockstep: wall time to wait for an answer before stepping on with zero effort",
+              "s", 3600.0),
+    _ro("interfaces", Type.STRING_ARRAY, ["crtk"],
+        "interface adapters (sim_bridge.adapters): crtk (always on), ambf"),
+    _ro("ambf_namespace", Type.STRING, "/ambf/env/",
+        "AMBF interface: topic namespace of the bodies and the World"),
+    _ro("start_enabled", Type.BOOL, False,
+        "start (and reset) ENABLED, homed and effort-driven (scenarios); else DISABLED"),
+    _ro("home_joint_positions", Type.DOUBLE_ARRAY, [],
+        "the pose `home` drives to; empty: the description's home", "rad"),
+    _ro("servo_p", Type.DOUBLE_ARRAY, [],
         "joint PID proportional gains; empty: the dVRK's (MTM) or 8 Hz critically damped",
-    ),
-    Parameter(
-        "servo_d",
-        "double_array",
-        None,
-        "N m s/rad",
-        None,
-        True,
-        "joint PID derivative gains; empty: as servo_p",
-    ),
-    Parameter("move_velocity", "double", 1.0, "rad/s", POSITIVE, True, "move_* joint speed"),
-    Parameter(
-        "move_acceleration", "double", 2.0, "rad/s^2", POSITIVE, True, "move_* joint acceleration"
-    ),
-    Parameter(
-        "move_velocity_ratio", "double", 1.0, "", RATIO, False, "fraction of move_velocity used"
-    ),
-    Parameter(
-        "move_acceleration_ratio",
-        "double",
-        1.0,
-        "",
-        RATIO,
-        False,
-        "fraction of move_acceleration used",
-    ),
-    Parameter(
-        "tracking_error_limit",
-        "double",
-        0.3,
-        "rad",
-        POSITIVE,
-        True,
-        "position modes: a joint this far from its setpoint faults the arm",
-    ),
-    Parameter(
-        "state_rate",
-        "double",
-        0.0,
-        "Hz",
-        NON_NEGATIVE,
-        True,
-        "state topics' rate; 0: every control period (lockstep with servo_jf: always)",
-    ),
-    Parameter("scene", "string", "", "", None, True, "scene YAML file (objects: boxes)"),
-    Parameter("record", "string", "", "", None, True, "MCAP bag path of the sim's own traffic"),
-    Parameter(
-        "record_topics",
-        "string_array",
-        [""],
-        "",
-        None,
-        True,
-        "more topics to record, 'topic' or 'topic:pkg/msg/Type'",
-    ),
-    Parameter(
-        "initial_joint_positions",
-        "double_array",
-        None,
-        "rad",
-        None,
-        True,
-        "start (and reset) pose in joint order; empty: the description's home",
-    ),
-    Parameter(
-        "wrench_schedule",
-        "double_array",
-        None,
-        "s, N, N m",
-        7,
-        True,
-        "pushes at the tip, 7 numbers each: t, fx, fy, fz, tx, ty, tz (base frame)",
-    ),
+        "N m/rad", minimum=0.0),
+    _ro("servo_d", Type.DOUBLE_ARRAY, [], "joint PID derivative gains; empty: as servo_p",
+        "N m s/rad", minimum=0.0),
+    _positive("move_velocity", 1.0, "move_* joint speed", "rad/s", 100.0),
+    _positive("move_acceleration", 2.0, "move_* joint acceleration", "rad/s^2", 1000.0),
+    _ratio("move_velocity_ratio", "fraction of move_velocity used"),
+    _ratio("move_acceleration_ratio", "fraction of move_acceleration used"),
+    _positive("tracking_error_limit", 0.3,
+              "position modes: a joint this far from its setpoint faults the arm", "rad", 10.0),
+    _ro("state_rate", Type.DOUBLE, 0.0,
+        "state topics' rate; 0: every control period (lockstep with servo_jf: always)", "Hz",
+        0.0, 100_000.0),
+    _ro("scene", Type.STRING, "", "scene YAML file (objects: boxes)"),
+    _ro("record", Type.STRING, "", "MCAP bag path of the sim's own traffic"),
+    _ro("record_topics", Type.STRING_ARRAY, [],
+        "more topics to record, 'topic' or 'topic:pkg/msg/Type'"),
+    _ro("initial_joint_positions", Type.DOUBLE_ARRAY, [],
+        "start (and reset) pose in joint order; empty: the description's home", "rad"),
+    _ro("wrench_schedule", Type.DOUBLE_ARRAY, [],
+        f"pushes at the tip, {PUSH} numbers each: t, fx, fy, fz, tx, ty, tz (base frame)",
+        "s, N, N m"),
 )
+# fmt: on
 
 BY_NAME = {p.name: p for p in PARAMETERS}
 
 
-def _number(x) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool)
-
-
-def check(spec: Parameter, value):
-    """The value of `spec` as the simulator uses it; ValueError naming the parameter."""
-    if spec.type == "double":
-        if not (_number(value) and math.isfinite(value)):
-            raise ValueError(f"parameter {spec.name} must be a finite number, got {value!r}")
-        value = float(value)
-        if spec.bounds and not _BOUND_OK[spec.bounds](value):
-            raise ValueError(f"parameter {spec.name} must be {spec.bounds}, got {value}")
-        return value
-    if spec.type == "double_array":
-        return _check_array(spec, value)
-    if spec.type == "string_array":
-        return [t for t in (value or []) if t]
-    if spec.type == "string" and isinstance(spec.bounds, tuple) and value not in spec.bounds:
-        raise ValueError(f"parameter {spec.name} must be one of {spec.bounds}, got '{value}'")
-    return value
-
-
-def _check_array(spec: Parameter, raw) -> list[float]:
-    if raw is None or (isinstance(raw, str) and not raw):
-        return []
-    if not (
-        isinstance(raw, list | tuple | array.array)
-        and all(_number(x) and math.isfinite(x) for x in raw)
-    ):
-        raise ValueError(
-            f"parameter {spec.name} must be an array of finite numbers [{spec.unit}], got {raw!r}"
-        )
-    values = [float(x) for x in raw]
-    if isinstance(spec.bounds, int) and len(values) % spec.bounds:
-        raise ValueError(
-            f"parameter {spec.name} must be finite numbers, {spec.bounds} per push "
-            f"({spec.description}), got {values!r}"
-        )
-    return values
-
-
 def declare(node) -> dict:
-    """Declare every parameter on `node`; {name: checked value}. ValueError on bad input."""
-    from rcl_interfaces.msg import ParameterDescriptor
+    """Declare every parameter on `node`; {name: checked value}. ValueError naming a bad one."""
+    from dvrk_impedance.ros.declare import declare as declare_specs
 
-    values = {}
+    values = declare_specs(node, PARAMETERS)
     for spec in PARAMETERS:
-        descriptor = ParameterDescriptor(
-            description=f"{spec.description} [{spec.unit}]" if spec.unit else spec.description,
-            read_only=spec.read_only,
-            # Arrays: [0, 1] (integers) is as good as [0.0, 1.0]; an empty one has no type.
-            dynamic_typing=spec.type == "double_array",
-        )
-        raw = node.declare_parameter(spec.name, spec.default, descriptor).value
-        values[spec.name] = check(spec, raw)
+        values[spec.name] = spec.check(values[spec.name])
+    values["record_topics"] = [t for t in values["record_topics"] if t]
     schedule = values["wrench_schedule"]
+    if len(schedule) % PUSH:
+        raise ValueError(
+            f"wrench_schedule: expected {PUSH} numbers per push (t, fx, fy, fz, tx, ty, tz), "
+            f"got {len(schedule)}: {schedule!r}"
+        )
     values["wrench_schedule"] = [
-        (round(schedule[k] * 1e9), np.array(schedule[k + 1 : k + 7], dtype=float))
-        for k in range(0, len(schedule), 7)
+        (round(schedule[k] * 1e9), np.array(schedule[k + 1 : k + PUSH], dtype=float))
+        for k in range(0, len(schedule), PUSH)
     ]
     return values
 
@@ -296,45 +135,6 @@ DYNAMIC = {"move_velocity_ratio": "velocity_ratio", "move_acceleration_ratio": "
 
 def apply_dynamic(arm, values: dict) -> None:
     """Set the parameters that may change at run time (all or none); ValueError if bad."""
-    checked = {n: check(BY_NAME[n], v) for n, v in values.items() if n in DYNAMIC}
+    checked = {n: BY_NAME[n].check(v) for n, v in values.items() if n in DYNAMIC}
     for name, value in checked.items():
         setattr(arm, DYNAMIC[name], value)
-
-
-def _shown(value) -> str:
-    if value is None:
-        return "[]"
-    if isinstance(value, str):
-        return repr(value)
-    return str(value).lower() if isinstance(value, bool) else str(value)
-
-
-def table() -> str:
-    """The parameter table as plain text (for --help)."""
-    rows = [("name", "type", "default", "unit", "description")]
-    for p in PARAMETERS:
-        rows.append((p.name, p.type, _shown(p.default), p.unit, p.description))
-    widths = [max(len(r[k]) for r in rows) for k in range(4)]
-    return "\n".join(
-        "  " + "  ".join(c.ljust(w) for c, w in zip(r[:4], widths, strict=True)) + "  " + r[4]
-        for r in rows
-    )
-
-
-def template() -> str:
-    """A ROS 2 parameters file with every default and its description (--params-template)."""
-    lines = ["dvrk_sim:", "  ros__parameters:"]
-    for p in PARAMETERS:
-        unit = f" [{p.unit}]" if p.unit else ""
-        lines.append(f"    # {p.description}{unit}{' (read-only)' if p.read_only else ''}")
-        value = p.default
-        if value is None or value == [""]:
-            # An empty list has no type in a parameters file: left out, as its default.
-            lines.append(f"    # {p.name}: []")
-            continue
-        if isinstance(value, str):
-            value = f"'{value}'"
-        else:
-            value = _shown(value)
-        lines.append(f"    {p.name}: {value}")
-    return "\n".join(lines) + "\n"

@@ -26,6 +26,7 @@ import numpy as np
 import yaml
 
 from dvrk_impedance.errors import EXIT_BAD_INPUT
+from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.topics import controller_setpoint_cp
 from sim_bridge import loops, parameters
 from sim_bridge.adapters import adapter_class
@@ -374,29 +375,12 @@ class Simulator:
             self.log.info(counts)
 
 
-USAGE = """usage: dvrk-sim [-h | --help] [--params-template] [--ros-args -p NAME:=VALUE ...]
-
-A MuJoCo simulator of one robot arm speaking the dVRK arm interface (CRTK) over ROS 2.
-ROS arguments: --ros-args -p NAME:=VALUE (one per parameter), --params-file FILE,
--r __ns:=/NS, -p use_sim_time:=true. --params-template prints a parameters file of every
-default. Parameters:
-"""
-
-
-def _usage(argv: list[str]) -> int | None:
-    """Handle --help / --params-template (before any ROS argument); None: run the node."""
-    ours = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
-    if "-h" in ours or "--help" in ours:
-        print(USAGE + parameters.table())
-        return 0
-    if "--params-template" in ours:
-        print(parameters.template(), end="")
-        return 0
-    return None
-
-
 def main(args: list[str] | None = None) -> int:
-    done = _usage(sys.argv[1:] if args is None else list(args))
+    argv = sys.argv[1:] if args is None else list(args)
+    summary = (
+        "A MuJoCo simulator of one robot arm speaking the dVRK arm interface (CRTK) over ROS 2."
+    )
+    done = cli(argv, prog="dvrk-sim", summary=summary, specs=parameters.PARAMETERS)
     if done is not None:
         return done
     import rclpy

@@ -243,9 +243,9 @@ def test_arm_names_and_scene_file(robots, tmp_path):
 @pytest.mark.parametrize(
     "params, words",
     [
-        ({"mode": "fast"}, "parameter mode must be one of"),
+        ({"mode": "fast"}, "mode: expected one of realtime, lockstep"),
         ({"initial_joint_positions": "[0.0, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0]"}, "shoulder_pitch"),
-        ({"wrench_schedule": "[0.5, 1.0, 0.0]"}, "7 per push"),
+        ({"wrench_schedule": "[0.5, 1.0, 0.0]"}, "7 numbers per push"),
     ],
 )
 def test_bad_parameters_exit_2_naming_the_problem(start_sim, params, words):
@@ -481,6 +481,6 @@ def test_help_and_params_template_exit_0_without_a_node(tmp_path):
         [*executable("dvrk-sim"), "--params-template"], capture_output=True, text=True, timeout=60
     )
     assert out.returncode == 0, out.stderr
-    values = yaml.safe_load(out.stdout)["dvrk_sim"]["ros__parameters"]
+    values = yaml.safe_load(out.stdout)["/**"]["ros__parameters"]
     assert values["mode"] == "realtime" and values["start_enabled"] is False
-    assert "# servo_p: []" in out.stdout  # empty arrays have no type in a parameters file
+    assert "servo_p: []" in out.stdout  # empty: derived (declared with its type)

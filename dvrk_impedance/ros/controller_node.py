@@ -5,8 +5,8 @@
 
 Answers every /<arm>/measured_js with a /<arm>/servo_jf stamped like it (a simulator in
 lockstep matches on the stamp), and publishes /<arm>/controller/setpoint_cp (the desired
-pose) and /<arm>/error, /<arm>/warning. Reads /<arm>/spatial/measured_cf (external wrench,
-when use_measured_wrench), /<arm>/controller/servo_cp (a new pose to hold) and
+pose) and /<arm>/error, /<arm>/warning. Reads /<arm>/spatial/measured_cf (external wrench;
+subscribed only while use_measured_wrench), /<arm>/controller/servo_cp (a new pose to hold) and
 /<arm>/controller/servo_cf (a wrench added at the tip on top of the law: the teleoperation's
 force feedback). Parameters are
 the table of `dvrk_impedance.control.parameters.PARAMETERS` (`dvrk-controller --help` lists them,
@@ -74,9 +74,8 @@ class ControllerNode(Node):
         self.warning_pub = self.create_publisher(String, f"{ns}/warning", 10)
         # Listen before servo_jf exists: a lockstep simulator starts once it sees servo_jf.
         self.create_subscription(JointState, f"{ns}/measured_js", self._on_measured_js, qos)
-        self.create_subscription(
-            WrenchStamped, f"{ns}/spatial/measured_cf", self._on_measured_cf, qos
-        )
+        self._qos, self._wrench_sub = qos, None
+        self._follow_wrench()
         self.create_subscription(PoseStamped, controller_servo_cp(self.arm), self._on_servo_cp, qos)
         self.create_subscription(
             WrenchStamped, controller_servo_cf(self.arm), self._on_servo_cf, qos
@@ -176,11 +175,25 @@ class ControllerNode(Node):
         if changes:
             params = self.controller.params
             self.get_logger().info("set " + ", ".join(f"{k}={params[k]}" for k in changes))
+            self._follow_wrench()
         return SetParametersResult(successful=True)
 
+    def _follow_wrench(self) -> None:
+        """Subscribe to spatial/measured_cf only while the law uses it: the simulator publishes
+        no topic nobody reads, and each message less shortens every cycle's round trip."""
+        wanted = bool(self.controller.params["use_measured_wrench"])
+        if wanted and self._wrench_sub is None:
+            topic = f"/{self.arm}/spatial/measured_cf"
+            self._wrench_sub = self.create_subscription(
+                WrenchStamped, topic, self._on_measured_cf, self._qos
+            )
+        elif not wanted and self._wrench_sub is not None:
+            self.destroy_subscription(self._wrench_sub)
+            self._wrench_sub = None
+            self.controller.set_measured_wrench(np.zeros(6))
+
     def _on_measured_cf(self, msg):
-        f, t = msg.wrench.force, msg.wrench.torque
-        self.controller.set_measured_wrench((f.x, f.y, f.z, t.x, t.y, t.z))
+        self.controller.set_measured_wrench(cv.wrench_vector(msg.wrench))
 
     def _on_servo_cp(self, msg):
         try:

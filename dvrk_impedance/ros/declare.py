@@ -55,7 +55,8 @@ def declare(node, specs: Sequence[Spec], variant: str | None = None) -> dict:
     """Declare every spec on the node with the variant's defaults (overrides from -p and
     --params-file apply); returns name -> value, converted. An empty array is declared with
     its type and set to [] so it exists, is listed and can be set (rclpy would type an empty
-    default as a byte array, and an unset parameter has no value to get). A value of the wrong
+    default as a byte array, and an unset parameter has no value to get; a read-only one cannot
+    be set, so it stays declared and typed, unset, and reads as []). A value of the wrong
     type raises ValueError naming the parameter."""
     values = {}
     for spec in specs:
@@ -64,6 +65,9 @@ def declare(node, specs: Sequence[Spec], variant: str | None = None) -> dict:
         try:
             if isinstance(default, list) and not default:
                 param = node.declare_parameter(spec.name, Parameter.Type(int(spec.type)), d)
+                if param.value is None and spec.read_only:  # cannot be set: [] it stays
+                    values[spec.name] = []
+                    continue
                 if param.value is None:
                     empty = Parameter(spec.name, Parameter.Type(int(spec.type)), [])
                     node.set_parameters([empty])

@@ -217,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     node = rclpy.create_node("dvrk_record", start_parameter_services=False)
     if realtime:
         set_fifo(False, "dvrk-record")
+    # Not EventsExecutor: with raw (serialized) subscriptions its spin_once raises
+    # "SystemError: null argument to internal routine" (rclpy 7.1.6).
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     recorder = Recorder(node, writer, topics, namespaces, depth=args.qos_depth)
