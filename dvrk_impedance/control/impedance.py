@@ -20,9 +20,9 @@ DAMPING_DESIGNS = ("diagonal", "modal")
 
 
 def _block_diagonal(W, k):
-    """Writable view of the diagonal of the k-th 6x6 block of a C-ordered (6, 18) W: the
-    flat index of W[i, 6k + i] is 18 i + 6k + i = 6k + 19 i."""
-    return W.reshape(-1)[6 * k :: 19]
+    """Writable view of the diagonal of the k-th 6x6 block of a C-ordered (6, m) W: the
+    flat index of W[i, 6k + i] is m i + 6k + i."""
+    return W.reshape(-1)[6 * k :: W.shape[1] + 1]
 
 
 class CartesianImpedance(Law):
@@ -93,23 +93,21 @@ class CartesianImpedance(Law):
             )
         self.damping_design = damping_design
         self._modal = damping_design == "modal"
-        self.use_gravity_compensation = bool(use_gravity_compensation)
-        self.use_feedforward = bool(use_feedforward)
+        self._use_gravity_compensation = bool(use_gravity_compensation)
+        self._use_feedforward = bool(use_feedforward)
         self._task_inertia = TaskInertia(self.n, max_task_inertia)
         self._eig = eigenpy.SelfAdjointEigenSolver(6)
         self.q_null = None
         self._inertia = None  # filter of M_d; None: M_d = Lambda
         self._use_ratio = True  # damping from damping_ratio, else given
-        # Per-cycle buffers. y = [u; -e; -e_dot] and W = [Lambda, diag(K), diag(D)] (6x18), so
-        # with M_d = Lambda and a diagonal D the task force is one product F = W y: three
-        # numpy calls fewer than forming K e + D e_dot and Lambda u apart.
-        self._y = np.zeros(18)
-        self._u, self._ne, self._ne_dot = self._y[:6], self._y[6:12], self._y[12:]
+        # Per-cycle buffers. y = [-e; -e_dot] and W = [diag(K), diag(D)] (6x12): K e + D e_dot
+        # in one product.
+        self._y = np.zeros(12)
+        self._ne, self._ne_dot = self._y[:6], self._y[6:]
         self._ne_p, self._ne_r = self._ne[:3], self._ne[3:]
-        self._W = np.zeros((6, 18))
-        self._W_Lambda = self._W[:, :6]
-        self._W_stiffness = _block_diagonal(self._W, 1)
-        self._W_damping = _block_diagonal(self._W, 2)
+        self._W = np.zeros((6, 12))
+        self._W_stiffness = _block_diagonal(self._W, 0)
+        self._W_damping = _block_diagonal(self._W, 1)
         self.F = np.zeros(6)
         self.Lambda = np.eye(6)
         self._modal_D = np.zeros((6, 6))
@@ -144,6 +142,26 @@ class CartesianImpedance(Law):
         if self._modal:
             return np.array(self._modal_D)
         return self._W_damping.copy()
+
+    @property
+    def use_gravity_compensation(self):
+        """Add g(q) (off when the arm adds its own)."""
+        return self._use_gravity_compensation
+
+    @use_gravity_compensation.setter
+    def use_gravity_compensation(self, on):
+        self._use_gravity_compensation = bool(on)
+        self._refresh()
+
+    @property
+    def use_feedforward(self):
+        """Cancel the target acceleration and the task-space Coriolis force."""
+        return self._use_feedforward
+
+    @use_feedforward.setter
+    def use_feedforward(self, on):
+        self._use_feedforward = bool(on)
+        self._refresh()
 
     @property
     def inertia(self):
@@ -236,21 +254,33 @@ class CartesianImpedance(Law):
         if self._damping is not None:
             self._W_damping[:] = self._damping
         Kn, Dn = f["nullspace_stiffness"].value, f["nullspace_damping"].value
-        self._Kn_on = bool(Kn.any())
-        self._null_on = self.n > 6 and (self._Kn_on or bool(Dn.any()))
-        self._Kn, self._Dn = Kn, Dn
+        self._null_on = self.n > 6 and bool(Kn.any() or Dn.any())
+        self._joint_map = self._build_joint_map(Kn, Dn)
 
-    def _posture_torque(self, q, v):
-        """tau_0 = K_null (q_null - q) - D_null v (n,) (nullspace on)."""
-        q_null = self.q_null
-        if q_null is None:
-            self.q_null = q_null = np.array(q, dtype=float)
-        if self._Kn_on:
-            tau0 = self._Kn * (q_null - q)
-            tau0 -= self._Dn * v
-            return tau0
-        tau0 = self._Dn * v  # damping only: two numpy calls fewer
-        return np.negative(tau0, out=tau0)
+    def _build_joint_map(self, Kn, Dn):
+        """G (2n+6, 5n+12) with G x = [s; b; r] for x = [q; v; q_null; g; C v; Jdot v; a_d]:
+        s = tau_0 (+ g) the joint torque added to J^T F, b = (C v) - tau_0 and r = (Jdot v
+        - a_d) the right-hand side of TaskInertia.solve (feed-forward terms in parentheses),
+        tau_0 = K_null (q_null - q) - D_null v. Affine in the state: one product per cycle
+        instead of a dozen numpy calls."""
+        n = self.n
+        G = np.zeros((2 * n + 6, 5 * n + 12))
+        s, b, r = G[:n], G[n : 2 * n], G[2 * n :]
+        q, v, q_null, g, c = (slice(k * n, (k + 1) * n) for k in range(5))
+        Jdot_v, a_d = slice(5 * n, 5 * n + 6), slice(5 * n + 6, 5 * n + 12)
+        if self._null_on:
+            for row, sign in ((s, 1.0), (b, -1.0)):  # + tau_0 in s, - tau_0 in b
+                row[:, q] = np.diag(-sign * Kn)
+                row[:, v] = np.diag(-sign * Dn)
+                row[:, q_null] = np.diag(sign * Kn)
+        eye = np.eye(n)
+        if self._use_gravity_compensation:
+            s[:, g] = eye
+        if self._use_feedforward:
+            b[:, c] = eye
+            r[:, Jdot_v] = self._task_inertia.I6
+            r[:, a_d] = -self._task_inertia.I6
+        return G
 
     def torque(self, q, v, target, F_ext=None, *, dt=None, terms=None):
         """One control cycle.
@@ -259,8 +289,9 @@ class CartesianImpedance(Law):
         wrench on the robot at the tip [N; N m] (base frame) or None. dt: period [s] (default
         self.dt). terms: robot.compute(q, v) if already computed. Returns tau (n,) [N m].
         """
-        # Hot path (~14 us on the MTM, plus robot.compute): few numpy calls, .dot (cheaper
-        # than @ on tiny arrays), constants precomputed in _refresh, buffers reused.
+        # Hot path: few numpy calls, .dot (cheaper than @ on tiny arrays), constants
+        # precomputed in _refresh, buffers reused, and Lambda with its feed-forward force from
+        # one KKT solve (TaskInertia.solve).
         if dt is None:
             dt = self.dt
         if self._moving:
@@ -276,56 +307,48 @@ class CartesianImpedance(Law):
         ne_dot = self._ne_dot
         J.dot(v, out=ne_dot)
         np.subtract(target.v_d, ne_dot, out=ne_dot)  # -e_dot = v_d - J v
-        self.Lambda, MinvJT = Lam, MinvJT = self._task_inertia(terms.M, J)
 
-        # u: task acceleration (per unit Lambda) the law adds; J M^-1 b is the acceleration the
-        # joint torques b would cause and that the law cancels (Coriolis, nullspace torque).
-        tau0 = self._posture_torque(q, v) if self._null_on else None
-        u = self._u
-        if self.use_feedforward:
-            MinvJT.T.dot(terms.c if tau0 is None else terms.c - tau0, out=u)  # b = C v - tau_0
-            u -= terms.Jdot_v
-            u += target.a_d
-        elif tau0 is not None:
-            MinvJT.T.dot(tau0, out=u)
-            np.negative(u, out=u)
-        else:
-            u[:] = 0.0
-        self.F = F = self._task_force(Lam, F_ext)
-
-        tau = J.T.dot(F)
-        if tau0 is not None:
-            tau += tau0
-        if self.use_gravity_compensation:
-            tau += terms.g
-        return self.limits.apply(tau, dt)
-
-    def _task_force(self, Lam, F_ext):
-        """F (6,) [N; N m] from the cycle's u, -e, -e_dot (in self._y) and Lambda."""
-        D = self._damping
-        if self._inertia_inv is None and (D is not None or not self._modal):
-            # M_d = Lambda, diagonal D: F = Lambda u - K e - D e_dot = W y (F_ext drops out).
-            if D is None:  # D_ii = 2 zeta sqrt(Lambda_ii K_ii) = sqrt(Lambda_ii c)
+        # F = Lambda (J M^-1 b - r) + ..., b the joint torque whose task acceleration the law
+        # cancels (C v - tau_0), r = Jdot v - a_d: Lambda u of the class docstring.
+        task_inertia = self._task_inertia
+        q_null = self.q_null
+        if q_null is None:
+            self.q_null = q_null = np.array(q, dtype=float)
+        n = self.n
+        sbr = self._joint_map.dot(
+            np.concatenate((q, v, q_null, terms.g, terms.c, terms.Jdot_v, target.a_d))
+        )
+        s = sbr[:n]  # tau_0 (+ g): the torque is J^T F + s
+        task_inertia.br[:] = sbr[n:]  # b, r: F = Lambda (J M^-1 b - r) + ...
+        r = task_inertia.r
+        W, y = self._W, self._y
+        if self._inertia_inv is not None:
+            # F = Lambda (M_d^-1 (F_ext - K e - D e_dot) + u) - F_ext: M_d^-1 (...) enters r.
+            nw = W.dot(y)
+            if F_ext is not None:
+                nw += F_ext
+            nw *= self._inertia_inv
+            r -= nw
+            self.Lambda, F = task_inertia.solve(terms.M, J)
+            if F_ext is not None:
+                F = F - F_ext
+        elif self._damping is None and self._modal:  # modal D from Lambda's Cholesky factor
+            self.Lambda, F = Lam, F = task_inertia.solve(terms.M, J, factor=True)
+            L = task_inertia.llt_A.matrixL()
+            self._modal_D = D = modal_damping_from_factor(
+                Lam, self._stiffness, L, self._Z2, self._eig
+            )
+            F += self._stiffness * self._ne
+            F += D.dot(ne_dot)
+        else:  # M_d = Lambda, diagonal D: F = Lambda u - K e - D e_dot
+            self.Lambda, F = Lam, F = task_inertia.solve(terms.M, J)
+            if self._damping is None:  # D_ii = 2 zeta sqrt(Lambda_ii K_ii) = sqrt(Lambda_ii c)
                 W_D = self._W_damping
                 np.multiply(Lam.diagonal(), self._c_ratio, out=W_D)
                 np.sqrt(W_D, out=W_D)
-            self._W_Lambda[:] = Lam
-            return self._W.dot(self._y)
-        if D is None:  # modal design, M_d = Lambda
-            L = self._task_inertia.llt_A.matrixL()
-            D = modal_damping_from_factor(Lam, self._stiffness, L, self._Z2, self._eig)
-            self._modal_D = D
-        nw = self._stiffness * self._ne  # -w = -(K e + D e_dot)
-        nw += D.dot(self._ne_dot) if D.ndim == 2 else D * self._ne_dot
-        if self._inertia_inv is None:
-            F = Lam.dot(self._u)
-            F += nw
-            return F
-        if F_ext is not None:
-            nw += F_ext
-        nw *= self._inertia_inv  # M_d^-1 (F_ext - D e_dot - K e)
-        nw += self._u
-        F = Lam.dot(nw)
-        if F_ext is not None:
-            F -= F_ext
-        return F
+            F += W.dot(y)
+        self.F = F
+
+        tau = F.dot(J)  # J^T F
+        tau += s
+        return self.limits.apply(tau, dt)

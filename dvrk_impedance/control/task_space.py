@@ -38,14 +38,19 @@ def pose_error(oMee, oMd, out=None):
 class TaskInertia:
     """Lambda = (J M^-1 J^T)^-1 with a bounded inverse near singularities.
 
-    Fast path: Cholesky of A = J M^-1 J^T (6x6) and its inverse. Near a singularity A loses
-    rank and Lambda blows up along the lost direction, so the eigenvalues of Lambda are capped
-    at ``max_inertia`` (equivalently A's eigenvalues floored at 1/max_inertia): exact away
-    from singularities, bounded and continuous near them. trace(Lambda) >= lambda_max(Lambda)
-    is the cheap test that the cap is inactive; only otherwise an eigendecomposition runs.
-    The cap mixes kg and kg m^2 since A mixes translation and rotation rows, as any scalar
-    regulariser of A would; pick it above the largest expected task inertia.
-    After a call, ``llt_A`` holds the Cholesky factor of Lambda^-1 (capped or not).
+    Near a singularity A = J M^-1 J^T loses rank and Lambda blows up along the lost
+    direction, so the eigenvalues of Lambda are capped at ``max_inertia`` (equivalently A's
+    eigenvalues floored at 1/max_inertia): exact away from singularities, bounded and
+    continuous near them. trace(Lambda) >= lambda_max(Lambda) is the cheap test that the cap
+    is inactive; only otherwise an eigendecomposition runs. The cap mixes kg and kg m^2 since
+    A mixes translation and rotation rows, as any scalar regulariser of A would; pick it
+    above the largest expected task inertia.
+
+    Two forms. ``__call__``: Cholesky of M, then of A; after it ``llt_A`` holds the Cholesky
+    factor of Lambda^-1 (capped or not). `solve`: Lambda together with a task force
+    Lambda (J M^-1 b - r), from one LDL^T of the (n+6) KKT matrix [[M, J^T], [J, 0]]; its
+    solution for the right-hand side [b, 0; r, -I] is [., .; Lambda (J M^-1 b - r), Lambda]
+    (a third of the numpy calls of the two Cholesky factors and the products around them).
     """
 
     def __init__(self, n, max_inertia):
@@ -57,6 +62,15 @@ class TaskInertia:
         self.eig = eigenpy.SelfAdjointEigenSolver(6)
         self.I6 = np.eye(6)
         self.capped = False  # last call hit the singularity cap
+        # KKT matrix (lower triangle read: M and J) and right-hand side [b, 0; r, -I].
+        self._kkt = np.zeros((n + 6, n + 6))
+        self._kkt_M, self._kkt_J = self._kkt[:n, :n], self._kkt[n:, :n]
+        self._ldlt = eigenpy.LDLT(n + 6)
+        self._rhs = np.zeros((n + 6, 7))
+        self._rhs[n:, 1:] = -self.I6
+        self.br = self._rhs[:, 0]  # [b; r], filled by the caller
+        self.b, self.r = self.br[:n], self.br[n:]
+        self._n = n
 
     def __call__(self, M, J):
         """M (n,n), J (6,n) -> (Lambda (6,6), M^-1 J^T (n,6))."""
@@ -78,6 +92,27 @@ class TaskInertia:
         V = self.eig.eigenvectors()
         llt_A.compute((V * w).dot(V.T))
         return (V / w).dot(V.T), MinvJT
+
+    def solve(self, M, J, factor=False):
+        """M (n,n), J (6,n), with ``self.b`` (n,) and ``self.r`` (6,) (or ``br``) filled ->
+        (Lambda (6,6), f = Lambda (J M^-1 b - r) (6,)), capped as `__call__`. factor: by the
+        Cholesky form, keeping ``llt_A``; it also runs when the KKT form hits the cap."""
+        if not factor:
+            self._kkt_M[:] = M
+            self._kkt_J[:] = J
+            ldlt = self._ldlt
+            ldlt.compute(self._kkt)
+            if ldlt.info() == _SUCCESS:
+                X = ldlt.solve(self._rhs)
+                n = self._n
+                Lam = X[n:, 1:]
+                if sum(Lam.diagonal().tolist()) <= self.max_inertia:
+                    self.capped = False
+                    return Lam, X[n:, 0]
+        Lam, MinvJT = self(M, J)
+        f = MinvJT.T.dot(self.b)
+        f -= self.r
+        return Lam, Lam.dot(f)
 
 
 _SUCCESS = eigenpy.ComputationInfo.Success

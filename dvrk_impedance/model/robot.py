@@ -20,6 +20,8 @@ from dvrk_impedance.model import adf, loops
 from dvrk_impedance.model.loops import LWA, se3
 from dvrk_impedance.model.mechanism import Description, DescriptionError
 
+WORLD = pin.Convention.WORLD
+
 __all__ = [
     "Robot",
     "load",
@@ -290,19 +292,21 @@ class Robot:
             )
         model, data, ee = self._dm, self._dd, self._ee_direct
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        # The world-convention CRBA leaves the joint Jacobians in data as well as M, so
+        # computeJointJacobians need not run (RNEA, which would also replace the forward
+        # kinematics, leaves no bias accelerations in data.a for Jdot v).
         pin.forwardKinematics(model, data, q, v, self._zero_a)
         oMee = pin.updateFramePlacement(model, data, ee).homogeneous
         Jdot_v = pin.getFrameClassicalAcceleration(model, data, ee, LWA).vector.copy()
-        pin.computeJointJacobians(model, data)  # from the kinematics just computed
+        M = pin.crba(model, data, q, WORLD).copy()
         J = pin.getFrameJacobian(model, data, ee, LWA)
-        M = pin.crba(model, data, q).copy()
         h = pin.nonLinearEffects(model, data, q, v).copy()
         g = pin.computeGeneralizedGravity(model, data, q).copy()
         if self._springs:
             spring = self.spring_torque(q)
             g -= spring
             h -= spring
-        return Terms(g=g, M=M, h=h, oMee=oMee, J=J, Jdot_v=Jdot_v, c=h - g)
+        return Terms(g, M, h, oMee, J, Jdot_v, h - g)  # positional: half the cost of keywords
 
 
 def load(path, *, gravity=None) -> Robot:
