@@ -5,15 +5,16 @@
 Each cycle includes ``robot.compute(q, v)`` (the laws call it themselves), on states drawn
 around a working pose. The reference is the law written the obvious way (np.linalg.inv
 everywhere, explicit projector matrices); both must give the same torque (allclose), which
-makes the reference a check of the optimised hot path as well as a yardstick. Prints median
-and p99 [us] (best of 3 rounds) and the ratio reference / law. Target: impedance <= 25 us
-median on the MTM.
+makes the reference a check of the optimised hot path as well as a yardstick (to 1e-9 N m).
+Prints median and p99 [us] (best of 3 rounds) and the ratio reference / law, pinned to one
+core. Target: impedance law (robot.compute included) <= 12 us median on the MTM.
 """
 
 from __future__ import annotations
 
 import argparse
 import gc
+import os
 import sys
 import time
 
@@ -26,7 +27,7 @@ from dvrk_impedance.control.targets import CartesianTarget, JointTarget
 from dvrk_impedance.control.task_space import task_inertia
 from dvrk_impedance.model.robot import load
 
-TARGET_US = 25.0
+TARGET_US = 12.0  # MTM impedance law (Md = Lambda), robot.compute included
 ROBOTS = ("mtm", "kuka")
 # Working poses [rad] (the descriptions' zero pose is singular for the LBR)
 POSES = {
@@ -235,6 +236,8 @@ def main(argv=None):
     ap.add_argument("--cycles", type=int, default=3000)
     ap.add_argument("--robots", nargs="+", default=["mtm", "kuka"], choices=ROBOTS)
     args = ap.parse_args(argv)
+    if hasattr(os, "sched_setaffinity"):  # one core: no migration between timed calls
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[-1]})
     rng = np.random.default_rng(0)
     ok = True
     verdict = None
@@ -251,7 +254,7 @@ def main(argv=None):
             med, p99, out = time_cycles(fn, states)
             rmed, _, rout = time_cycles(ref, states)
             same = all(
-                np.allclose(a, b, rtol=1e-7, atol=1e-9) for a, b in zip(out, rout, strict=True)
+                np.allclose(a, b, rtol=0.0, atol=1e-9) for a, b in zip(out, rout, strict=True)
             )
             ok &= same
             row = f"{label:<16}{law_name:<33}{med:8.1f}{p99:8.1f}{rmed:9.1f}"
@@ -262,8 +265,8 @@ def main(argv=None):
     if verdict is not None:
         status = "OK" if verdict <= TARGET_US else "OVER"
         print(
-            f"MTM impedance median {verdict:.1f} us, target <= {TARGET_US:.0f} us, "
-            f"ratio {verdict / TARGET_US:.2f}: {status}"
+            f"impedance law us per cycle (MTM, median): {verdict:.1f}, target <= "
+            f"{TARGET_US:.0f}, ratio {verdict / TARGET_US:.2f}: {status}"
         )
     if not ok:
         print("MISMATCH: an optimised law and its reference disagree")

@@ -135,6 +135,7 @@ class TorqueLimits:
 
     def __init__(self, effort_limits, max_torque_rate=None):
         self.clamp = EffortClamp(effort_limits)
+        self._high, self._low = self.clamp.high, self.clamp.low
         n = self.clamp.high.shape[0]
         self.rate = None if max_torque_rate is None else TorqueRateLimiter(max_torque_rate, n)
 
@@ -151,7 +152,8 @@ class TorqueLimits:
         rate = self.rate
         if rate is not None:
             rate(tau, dt)
-        self.clamp(tau)
+        np.minimum(tau, self._high, out=tau)  # self.clamp(tau), without its call
+        np.maximum(tau, self._low, out=tau)
         if not math.isfinite(tau.dot(tau)):
             raise FloatingPointError(f"non-finite joint torque {tau} (non-finite state/target?)")
         if rate is not None:

@@ -102,13 +102,16 @@ class TaskInertia:
             self._kkt_J[:] = J
             ldlt = self._ldlt
             ldlt.compute(self._kkt)
-            if ldlt.info() == _SUCCESS:
-                X = ldlt.solve(self._rhs)
-                n = self._n
-                Lam = X[n:, 1:]
-                if sum(Lam.diagonal().tolist()) <= self.max_inertia:
-                    self.capped = False
-                    return Lam, X[n:, 0]
+            X = ldlt.solve(self._rhs)
+            n = self._n
+            Lam = X[n:, 1:]
+            # No info() (a third of the solve's cost): Eigen's LDL^T only fails on a NaN or
+            # a zero pivot; a NaN fails both tests, and a zero pivot (a Jacobian row of
+            # zeros) leaves a zero on Lambda's diagonal, which a positive definite one lacks.
+            d = Lam.diagonal().tolist()
+            if min(d) > 0.0 and sum(d) <= self.max_inertia:
+                self.capped = False
+                return Lam, X[n:, 0]
         Lam, MinvJT = self(M, J)
         f = MinvJT.T.dot(self.b)
         f -= self.r
