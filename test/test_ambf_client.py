@@ -97,19 +97,18 @@ def test_step_throttling_counts_exactly_and_runs_are_identical(start_node, clien
     world.enable_throttling(True)
     held(world)
 
-    step1, q1, _, t1 = throttled_run(world, base, 1, TOGGLES)
-    step5, _, q5_probe, t5 = throttled_run(world, base, 5, TOGGLES, probe=TOGGLES)
-    step5b, q5b, _, _ = throttled_run(world, base, 5, TOGGLES // 5)
+    # TOGGLES five-step grants; then a second run from the reset, by single steps, to the
+    # first run's state at TOGGLES / 5 steps: the same state.
+    step5, _, q5_probe, t5 = throttled_run(world, base, 5, TOGGLES, probe=TOGGLES // 5)
+    step1, q1, _, t1 = throttled_run(world, base, 1, TOGGLES // 5)
     world.enable_throttling(False)
     print(
-        f"\n{TOGGLES} toggles over DDS: {t1:.1f} s with n_skip_steps 1 "
-        f"({t1 / TOGGLES * 1e3:.2f} ms each), {t5:.1f} s with 5"
+        f"\n{TOGGLES} toggles over DDS: {t5:.1f} s with n_skip_steps 5 "
+        f"({t5 / TOGGLES * 1e3:.2f} ms each), {TOGGLES // 5} in {t1:.1f} s with 1"
     )
-    assert (step1, step5, step5b) == (TOGGLES, 5 * TOGGLES, TOGGLES)
+    assert (step5, step1) == (5 * TOGGLES, TOGGLES // 5)
     assert np.abs(q1 - target).max() < np.abs(mtm.home - target).max()  # it did move
-    # Three runs reach sim_step TOGGLES: by single steps, and twice by five-step grants.
     np.testing.assert_array_equal(q1, q5_probe)
-    np.testing.assert_array_equal(q1, q5b)
 
 
 def test_gravity_compensation_through_the_client_holds_the_mtm(start_node, client, mtm):

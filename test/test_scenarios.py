@@ -1,8 +1,8 @@
 """Every claim of the original work, rerun: each shipped scenario (shortened where its file
-says `quick`) runs the simulator and the controller as processes over DDS and must pass its
-own criteria. The checks themselves are shown able to fail: on traces that break the claim,
-and on real runs of a controller that differs from the one claimed (10 % stiffer, less
-damped, no damping, its gravity model 10 % off)."""
+says `quick`) runs the simulator and the controller (as processes over DDS, or in one process)
+and must pass its own criteria. The checks themselves are shown able to fail: on traces that
+break the claim, and on real runs of a controller that differs from the one claimed (10 %
+stiffer, less damped, no damping, its gravity model 10 % off)."""
 
 import copy
 import os
@@ -26,12 +26,19 @@ def test_every_claim_has_a_scenario():
     }  # fmt: skip
 
 
+# Run over DDS (the nodes as processes): the rest run in-process, the same World and controller
+# core in one process, whose bags equal the DDS engine's message for message (test_engines).
+OVER_DDS = {"disturbance_mtm", "gravity_hold", "line_following", "selective_stiffness"}
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_scenario_passes(name, tmp_path):
     scenario = scenarios.plan(name, quick=True)
     result = run_scenario(
-        scenario, tmp_path, domains=new_domain, bags_dir=tmp_path / "bags", log=lambda _: None
-    )
+        scenario, tmp_path, domains=new_domain, bags_dir=tmp_path / "bags", log=lambda _: None,
+        engine="dds" if name in OVER_DDS else "inprocess",
+        keyframes=name == "disturbance_mtm",  # rendered once (software GL costs seconds)
+    )  # fmt: skip
     assert result["passed"], result
     assert (tmp_path / scenario.name / f"{scenario.name}.png").stat().st_size > 10_000
     assert len(result["bags"]) == len(scenario.runs)
@@ -102,10 +109,11 @@ def _single(name: str, label: str, **controller) -> scenarios.Scenario:
     return scenario
 
 
-def _run(scenario, tmp_path):
+def _run(scenario, tmp_path, engine="inprocess"):
     return run_scenario(
-        scenario, tmp_path, domains=new_domain, bags_dir=tmp_path / "bags", log=lambda _: None
-    )
+        scenario, tmp_path, domains=new_domain, bags_dir=tmp_path / "bags", log=lambda _: None,
+        engine=engine, keyframes=False,
+    )  # fmt: skip
 
 
 def test_hooke_check_fails_a_controller_10_percent_stiffer_than_claimed(tmp_path):
@@ -139,7 +147,7 @@ def test_hold_check_fails_a_controller_with_gravity_scaled(tmp_path):
     weak = tmp_path / "mtm_weak_gravity.yaml"
     weak.write_text(text.replace("z: -9.81}", "z: -8.829}"))
     scenario = _single("gravity_hold", "mtm_q0", robot=str(weak), arm="MTMR")
-    result = _run(scenario, tmp_path)
+    result = _run(scenario, tmp_path, engine="dds")  # the controller's model is not the world's
     assert not result["passed"] and result["runs"][0]["max_drift_rad"] > 0.001, result
 
 
