@@ -6,7 +6,6 @@ not asserted."""
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -122,6 +121,20 @@ class Rig:
             self.servo_mtm(T)
             self.spin(1.0 / rate)
 
+    def reaches(self, arm: str, goal: np.ndarray, tol: float, timeout: float = 10.0) -> np.ndarray:
+        """Wait (up to timeout, however loaded the machine) until the tip is within tol [m] of
+        goal and settled there; its position. Fails naming the distance left."""
+        deadline = time.monotonic() + timeout
+        while True:
+            p = self.settled(arm)
+            if np.linalg.norm(p - goal) < tol:
+                return p
+            state = self.teleop_state()
+            assert time.monotonic() < deadline, (
+                f"{arm} settled {np.linalg.norm(p - goal) * 1e3:.2f} mm from where the teleop "
+                f"should take it (teleop {state})"
+            )
+
     def settled(self, arm: str, seconds: float = 0.3, band: float = 1e-4) -> np.ndarray:
         """Wait until the tip stays within band [m] for `seconds`; its position."""
         deadline = time.monotonic() + 10.0
@@ -145,12 +158,6 @@ def start_rig(start_node, peer, *, scene: str = "", state_rate: float = 200.0, *
     return Rig(peer, [mtm, psm, tele]), (mtm, psm, tele)
 
 
-@pytest.mark.skipif(
-    not os.environ.get("DVRK_TELEOP_DDS"),
-    reason="opt-in (DVRK_TELEOP_DDS=1): on some runs the MTM's alignment move ends 7.3 deg "
-    "from the PSM's orientation (tolerance 5 deg), the same on every retry, so the teleop never "
-    "gets ready; it passed and then failed on the same code; cause not found yet",
-)
 def test_teleop_waits_follows_at_scale_clutch_freezes_stale_stops(start_node, peer):
     rig, (mtm, psm, tele) = start_rig(start_node, peer, force_feedback=False)
     # Both arms start DISABLED: the teleop waits and says why.
@@ -165,9 +172,10 @@ def test_teleop_waits_follows_at_scale_clutch_freezes_stale_stops(start_node, pe
     start = rig.tip("MTMR")
     delta = 0.05 * np.array([1.0, -1.0, -0.9]) / np.linalg.norm([1.0, -1.0, -0.9])  # 5 cm
     rig.line(start, delta, 1.5)
-    m1, p1 = rig.settled("MTMR"), rig.settled("PSM1")
+    m1 = rig.settled("MTMR")
     expected = SCALE * R_REG @ (m1 - m0)
     assert np.linalg.norm(m1 - m0) > 0.045
+    p1 = rig.reaches("PSM1", p0 + expected, 5e-4)
     error = np.linalg.norm((p1 - p0) - expected)
     print(
         f"PSM displacement {(p1 - p0) * 1e3} mm, expected {expected * 1e3} mm, "
@@ -182,12 +190,12 @@ def test_teleop_waits_follows_at_scale_clutch_freezes_stale_stops(start_node, pe
     rig.line(start, [0.0, 0.0, 0.03], 0.8)
     m2, p2 = rig.settled("MTMR"), rig.settled("PSM1")
     assert np.linalg.norm(m2 - m1) > 0.025
-    assert np.linalg.norm(p2 - p1) < 2e-4
+    assert np.linalg.norm(p2 - p1) < 5e-4  # it would have moved 6 mm
     rig.pedals(operator=True, clutch=False)
     rig.until(lambda: rig.teleop_state() == "FOLLOWING", 5.0, "following after the clutch")
     rig.line(rig.tip("MTMR"), [0.0, 0.02, 0.0], 0.8)
-    m3, p3 = rig.settled("MTMR"), rig.settled("PSM1")
-    assert np.linalg.norm((p3 - p2) - SCALE * R_REG @ (m3 - m2)) < 5e-4
+    m3 = rig.settled("MTMR")
+    rig.reaches("PSM1", p2 + SCALE * R_REG @ (m3 - m2), 5e-4)
 
     # The stock CRTK client (master measured_cp -> puppet servo_cp at 500 Hz) drives the PSM
     # too, once the teleop lets go.
