@@ -18,6 +18,7 @@ compensation only). Messages for the outside world go to `outbox` as (kind, payl
 from __future__ import annotations
 
 import enum
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -37,6 +38,7 @@ MTM_JOINTS = (
 MTM_P = (100.0, 80.0, 80.0, 3.0, 1.0, 0.4, 0.15)  # [N m/rad]
 MTM_D = (10.0, 5.0, 5.0, 0.35, 0.028, 0.015, 0.005)  # [N m s/rad]
 OTHER_BANDWIDTH = 2 * np.pi * 8.0  # [rad/s] other arms: critically damped at 8 Hz at home
+JAW = "jaw"  # a PSM's jaw joint: commanded apart, on jaw/servo_jp (as the dVRK's)
 LIMIT_MARGIN = 0.02  # [rad or m] measured beyond a joint limit by this much: FAULT
 ORIENTATION_LOCK = (0.2, 0.01)  # [N m/rad, N m s/rad] MTM wrist orientation lock gains
 
@@ -100,6 +102,8 @@ class Arm:
         self.tracking_limit = tracking_limit
         self.limits = robot.joint_limits
         self.start_enabled = start_enabled
+        names = list(robot.joint_names)
+        self.jaw = names.index(JAW) if JAW in names else None  # a PSM's jaw joint
         self.outbox: list[tuple[str, object]] = []
         self.reset(robot.home if home is None else home)
 
@@ -122,6 +126,7 @@ class Arm:
         self.use_gravity_compensation = False
         self.cf_orientation_absolute = False
         self.locked_orientation: np.ndarray | None = None
+        self.jaw_goal: float | None = None  # jaw/servo_jp, held under Cartesian commands
         self.q, self.v = q.copy(), np.zeros(self.n)
         self.outbox.append(("state", None))
 
@@ -215,6 +220,23 @@ class Arm:
         v = np.zeros(self.n) if v is None or not len(v) else self._joints("servo_jp velocity", v)
         self._end_move(reached=False)
         self.mode, self.q_d, self.v_d, self.twist = Mode.POSITION, q, v, None
+        self.jaw_goal = None
+
+    def jaw_servo_jp(self, angle: float) -> None:
+        """The jaw's setpoint [rad] (the dVRK's jaw/servo_jp), within its limits; the arm's
+        Cartesian commands keep it, a joint command of the whole arm replaces it."""
+        self._require("jaw/servo_jp", motion=True)
+        if self.jaw is None:
+            raise Refused(f"jaw/servo_jp refused: {self.robot.name} has no joint named {JAW!r}")
+        angle = float(angle)
+        lo, hi = self.limits[self.jaw]
+        if not (math.isfinite(angle) and lo <= angle <= hi):
+            raise Refused(f"jaw/servo_jp refused: {angle:.4g} outside [{lo:.4g}, {hi:.4g}]")
+        if self.mode is not Mode.POSITION:
+            self._end_move(reached=False)
+            self._hold(self.q)
+        self.jaw_goal = angle
+        self.q_d[self.jaw], self.v_d[self.jaw] = angle, 0.0
 
     def servo_jv(self, v) -> None:
         """Joint velocity (n,) [rad/s]: the setpoint integrates it (within the limits)."""
@@ -237,6 +259,8 @@ class Arm:
         q = self._solve("servo_cp", T_d)
         self._end_move(reached=False)
         self.mode, self.q_d, self.v_d, self.twist = Mode.POSITION, q, np.zeros(self.n), None
+        if self.jaw_goal is not None:
+            self.q_d[self.jaw] = self.jaw_goal
 
     def servo_cv(self, twist) -> None:
         """Tip twist (6,) [m/s; rad/s], base axes: integrated through the Jacobian."""
@@ -266,6 +290,7 @@ class Arm:
         self._within_limits("move_jp", q)
         self._check_idle("move_jp")
         self._start_move(q)
+        self.jaw_goal = None
 
     def move_cp(self, T_d) -> None:
         """Tip goal (4, 4): its inverse kinematics, then a joint move (as the dVRK does)."""

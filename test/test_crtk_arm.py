@@ -159,3 +159,33 @@ def test_servo_jp_sine_at_200_hz_tracks_within_one_degree(rig, mtm):
         errors.append(world.measured_js()[0][:2] - q_cmd[:2])
     rms = np.degrees(np.sqrt(np.mean(np.square(errors), axis=0)))
     assert np.all(rms < 1.0) and np.all(rms > 0.01), rms
+
+
+def test_psm_jaw_servo_jp_closes_the_jaw_and_cartesian_commands_keep_it():
+    psm = load("psm")
+    world = World(psm)
+    arm = Arm(psm.copy(), control_period=world.control_period, start_enabled=True)
+    arm.use_gravity_compensation = True
+    jaw = psm.joint_names.index("jaw")
+    arm.hold()
+    run(world, arm, 200)
+    arm.jaw_servo_jp(0.6)
+    run(world, arm, 1000)
+    assert world.measured_js()[0][jaw] == pytest.approx(0.6, abs=0.01)  # the world's jaw
+    T = world.measured_cp()
+    T[:3, 3] += [0.0, 0.0, -0.01]
+    arm.servo_cp(T)  # the tip moves, the jaw stays
+    Q = run(world, arm, 1000)
+    assert np.linalg.norm(world.measured_cp()[:3, 3] - T[:3, 3]) < 1e-3
+    assert np.abs(Q[:, jaw] - 0.6).max() < 0.02
+    lo, hi = psm.joint_limits[jaw]
+    for bad in (hi + 0.1, float("nan")):
+        with pytest.raises(Refused, match="jaw/servo_jp refused"):
+            arm.jaw_servo_jp(bad)
+    q = world.measured_js()[0].copy()
+    q[jaw] = 0.4  # (a step within the tracking limit)
+    arm.servo_jp(q)  # a whole-arm joint command replaces the jaw's goal
+    run(world, arm, 1000)
+    assert world.measured_js()[0][jaw] == pytest.approx(0.4, abs=0.01)
+    with pytest.raises(Refused, match="no joint named 'jaw'"):
+        Arm(load("mtm"), control_period=world.control_period, start_enabled=True).jaw_servo_jp(0.1)

@@ -28,7 +28,8 @@ class Rig:
         from crtk_msgs.msg import OperatingState, StringStamped
         from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from std_msgs.msg import Bool, String
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Bool, Float64, String
 
         self.peer, self.procs = peer, procs
         node = peer.node
@@ -53,6 +54,7 @@ class Rig:
             keep(f"/{arm}/measured_cv", TwistStamped)
             keep(f"/{arm}/operating_state", OperatingState, latched)
         keep("/PSM1/spatial/measured_cf", WrenchStamped)
+        keep("/PSM1/jaw/measured_js", JointState)
         keep("/MTMR/spatial/servo_cf", WrenchStamped)
         keep("/MTMR_PSM1/current_state", String, latched)
         node.create_subscription(
@@ -68,6 +70,8 @@ class Rig:
         self.psm_servo_cp = node.create_publisher(PoseStamped, "/PSM1/servo_cp", 10)
         self.push = node.create_publisher(WrenchStamped, "/MTMR/sim/applied_wrench", 10)
         self.fake_cf = node.create_publisher(WrenchStamped, "/PSM1/spatial/measured_cf", 10)
+        self.gripper = node.create_publisher(Float64, "/MTMR/sim/gripper", 10)
+        self._Float64 = Float64
         self._Bool, self._StringStamped = Bool, StringStamped
         self._PoseStamped, self._WrenchStamped = PoseStamped, WrenchStamped
 
@@ -182,6 +186,17 @@ def test_teleop_waits_follows_at_scale_clutch_freezes_stale_stops(start_node, pe
         f"error {error * 1e3:.3f} mm"
     )
     assert error < 5e-4
+
+    # The MTM's gripper closes the PSM's jaw, one to one within the jaw's limits (what the PSM
+    # simulator measures of its jaw joint).
+    for angle in (0.5, 0.2):
+        rig.gripper.publish(rig._Float64(data=angle))
+
+        def jaw_at(angle=angle):
+            msg = rig.last.get("/PSM1/jaw/measured_js")
+            return msg is not None and abs(msg.position[0] - angle) < 0.01
+
+        rig.until(jaw_at, 10.0, f"the PSM jaw at {angle} rad")
 
     # Clutch: the MTM moves, the PSM stays; released, it follows again from there.
     rig.pedals(operator=True, clutch=True)

@@ -7,8 +7,10 @@ operating_state, spatial/measured_cf; the console's foot pedals /console/operato
 stream or an arm lost), /<mtm>/move_cp (alignment), the force feedback on
 /<mtm>/spatial/servo_cf (with /<mtm>/use_gravity_compensation true: a dVRK MTM) or, with
 feedback_via:=controller, on /<mtm>/controller/servo_cf (dvrk-controller adds it to its
-impedance law), and the teleop's own /<mtm>_<psm>/current_state (String, transient local),
-following (Bool), error and warning (String).
+impedance law), /<psm>/jaw/servo_jp (the MTM's /<mtm>/gripper/measured_js angle, within
+jaw_limits, while following), and the teleop's own /<mtm>_<psm>/current_state (String,
+transient local), following (Bool), error and warning (String). Inputs also:
+/<mtm>/gripper/measured_js.
 """
 
 from __future__ import annotations
@@ -22,7 +24,13 @@ from dvrk_impedance.errors import EXIT_BAD_INPUT
 from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.ros import conversions as cv
 from dvrk_impedance.ros.common import spin
-from dvrk_impedance.teleop import NonFinite, Teleop, TeleopState, feedback_wrench
+from dvrk_impedance.teleop import (
+    NonFinite,
+    Teleop,
+    TeleopState,
+    feedback_wrench,
+    jaw_from_gripper,
+)
 from dvrk_impedance.teleop.parameters import PARAMETERS, settings_from
 from dvrk_impedance.topics import controller_servo_cf
 
@@ -58,6 +66,7 @@ class TeleopNode:
             sub(WrenchStamped, f"{psm}/spatial/measured_cf", self._on_cf, qos),
             sub(Bool, "/console/operator_present", self._on_operator, qos),
             sub(Bool, "/console/clutch", self._on_clutch, qos),
+            sub(JointState, f"{mtm}/gripper/measured_js", self._on_gripper, qos),
         ]
         try:
             from crtk_msgs.msg import OperatingState
@@ -76,6 +85,11 @@ class TeleopNode:
                 arm.state, arm.is_homed = "ENABLED", True
         pub = node.create_publisher
         self.pub_servo_cp = pub(PoseStamped, f"{psm}/servo_cp", qos)
+        self.pub_jaw = pub(JointState, f"{psm}/jaw/servo_jp", qos)
+        self.msg_jaw = JointState(name=["jaw"], position=[0.0])
+        self.gripper: float | None = None  # the MTM's last gripper angle [rad]
+        self.psm_jaw = 0.0  # [rad] the PSM's measured jaw
+        self.jaw_cmd: float | None = None  # [rad] the jaw commanded, None while not following
         self.pub_hold = pub(Empty, f"{psm}/hold", qos)
         self.pub_align = pub(PoseStamped, f"{mtm}/move_cp", qos)
         self.via_controller = p["feedback_via"] == "controller"
@@ -118,8 +132,11 @@ class TeleopNode:
         arm.state, arm.is_homed, arm.is_busy = msg.state, msg.is_homed, msg.is_busy
 
     def _on_psm_js(self, msg) -> None:
-        if "outer_insertion" in msg.name:
-            self.teleop.insertion = float(msg.position[list(msg.name).index("outer_insertion")])
+        names = list(msg.name)
+        if "outer_insertion" in names:
+            self.teleop.insertion = float(msg.position[names.index("outer_insertion")])
+        if "jaw" in names:
+            self.psm_jaw = float(msg.position[names.index("jaw")])
 
     def _on_cf(self, msg) -> None:
         """The PSM's contact wrench; a non-finite one is dropped (the last finite one stays)."""
@@ -140,6 +157,10 @@ class TeleopNode:
     def _on_clutch(self, msg) -> None:
         self.teleop.clutch = bool(msg.data)
 
+    def _on_gripper(self, msg) -> None:
+        if len(msg.position) == 1 and np.isfinite(msg.position[0]):
+            self.gripper = float(msg.position[0])
+
     # --- one period ---------------------------------------------------------------------
 
     def _tick(self) -> None:
@@ -152,16 +173,33 @@ class TeleopNode:
             cv.set_stamp(self.msg_align.header, stamp)
             cv.fill_pose(self.msg_align.pose, cmd.mtm_align)
             self.pub_align.publish(self.msg_align)
+        if t.state is not TeleopState.FOLLOWING:
+            self.jaw_cmd = None
         if cmd.psm_servo_cp is not None:
             cv.set_stamp(self.msg_cp.header, stamp)
             cv.fill_pose(self.msg_cp.pose, cmd.psm_servo_cp)
             self.pub_servo_cp.publish(self.msg_cp)
+            self._jaw(stamp)
         if self.p["force_feedback"]:
             self._feedback(t.state, stamp)
         if cmd.changed:
             self._publish_state()
             if t.state in (TeleopState.STALE, TeleopState.WAITING) and t.reason:
                 self._say(self.pub_error if t.state is TeleopState.STALE else None, t.reason)
+
+    def _jaw(self, stamp: int) -> None:
+        """The gripper onto the jaw while following, at most jaw_rate: a jump would be a
+        tracking fault on the PSM (and on a real jaw, a snap)."""
+        if self.gripper is None:
+            return
+        if self.jaw_cmd is None:
+            self.jaw_cmd = self.psm_jaw
+        goal = jaw_from_gripper(self.gripper, jaw_limits=tuple(self.p["jaw_limits"]))
+        step = float(self.p["jaw_rate"]) * float(self.p["period"])
+        self.jaw_cmd += float(np.clip(goal - self.jaw_cmd, -step, step))
+        cv.set_stamp(self.msg_jaw.header, stamp)
+        self.msg_jaw.position = [self.jaw_cmd]
+        self.pub_jaw.publish(self.msg_jaw)
 
     def _feedback(self, state: TeleopState, stamp: int) -> None:
         """While following or clutched, the MTM is wrench-driven: the scaled PSM contact

@@ -43,6 +43,11 @@ PARAMETERS = (
         choices=FEEDBACK_VIA),
     _ro("force_scale", Type.DOUBLE, 0.2, "MTM feedback force per PSM contact force",
         minimum=0.0, exclusive_minimum=True, maximum=10.0),
+    _ro("jaw_limits", Type.DOUBLE_ARRAY, [0.0, 1.0472],
+        "PSM jaw range the MTM gripper angle is held within (the shipped PSM's)", unit="rad",
+        length=2, minimum=-3.2, maximum=3.2),
+    _ro("jaw_rate", Type.DOUBLE, 2.0, "fastest the jaw follows the gripper", unit="rad/s",
+        minimum=0.0, exclusive_minimum=True, maximum=20.0),
     _ro("max_force", Type.DOUBLE, 5.0, "bound on the feedback force's norm", unit="N",
         minimum=0.0, exclusive_minimum=True, maximum=40.0),
 )
@@ -52,6 +57,9 @@ PARAMETERS = (
 def settings_from(values: dict) -> Settings:
     """The core's Settings from the parameters; ValueError naming the parameter otherwise."""
     check_all(PARAMETERS, values)
+    lo, hi = values["jaw_limits"]
+    if not lo < hi:
+        raise ValueError(f"jaw_limits: expected [low, high] with low < high, got {[lo, hi]}")
     s = Settings(
         registration=values["registration"],
         scale=float(values["scale"]),

@@ -65,6 +65,7 @@ class CrtkAdapter(StatePublisher):
             ),
             (Bool, "body/set_cf_orientation_absolute", self._on_cf_absolute),
             (Float64, "sim/gripper", self._on_gripper),
+            (JointState, "jaw/servo_jp", self._on_jaw_servo_jp),
         ]
         self._subs = [
             node.create_subscription(msg_type, f"{ns}/{topic}", handler, qos)
@@ -122,6 +123,15 @@ class CrtkAdapter(StatePublisher):
         v = self._joints("servo_jp", msg, msg.velocity) if len(msg.velocity) else None
         if q is not None and (v is not None or not len(msg.velocity)):
             self.sim.command("servo_jp", self.sim.core.servo_jp, q, v)
+
+    def _on_jaw_servo_jp(self, msg) -> None:
+        if len(msg.position) != 1:
+            self.sim.error(
+                f"jaw/servo_jp refused: expected 1 position, got {len(msg.position)}",
+                "refused:jaw/servo_jp",
+            )
+            return
+        self.sim.command("jaw/servo_jp", self.sim.core.jaw_servo_jp, msg.position[0])
 
     def _on_servo_jv(self, msg) -> None:
         v = self._joints("servo_jv", msg, msg.velocity)

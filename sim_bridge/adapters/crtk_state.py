@@ -50,6 +50,9 @@ class StatePublisher:
         )
         if self.has_gripper:
             topics["gripper/measured_js"] = JointState
+        self.jaw = sim.core.jaw  # a PSM's jaw: also alone on jaw/measured_js, as the dVRK's
+        if self.jaw is not None:
+            topics["jaw/measured_js"] = JointState
         self.pubs = {t: node.create_publisher(m, f"{ns}/{t}", qos) for t, m in topics.items()}
         self.msgs = {t: m() for t, m in topics.items() if m is not Bool}
         for msg in self.msgs.values():
@@ -59,6 +62,8 @@ class StatePublisher:
             self.msgs[topic].name = list(sim.world.joint_names)
         if self.has_gripper:
             self.msgs["gripper/measured_js"].name = ["gripper"]
+        if self.jaw is not None:
+            self.msgs["jaw/measured_js"].name = ["jaw"]
         self.pub_js = self.pubs["measured_js"]
         self._generation, self._topics = -1, set()
         for topic, pub in self.pubs.items():
@@ -134,6 +139,10 @@ class StatePublisher:
         if self.has_gripper and "gripper/measured_js" in listened:
             cv.fill_joint_state(msgs["gripper/measured_js"], [self.gripper], [0.0], [0.0])
             self._publish("gripper/measured_js")
+        if self.jaw is not None and "jaw/measured_js" in listened:
+            k = self.jaw
+            cv.fill_joint_state(msgs["jaw/measured_js"], *(x[k : k + 1] for x in s["js"]))
+            self._publish("jaw/measured_js")
         js = msgs["measured_js"]
         cv.set_stamp(js.header, stamp)
         cv.fill_joint_state(js, *s["js"])
