@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/bags.py [--messages 200000] [--dds-seconds 3] [--no-dds]
 
-Targets: reader >= 50,000 JointState msg/s; recorder loses nothing at 4 topics x 1 kHz.
+Targets: BagWriter.write <= 2 us CPU per message (the in-process engine writes ~6 a 1 ms step);
+reader >= 50,000 JointState msg/s; recorder loses nothing at 4 topics x 1 kHz.
 Also: the same stream with 1 kHz log times (chunks closed every 0.2 s, as recorded) and the
 rate of dvrk-reindex on it cut in half.
 """
@@ -20,6 +21,7 @@ import time
 from pathlib import Path
 
 READER_TARGET = 50_000  # JointState msg/s
+WRITE_TARGET_US = 2.0  # CPU us per BagWriter.write, chunk closes and file end included
 DDS_TOPICS = 4
 DDS_RATE = 1000  # Hz per topic
 
@@ -40,10 +42,39 @@ def joint_state_messages(count: int) -> list[bytes]:
     return out
 
 
+def bench_write_cost(messages: list[bytes], workdir: Path, repeats: int = 5) -> None:
+    """CPU time per BagWriter.write as the in-process engine writes: 6 topics a 1 ms step
+    (default chunking: 0.2 s chunks), best of ``repeats`` (process time: the machine is shared)."""
+    from dvrk_impedance.bags import BagWriter
+
+    topics = [f"/MTMR/t{k}" for k in range(6)]
+    steps = 10_000
+    best = float("inf")
+    for k in range(repeats):
+        with BagWriter(workdir / f"cost{k}.mcap", overwrite=True) as bag:
+            for topic in topics:
+                bag.add_topic(topic, "sensor_msgs/msg/JointState")
+            start = time.process_time()
+            for i in range(steps):
+                t = 1_700_000_000_000_000_000 + i * 10**6
+                data = messages[i % len(messages)]
+                for topic in topics:
+                    bag.write(topic, data, t)
+            bag.close()
+            best = min(best, time.process_time() - start)
+    per_message = best / (steps * len(topics)) * 1e6
+    print(
+        f"BagWriter.write us per message {per_message:10.2f} us  target <= {WRITE_TARGET_US:g}  "
+        f"ratio {WRITE_TARGET_US / per_message:.2f}  ({len(topics)} topics x {steps} steps "
+        f"at 1 kHz, CPU time, best of {repeats})"
+    )
+
+
 def bench_files(n: int, workdir: Path) -> None:
     from dvrk_impedance.bags import BagWriter, read_bag
 
     messages = joint_state_messages(1000)
+    bench_write_cost(messages, workdir)
     path = workdir / "bench.mcap"
     start = time.perf_counter()
     with BagWriter(path, overwrite=True) as bag:

@@ -5,21 +5,24 @@
 - zstd-compressed chunks; at close a ``rosbag2`` metadata record (``serialized_metadata``: the
   rosbag2 ``metadata.yaml`` content, version 9) and the usual summary and footer.
 
-Crash safety: every byte the MCAP writer emits goes straight to the OS (no user-space
-buffering) and the writer only emits whole chunks, so a process killed with SIGKILL leaves a
-file whose completed chunks :func:`~.reader.read_bag` reads (and ``dvrk-reindex`` repairs for
-other readers). A chunk is closed when it reaches ``chunk_size`` bytes or spans ``chunk_span``
-seconds of log time, whichever comes first, which bounds what a kill loses.
+The records are written by :class:`~.mcap_stream.McapStream` (the bytes mcap's own Writer
+writes, at ~1 us per message instead of ~20). Crash safety: every byte goes straight to the OS
+(no user-space buffering) and only whole chunks are emitted, so a process killed with SIGKILL
+leaves a file whose completed chunks :func:`~.reader.read_bag` reads (and ``dvrk-reindex``
+repairs for other readers). A chunk is closed when it reaches ``chunk_size`` bytes or spans
+``chunk_span`` seconds of log time, whichever comes first, which bounds what a kill loses.
 """
 
 from __future__ import annotations
 
 import os
+import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from dvrk_impedance.bags.mcap_stream import McapStream
 from dvrk_impedance.bags.schemas import (
     BagError,
     message_definition,
@@ -29,41 +32,9 @@ from dvrk_impedance.bags.schemas import (
 )
 
 LIBRARY = "dvrk_impedance.bags"
-
-
-class _WriteThroughFile:
-    """Binary output for mcap.Writer that hands every write straight to the OS.
-
-    mcap.Writer already assembles each record group (a whole chunk, then its message indexes)
-    in memory, so writing them with os.write means what is on disk is always whole records up
-    to the last completed chunk: nothing sits in a user-space buffer when the process is killed.
-    """
-
-    def __init__(self, path: Path, overwrite: bool, fsync: bool):
-        flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
-        self._fd = os.open(path, flags, 0o644)
-        self._pos = 0
-        self._fsync = fsync
-
-    def write(self, data: bytes) -> int:
-        view = memoryview(data)
-        while view:
-            written = os.write(self._fd, view)
-            view = view[written:]
-        self._pos += len(data)
-        return len(data)
-
-    def tell(self) -> int:
-        return self._pos
-
-    def flush(self) -> None:
-        if self._fsync:
-            os.fsync(self._fd)
-
-    def close(self) -> None:
-        if self._fd >= 0:
-            os.close(self._fd)
-            self._fd = -1
+_NEVER = 1 << 64  # past any u64 log time: chunk_span=None never closes a chunk by time
+_UNSET = -1  # before the first message: the first one sets when the chunk is due
+_BYTES = (bytes, bytearray, memoryview)
 
 
 @dataclass
@@ -112,27 +83,22 @@ class BagWriter:
             raise BagError(f"{self.path}: directory {self.path.parent} does not exist")
         if self.path.exists() and not overwrite:
             raise BagError(f"{self.path}: file exists (pass overwrite=True to replace it)")
-        # lazy: mcap.writer pulls in importlib.metadata, the bulk of this package's import time
-        from mcap.writer import CompressionType, Writer
-
         try:
-            self._file = _WriteThroughFile(self.path, overwrite, fsync)
+            self._mcap = McapStream(
+                self.path,
+                chunk_size=chunk_size,
+                profile="ros2",
+                library=LIBRARY,
+                overwrite=overwrite,
+                fsync=fsync,
+            )
         except OSError as exc:
             raise BagError(f"{self.path}: cannot open for writing ({exc.strerror})") from None
-        self._mcap = Writer(
-            self._file,
-            chunk_size=chunk_size,
-            compression=CompressionType.ZSTD,
-            enable_crcs=True,
-        )
-        self._mcap.start(profile="ros2", library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _TopicState] = {}
         # int ns; the chunk in progress is written by the first message logged at _chunk_due
         self._chunk_span_ns = None if chunk_span is None else int(chunk_span * 1e9)
-        self._chunk_due: int | None = None
-        self._start_ns: int | None = None
-        self._end_ns: int | None = None
+        self._chunk_due = _NEVER if chunk_span is None else _UNSET
         self._closed = False
 
     # -- context manager ---------------------------------------------------------------------
@@ -187,10 +153,10 @@ class BagWriter:
         profiles = [normalise_qos(q) for q in qos]
         if msg_type not in self._schemas:
             text = definition if definition is not None else message_definition(msg_type)
-            self._schemas[msg_type] = self._mcap.register_schema(
+            self._schemas[msg_type] = self._mcap.add_schema(
                 name=msg_type, encoding="ros2msg", data=text.encode()
             )
-        channel_id = self._mcap.register_channel(
+        channel_id = self._mcap.add_channel(
             topic=topic,
             message_encoding="cdr",
             schema_id=self._schemas[msg_type],
@@ -213,43 +179,42 @@ class BagWriter:
         :param log_time_ns: receive time, int ns (>= 0).
         :param publish_time_ns: send time, int ns; defaults to ``log_time_ns``.
         """
-        self._check_open()
+        # the per-message path of every bag: each check here is paid ~6 times a 1 ms step
+        if self._closed:
+            self._check_open()
         state = self._topics.get(topic)
         if state is None:
             raise BagError(f"{self.path}: topic {topic} was not added (call add_topic first)")
-        if not isinstance(data, (bytes, bytearray, memoryview)):
+        if not isinstance(data, _BYTES):
             raise BagError(f"{self.path}: topic {topic}: data must be bytes, got {type(data)}")
         if len(data) < 4:
             raise BagError(f"{self.path}: topic {topic}: {len(data)} bytes is not a CDR message")
         log_time_ns = int(log_time_ns)
         publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
-        if log_time_ns < 0 or publish_time_ns < 0:
-            raise BagError(f"{self.path}: topic {topic}: negative timestamp")
-        self._mcap.add_message(
-            channel_id=state.channel_id,
-            log_time=log_time_ns,
-            data=bytes(data),
-            publish_time=publish_time_ns,
-            sequence=state.count & 0xFFFFFFFF,
-        )
+        try:
+            self._mcap.add_message(
+                state.channel_id, state.count & 0xFFFFFFFF, log_time_ns, publish_time_ns, data
+            )
+        except struct.error:
+            what = "negative" if min(log_time_ns, publish_time_ns) < 0 else "out of range"
+            raise BagError(f"{self.path}: topic {topic}: {what} timestamp") from None
         state.count += 1
-        self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
-        self._end_ns = log_time_ns if self._end_ns is None else max(self._end_ns, log_time_ns)
-        if self._chunk_span_ns is not None:
-            # due chunk_span after the last message already in the file, not after the first
-            # of this chunk: what a kill loses then stays under chunk_span even across a stall
-            if self._chunk_due is None:
-                self._chunk_due = log_time_ns + self._chunk_span_ns
-            elif log_time_ns >= self._chunk_due:
-                self._mcap.flush()
-                self._chunk_due = log_time_ns + self._chunk_span_ns
+        if log_time_ns >= self._chunk_due:
+            self._chunk_span_reached(log_time_ns)
+
+    def _chunk_span_reached(self, log_time_ns: int) -> None:
+        # due chunk_span after the last message already in the file, not after the first of
+        # this chunk: what a kill loses then stays under chunk_span even across a stall
+        if self._chunk_due != _UNSET:
+            self._mcap.close_chunk()
+        self._chunk_due = log_time_ns + self._chunk_span_ns
 
     def flush(self) -> None:
         """Write the chunk in progress now (it then survives a crash)."""
         self._check_open()
-        self._mcap.flush()
-        if self._chunk_span_ns is not None and self._end_ns is not None:
-            self._chunk_due = self._end_ns + self._chunk_span_ns
+        self._mcap.close_chunk()
+        if self._chunk_span_ns is not None and self._mcap.end_time is not None:
+            self._chunk_due = self._mcap.end_time + self._chunk_span_ns
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """An MCAP metadata record (string keys and values), written now.
@@ -268,7 +233,7 @@ class BagWriter:
     # -- closing -----------------------------------------------------------------------------
     def _rosbag2_metadata(self) -> str:
         topics = [(name, st.msg_type, st.qos, st.count) for name, st in self._topics.items()]
-        return rosbag2_metadata(self.path.name, topics, self._start_ns, self._end_ns)
+        return rosbag2_metadata(self.path.name, topics, self._mcap.start_time, self._mcap.end_time)
 
     def close(self) -> None:
         """Write the last chunk, the ``rosbag2`` metadata, summary and footer. Idempotent."""
@@ -276,11 +241,11 @@ class BagWriter:
             return
         self._closed = True
         try:
-            self._mcap.flush()
+            self._mcap.close_chunk()
             self._mcap.add_metadata("rosbag2", {"serialized_metadata": self._rosbag2_metadata()})
             self._mcap.finish()
         finally:
-            self._file.close()
+            self._mcap.close()
 
     @property
     def closed(self) -> bool:
