@@ -207,13 +207,18 @@ def test_mcap_readers_and_ours_read_what_was_written(tmp_path):
     assert {name: t.count for name, t in bag.topics.items()} == per_topic
 
 
-def test_timestamps_outside_u64_are_named(tmp_path):
+def test_bad_timestamps_and_data_are_named_and_leave_the_bag_as_it_was(tmp_path):
     with BagWriter(tmp_path / "t.mcap") as bag:
         bag.add_topic("/chatter", "std_msgs/msg/String")
         with pytest.raises(BagError, match="/chatter: negative timestamp"):
             bag.write("/chatter", b"\x00\x01\x00\x00", 5, -1)
         with pytest.raises(BagError, match="/chatter: out of range timestamp"):
             bag.write("/chatter", b"\x00\x01\x00\x00", 1 << 64)
+        for data in (123, "text", [0, 1, 0, 0]):
+            with pytest.raises(BagError, match="/chatter: data must be bytes"):
+                bag.write("/chatter", data, 6)
+        with pytest.raises(BagError, match="/chatter: 3 bytes is not a CDR message"):
+            bag.write("/chatter", b"\x00\x01\x00", 6)
         bag.write("/chatter", b"\x00\x01\x00\x00", 7)
         assert bag.message_counts == {"/chatter": 1}
     messages = list(iter_raw_messages(tmp_path / "t.mcap"))

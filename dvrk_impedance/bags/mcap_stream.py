@@ -45,6 +45,7 @@ MAGIC = b"\x89MCAP0\r\n"
 # opcode, record length, channel id, sequence, log time, publish time
 _MESSAGE = struct.Struct("<BQHIQQ")
 _MESSAGE_FIELDS = _MESSAGE.size - 9  # record length = these + the data
+_OP_MESSAGE = int(Opcode.MESSAGE)  # a plain int: packing the IntEnum costs ~0.3 us a message
 _FOOTER_CRC_HEAD = struct.Struct("<BQQQ")  # the footer up to its crc, which the crc covers
 
 
@@ -135,20 +136,25 @@ class McapStream:
     ) -> None:
         """Append a Message record to the chunk in progress; the chunk leaves when full.
 
-        Raises ``struct.error`` (and changes nothing) for a field out of its unsigned range.
+        Raises ``struct.error`` for a field out of its unsigned range and ``TypeError`` for
+        ``data`` that is not a bytes-like object, changing nothing.
         """
-        chunk = self._chunk
-        head = _MESSAGE.pack(
-            Opcode.MESSAGE,
-            _MESSAGE_FIELDS + len(data),
-            channel_id,
-            sequence,
-            log_time,
-            publish_time,
+        # one allocation for header + data, made before any state changes: data that is not
+        # a buffer (TypeError) or a field out of range (struct.error) leaves the chunk as it was
+        record = (
+            _MESSAGE.pack(
+                _OP_MESSAGE,
+                _MESSAGE_FIELDS + len(data),
+                channel_id,
+                sequence,
+                log_time,
+                publish_time,
+            )
+            + data
         )
+        chunk = self._chunk
         self._index[channel_id].extend((log_time, len(chunk)))
-        chunk += head
-        chunk += data
+        chunk += record
         if len(chunk) > self._chunk_size:
             self.close_chunk()
 

@@ -34,7 +34,6 @@ from dvrk_impedance.bags.schemas import (
 LIBRARY = "dvrk_impedance.bags"
 _NEVER = 1 << 64  # past any u64 log time: chunk_span=None never closes a chunk by time
 _UNSET = -1  # before the first message: the first one sets when the chunk is due
-_BYTES = (bytes, bytearray, memoryview)
 
 
 @dataclass
@@ -179,22 +178,30 @@ class BagWriter:
         :param log_time_ns: receive time, int ns (>= 0).
         :param publish_time_ns: send time, int ns; defaults to ``log_time_ns``.
         """
-        # the per-message path of every bag: each check here is paid ~6 times a 1 ms step
+        # the per-message path of every bag, ~6 times a 1 ms step in-process: the checks that
+        # cost nothing when passed (the bytes-like and u64 checks are McapStream's exceptions)
         if self._closed:
             self._check_open()
         state = self._topics.get(topic)
         if state is None:
             raise BagError(f"{self.path}: topic {topic} was not added (call add_topic first)")
-        if not isinstance(data, _BYTES):
-            raise BagError(f"{self.path}: topic {topic}: data must be bytes, got {type(data)}")
-        if len(data) < 4:
-            raise BagError(f"{self.path}: topic {topic}: {len(data)} bytes is not a CDR message")
-        log_time_ns = int(log_time_ns)
-        publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        if type(log_time_ns) is not int:
+            log_time_ns = int(log_time_ns)
+        if publish_time_ns is None:
+            publish_time_ns = log_time_ns
+        elif type(publish_time_ns) is not int:
+            publish_time_ns = int(publish_time_ns)
         try:
+            if len(data) < 4:
+                n = len(data)
+                raise BagError(f"{self.path}: topic {topic}: {n} bytes is not a CDR message")
             self._mcap.add_message(
                 state.channel_id, state.count & 0xFFFFFFFF, log_time_ns, publish_time_ns, data
             )
+        except TypeError:  # not bytes-like (a str: concatenation; an int: len)
+            raise BagError(
+                f"{self.path}: topic {topic}: data must be bytes, got {type(data)}"
+            ) from None
         except struct.error:
             what = "negative" if min(log_time_ns, publish_time_ns) < 0 else "out of range"
             raise BagError(f"{self.path}: topic {topic}: {what} timestamp") from None
