@@ -1,8 +1,9 @@
 """rosbag2-compatible MCAP bags: writing, reading, wire-exact CDR, message schemas, repair.
 
-schemas (message definitions, QoS YAML, BagError) <- writer (BagWriter); scan (one pass over
-a file, cut or not) <- reader (read_bag, Bag, TopicData) and reindex (dvrk-reindex); cdr holds
-every CDR layout, both directions.
+schemas (message definitions, QoS YAML, BagError) and mcap_stream (MCAP records, chunks and
+summary, written straight to the OS) <- writer (BagWriter); scan (one pass over a file, cut or
+not) <- reader (read_bag, Bag, TopicData) and reindex (dvrk-reindex); cdr holds every CDR
+layout, both directions.
 """
 
 from dvrk_impedance.bags.cdr import FAST_TYPES
