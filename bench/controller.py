@@ -266,7 +266,7 @@ def main(argv=None):
         status = "OK" if verdict <= TARGET_US else "OVER"
         print(
             f"impedance law us per cycle (MTM, median): {verdict:.1f}, target <= "
-            f"{TARGET_US:.0f}, ratio {verdict / TARGET_US:.2f}: {status}"
+            f"{TARGET_US:.0f}, ratio {TARGET_US / verdict:.2f} (target / figure): {status}"
         )
     if not ok:
         print("MISMATCH: an optimised law and its reference disagree")
