@@ -209,6 +209,7 @@ RELAY = textwrap.dedent(
     """
     import base64, sys
     import rclpy
+    from rclpy.executors import ExternalShutdownException
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import deserialize_message
     from ambf_msgs.msg import RigidBodyState
@@ -242,7 +243,7 @@ RELAY = textwrap.dedent(
     node.create_service(QueryForwardKinematics, "query_cp", forward)
     try:
         rclpy.spin(node)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT inside or outside a wait
         pass
     node.destroy_node()
     rclpy.try_shutdown()

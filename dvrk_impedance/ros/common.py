@@ -32,17 +32,24 @@ def set_fifo(enabled: bool, program: str) -> bool:
         return False
 
 
-def spin(node, report) -> None:
+def spin(node, report, *, events: bool = False) -> None:
     """Spin `node` until the context shuts down (SIGINT, external shutdown). A sample rclpy
     fails to take is reported through `report(text)` and lost alone, not the node; while the
-    context goes down it simply ends the loop."""
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
+    context goes down it simply ends the loop.
 
-    # A fraction of SingleThreadedExecutor's cost per callback (no wait set rebuilt each
-    # time): the control loop's round trip. Its spin() fires no callbacks here; spin_once does.
-    executor = EventsExecutor()
+    events: rclpy's EventsExecutor (a fraction of SingleThreadedExecutor's cost per callback,
+    no wait set rebuilt each time: the control loop's round trip), through spin_once (its
+    spin() fires no callbacks here). Off for nodes with fast timers: one (the teleop's 2 ms)
+    was seen not to stop on SIGINT on a loaded machine."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    if events:
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor()
+    else:
+        executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
         while rclpy.ok():
@@ -57,3 +64,8 @@ def spin(node, report) -> None:
                     break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    finally:
+        try:
+            executor.shutdown(timeout_sec=1.0)
+        except (KeyboardInterrupt, RuntimeError):
+            pass

@@ -294,7 +294,7 @@ def main(args=None) -> int:
         rclpy.try_shutdown()
         return 2
     try:
-        spin(node, node.report_error)
+        spin(node, node.report_error, events=True)
     finally:
         # A KeyboardInterrupt landing during clean-up must neither skip freeing the
         # shared-memory transport nor turn a requested stop into an exit by signal.
