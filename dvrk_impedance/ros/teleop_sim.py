@@ -63,7 +63,10 @@ def home(arms: list[str], timeout: float = 30.0) -> str:
         reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
-    rclpy.init()
+    from rclpy.signals import SignalHandlerOptions
+
+    # rclpy keeps its hands off the signals: Ctrl-C stays ours, for the ordered stop in main.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("dvrk_teleop_sim_home")
     states: dict[str, OperatingState] = {}
     try:
@@ -95,6 +98,22 @@ def home(arms: list[str], timeout: float = 30.0) -> str:
         rclpy.try_shutdown()
 
 
+def stop_all(procs: list, timeout: float = 15.0) -> None:
+    """SIGINT each process, last started first, then wait for all within one timeout; SIGKILL
+    what is left (a hung one must not keep the others running)."""
+    for p in reversed(procs):
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+            time.sleep(0.2)  # the teleop lets go before the arms stop
+    deadline = time.monotonic() + timeout
+    for p in procs:
+        try:
+            p.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="dvrk-teleop-sim", description=__doc__.split("\n\n")[0])
     parser.add_argument("--mtm", default="MTMR", help="MTM namespace (MTMR)")
@@ -119,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_BAD_INPUT
     procs = []
     stop = []
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.append(True))
     try:
         for name, line in commands(args):
             procs.append((name, subprocess.Popen(line, start_new_session=True)))
@@ -131,17 +151,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"dvrk-teleop-sim: {args.mtm} and {args.psm} enabled and homed", flush=True)
         while not stop and all(p.poll() is None for _, p in procs):
             time.sleep(0.2)
-    except KeyboardInterrupt:
-        pass
     finally:
-        for _name, p in reversed(procs):
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
-                try:
-                    p.wait(15.0)
-                except subprocess.TimeoutExpired:
-                    os.killpg(p.pid, signal.SIGKILL)
-                    p.wait()
+        stop_all([p for _, p in procs])
     died = [f"{n} ({p.returncode})" for n, p in procs if p.returncode not in (0, -2)]
     if died:
         print(f"dvrk-teleop-sim: exited with errors: {', '.join(died)}", file=sys.stderr)
