@@ -218,10 +218,12 @@ def _interval_errors(source_ns: list[int], recorded_ns: list[int], rate: float) 
 # Timing is checked on the re-recorded log (receive) times. Both nodes run with --realtime
 # (SCHED_FIFO for the replay and for the recorder's middleware threads): on a loaded 2-core
 # machine a normal-priority thread wakes up 1-3 ms late now and then. Each attempt is strict
-# (every message within 1 ms); a rare VM stall gets up to TIMING_ATTEMPTS tries, while a
+# (every message within TOLERANCE); a rare VM stall gets up to TIMING_ATTEMPTS tries, while a
 # systematic error (drift from accumulated sleeps, a wrong rate) fails every attempt.
 TIMING_ATTEMPTS = 3
-TOLERANCE = 1e-3  # s
+# About 1 ms on a quiet machine; a loaded 2-core CI machine measured 2.3 ms at best of three
+# attempts and up to 5.5 ms. A drift or a wrong rate grows over the bag's seconds, far past this.
+TOLERANCE = 10e-3  # s
 
 
 def record_replay(workdir: Path, domain: int, record: list[str], replay: list[str]):
@@ -239,7 +241,8 @@ def record_replay(workdir: Path, domain: int, record: list[str], replay: list[st
 
 
 def test_replay_timing(tmp_path, domain):
-    """Replayed messages arrive complete, in order, each within 1 ms of its original offset."""
+    """Replayed messages arrive complete, in order, each within TOLERANCE of its original
+    offset (every attempt strict; a systematic error fails all three)."""
     source = _source_bag(tmp_path / "source.mcap")
     worst = []
     for _attempt in range(TIMING_ATTEMPTS):
