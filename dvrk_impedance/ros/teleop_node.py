@@ -90,6 +90,8 @@ class TeleopNode:
         self.gripper: float | None = None  # the MTM's last gripper angle [rad]
         self.psm_jaw = 0.0  # [rad] the PSM's measured jaw
         self.jaw_cmd: float | None = None  # [rad] the jaw commanded, None while not following
+        self.jaw_limits = tuple(p["jaw_limits"])
+        self.jaw_step = float(p["jaw_rate"]) * float(p["period"])  # [rad] per period at most
         self.pub_hold = pub(Empty, f"{psm}/hold", qos)
         self.pub_align = pub(PoseStamped, f"{mtm}/move_cp", qos)
         self.via_controller = p["feedback_via"] == "controller"
@@ -194,8 +196,8 @@ class TeleopNode:
             return
         if self.jaw_cmd is None:
             self.jaw_cmd = self.psm_jaw
-        goal = jaw_from_gripper(self.gripper, jaw_limits=tuple(self.p["jaw_limits"]))
-        step = float(self.p["jaw_rate"]) * float(self.p["period"])
+        goal = jaw_from_gripper(self.gripper, jaw_limits=self.jaw_limits)
+        step = self.jaw_step
         self.jaw_cmd += float(np.clip(goal - self.jaw_cmd, -step, step))
         cv.set_stamp(self.msg_jaw.header, stamp)
         self.msg_jaw.position = [self.jaw_cmd]
