@@ -80,14 +80,15 @@ class Peer:
         self.executor.add_node(self.node)
 
     def spin_until(self, condition, timeout: float, what: str, processes=()):
-        """Spin until condition() holds; fail naming `what` (and any process that died)."""
+        """Spin until condition() holds; fail naming `what` and showing what the processes said."""
         deadline = time.monotonic() + timeout
         while not condition():
             for p in processes:
                 if not p.running():
                     raise AssertionError(f"{p.name} exited while waiting for {what}:\n{p.output()}")
             if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+                said = "".join(f"\n--- {p.name}:\n{p.output(1500)}" for p in processes)
+                raise AssertionError(f"timed out after {timeout} s waiting for {what}{said}")
             self.executor.spin_once(timeout_sec=0.02)
 
     def close(self):

@@ -158,6 +158,7 @@ def test_impedance_resists_a_push_in_proportion_to_stiffness(start_node, peer, r
     feedback = peer.node.create_publisher(WrenchStamped, "/MTMR/controller/servo_cf", QOS)
     msg = WrenchStamped()
     msg.wrench.force.y = -2.0
+    peer.spin_until(lambda: feedback.get_subscription_count() > 0, 10.0, "servo_cf matched", procs)
     feedback.publish(msg)
     t_cf = watch.t
     watch.until(t_cf + 2.5, procs)
@@ -169,7 +170,9 @@ def test_impedance_resists_a_push_in_proportion_to_stiffness(start_node, peer, r
 def test_stale_state_stops_commanding_and_says_so(start_node, peer):
     watch = Watch(peer, "MTMR")
     sim, ctl = arm_pair(start_node, "mtm", load("mtm").home, mode="gravity")
-    watch.until(0.0, (sim, ctl))
+    # The simulator's first state can reach this peer before the controller has matched it:
+    # only a stream of servo_jf shows the controller has states that can go stale.
+    peer.spin_until(lambda: len(watch.commands) >= 10, 60, "the controller commanding", (sim, ctl))
     sim.stop()
     t_stop = time.monotonic()
     peer.spin_until(lambda: time.monotonic() > t_stop + 0.2, 5.0, "the last answers in flight")
