@@ -103,11 +103,12 @@ class Proc:
 @pytest.fixture
 def domain():
     domain_id = new_domain()
+    before = set(shm_ports(domain_id))  # a killed process of another run may have left some
     yield domain_id
     deadline = time.monotonic() + 3.0  # Fast DDS removes its segments as participants close
-    while shm_ports(domain_id) and time.monotonic() < deadline:
+    while set(shm_ports(domain_id)) - before and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert shm_ports(domain_id) == [], "Fast DDS shared-memory files left behind"
+    assert sorted(set(shm_ports(domain_id)) - before) == [], "Fast DDS shared-memory files left"
 
 
 def wait_until(condition, timeout: float, what: str) -> None:
