@@ -6,7 +6,6 @@ not asserted."""
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -100,7 +99,9 @@ class Rig:
             states = [self.last.get(f"/{a}/operating_state") for a in arms]
             if all(s is not None and s.is_homed and not s.is_busy for s in states):
                 return
-            assert time.monotonic() < deadline, f"arms not homed: {states}"
+            if time.monotonic() > deadline:
+                said = "".join(f"\n--- {p.name}:\n{p.output(1500)}" for p in self.procs)
+                raise AssertionError(f"arms not homed: {states}{said}")
             for arm, state in zip(arms, states, strict=True):
                 if state is not None and not state.is_homed and not state.is_busy:
                     self.state_cmd[arm].publish(self._StringStamped(string="home"))
@@ -163,13 +164,6 @@ def start_rig(start_node, peer, *, scene: str = "", state_rate: float = 200.0, *
     return Rig(peer, [mtm, psm, tele]), (mtm, psm, tele)
 
 
-@pytest.mark.skipif(
-    not os.environ.get("DVRK_TELEOP_DDS"),
-    reason="opt-in (DVRK_TELEOP_DDS=1): three realtime nodes on two cores; it passed 12 runs in "
-    "a row at load 3-8, then failed 3 of 4 at the end of a session (the PSM's homing still busy "
-    "after 45 s; the stock client's puppet short of the master's last pose, since fixed); its "
-    "claims are tested deterministically in test_teleop_lockstep.py",
-)
 def test_teleop_waits_follows_at_scale_clutch_freezes_stale_stops(start_node, peer):
     rig, (mtm, psm, tele) = start_rig(start_node, peer, force_feedback=False)
     # Both arms start DISABLED: the teleop waits and says why.
@@ -276,7 +270,8 @@ def stock_client(rig: Rig, seconds: float) -> None:
             rig.servo_mtm(T)
             last_master_cmd = now
         m = rig.last["/MTMR/measured_cp"].pose.position
-        moving = np.linalg.norm(rig.last["/MTMR/measured_cv"].twist.linear.x) > 1e-4
+        v = rig.last["/MTMR/measured_cv"].twist.linear
+        moving = np.linalg.norm([v.x, v.y, v.z]) > 1e-4
         settled_since = None if moving or s < 1.0 else (settled_since or now)
         goal = puppet0.copy()
         goal[:3, 3] += SCALE * R_REG @ (np.array([m.x, m.y, m.z]) - master0[:3, 3])
@@ -284,5 +279,6 @@ def stock_client(rig: Rig, seconds: float) -> None:
         rig.psm_servo_cp.publish(out)
         rig.spin(0.002)
     p_m1 = rig.settled("MTMR")
-    assert np.linalg.norm(p_m1 - p_m0) > 0.025
+    # The master's own servo_cp ends a few mm short under gravity: the claim is the puppet's.
+    assert np.linalg.norm(p_m1 - p_m0) > 0.8 * np.linalg.norm(delta)
     rig.reaches("PSM1", p_p0 + SCALE * R_REG @ (p_m1 - p_m0), 1e-3)

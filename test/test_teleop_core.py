@@ -17,6 +17,7 @@ from dvrk_impedance.teleop import (
     jaw_from_gripper,
     registration_matrix,
 )
+from dvrk_impedance.teleop.core import ALIGN_SETTLE
 
 
 def pose(p, R=None) -> np.ndarray:
@@ -118,11 +119,36 @@ def test_waits_for_arms_insertion_and_alignment_saying_why(teleop):
     assert np.allclose(t.s.registration @ goal[:3, :3], R_psm)
     t.operator_present = True
     assert tick(t).mtm_align is None and t.state is TeleopState.ALIGNING  # sent once
+    # Within the tolerance mid-turn (the move still running) is not aligned yet: the rest of
+    # the turn would exceed an offset taken there.
+    t.mtm.is_busy = True
+    t.mtm.pose = goal.copy()
+    t.mtm.pose[:3, :3] = pin.rpy.rpyToMatrix(0.0, 0.06, 0.0) @ goal[:3, :3]  # 3.4 deg short
+    for _ in range(int(2 * ALIGN_SETTLE / 0.002)):
+        assert tick(t).mtm_align is None and t.state is TeleopState.ALIGNING
+    t.mtm.is_busy = False
     t.mtm.pose = goal
     tick(t)
     assert t.state is TeleopState.READY
+    assert t.orientation_error() < 1e-9  # the offset absorbed nothing of the turn
     tick(t)
     assert t.state is TeleopState.FOLLOWING
+
+
+def test_alignment_move_ended_short_is_sent_again_from_where_it_stopped(teleop):
+    t = teleop
+    t.mtm.pose[:3, :3] = pin.rpy.rpyToMatrix(0.0, 0.3, 0.0) @ t.mtm.pose[:3, :3]
+    first = tick(t).mtm_align
+    assert first is not None
+    short = first.copy()
+    short[:3, :3] = pin.rpy.rpyToMatrix(0.0, 0.15, 0.0) @ first[:3, :3]  # 8.6 deg short
+    t.mtm.pose = short
+    while t.now < ALIGN_SETTLE:
+        assert tick(t).mtm_align is None
+    again = tick(t)
+    assert "ended short" in t.reason and again.mtm_align is None
+    again = tick(t).mtm_align
+    assert again is not None and np.allclose(again[:3, :3], first[:3, :3])
 
 
 def test_stale_stream_stops_the_psm_and_says_which(teleop):

@@ -247,7 +247,11 @@ class Teleop:
     def _align(self, cmd: Command, now: float) -> None:
         error = self.orientation_error()
         tol = self.s.orientation_tolerance
-        if error <= tol:
+        # Judged only once our move_cp has ended: taken mid-turn, the residual would become an
+        # offset the rest of the turn then exceeds (READY and ALIGNING in turn, the offset
+        # drifting with every round).
+        moving = self.align_sent and (self.mtm.is_busy or now - self.align_time < ALIGN_SETTLE)
+        if error <= tol and not moving:
             # The residual becomes the offset: following starts without a jump.
             R_psm = (self.psm_goal if self.psm_goal is not None else self.psm.pose)[:3, :3]
             self.R_offset = self.R_offset @ (
@@ -265,7 +269,7 @@ class Teleop:
             cmd.mtm_align = self.mtm_alignment_goal()
             self.align_sent, self.align_time = True, now
             reason += ": turning the MTM's wrist"
-        elif self.mtm.is_busy or now - self.align_time < ALIGN_SETTLE:
+        elif moving:
             reason += ": turning the MTM's wrist"
         else:  # the move ended short of the tolerance: one more, from where it stopped
             reason += ": the MTM's alignment move ended short, trying again"

@@ -3,6 +3,8 @@ jacobians, gripper), operating_state and goal_reached. Messages are filled in pl
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from dvrk_impedance.ros import conversions as cv
@@ -27,6 +29,9 @@ class StatePublisher:
         from std_msgs.msg import Bool, Float64MultiArray
 
         self.sim = sim
+        # A command (executor thread) and a move's end (physics thread) both report the state:
+        # read and sent as one, or a stale read could be sent last and stay the latched state.
+        self._state_lock = threading.Lock()
         node, ns, qos = sim.node, sim.ns, sim.qos
         self._Bool = Bool
         topics = {
@@ -189,11 +194,12 @@ class StatePublisher:
             return
         core = self.sim.core
         msg = type(self.msg_state)()
-        with self.sim.lock:
-            msg.state = core.state.value
-            msg.is_homed, msg.is_busy = bool(core.is_homed), bool(core.is_busy)
-        cv.set_stamp(msg.header, self.sim.node.get_clock().now().nanoseconds)
-        pub.publish(msg)
+        with self._state_lock:
+            with self.sim.lock:
+                msg.state = core.state.value
+                msg.is_homed, msg.is_busy = bool(core.is_homed), bool(core.is_busy)
+            cv.set_stamp(msg.header, self.sim.node.get_clock().now().nanoseconds)
+            pub.publish(msg)
 
 
 def _type_name(msg_class) -> str:
