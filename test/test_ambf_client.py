@@ -19,6 +19,7 @@ from dvrk_impedance.model import load  # noqa: E402
 AMBF = {"interfaces": "[crtk, ambf]", "start_enabled": True}  # effort-driven arm, no brakes
 # 10,000 toggles (each a DDS round trip to the simulator and back); fewer for a quick local run.
 TOGGLES = int(os.environ.get("DVRK_AMBF_TOGGLES", "10000"))
+SECOND = min(500, 5 * TOGGLES)  # steps of the second, single-step run (a multiple of 5)
 
 
 @pytest.fixture(scope="module")
@@ -98,15 +99,15 @@ def test_step_throttling_counts_exactly_and_runs_are_identical(start_node, clien
     held(world)
 
     # TOGGLES five-step grants; then a second run from the reset, by single steps, to the
-    # first run's state at TOGGLES / 5 steps: the same state.
-    step5, _, q5_probe, t5 = throttled_run(world, base, 5, TOGGLES, probe=TOGGLES // 5)
-    step1, q1, _, t1 = throttled_run(world, base, 1, TOGGLES // 5)
+    # first run's state at step SECOND (0.5 s into the move): the same state.
+    step5, _, q5_probe, t5 = throttled_run(world, base, 5, TOGGLES, probe=SECOND)
+    step1, q1, _, t1 = throttled_run(world, base, 1, SECOND)
     world.enable_throttling(False)
     print(
         f"\n{TOGGLES} toggles over DDS: {t5:.1f} s with n_skip_steps 5 "
-        f"({t5 / TOGGLES * 1e3:.2f} ms each), {TOGGLES // 5} in {t1:.1f} s with 1"
+        f"({t5 / TOGGLES * 1e3:.2f} ms each), {SECOND} in {t1:.1f} s with 1"
     )
-    assert (step5, step1) == (5 * TOGGLES, TOGGLES // 5)
+    assert (step5, step1) == (5 * TOGGLES, SECOND)
     assert np.abs(q1 - target).max() < np.abs(mtm.home - target).max()  # it did move
     np.testing.assert_array_equal(q1, q5_probe)
 

@@ -245,6 +245,9 @@ RELAY = textwrap.dedent(
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):  # SIGINT inside or outside a wait
         pass
+    except RuntimeError:  # SIGINT while spin made its wait set: RCLError, context shut down
+        if rclpy.ok():
+            raise
     node.destroy_node()
     rclpy.try_shutdown()
     """

@@ -28,7 +28,7 @@ def test_every_claim_has_a_scenario():
 
 # Run over DDS (the nodes as processes): the rest run in-process, the same World and controller
 # core in one process, whose bags equal the DDS engine's message for message (test_engines).
-OVER_DDS = {"disturbance_mtm", "gravity_hold", "line_following", "selective_stiffness"}
+OVER_DDS = {"disturbance_mtm", "gravity_hold", "selective_stiffness"}
 
 
 @pytest.mark.parametrize("name", NAMES)
