@@ -69,6 +69,11 @@ class NodeProcess:
         return self.log.read_text()[-tail:] if self.log.exists() else ""
 
 
+def said(processes, tail: int = 1500) -> str:
+    """The end of each process's output, one block per process, for a failure message."""
+    return "".join(f"\n--- {p.name}:\n{p.output(tail)}" for p in processes)
+
+
 class Peer:
     """The test's node on a ROS domain: subscriptions, publishers and spinning until done."""
 
@@ -87,8 +92,9 @@ class Peer:
                 if not p.running():
                     raise AssertionError(f"{p.name} exited while waiting for {what}:\n{p.output()}")
             if time.monotonic() > deadline:
-                said = "".join(f"\n--- {p.name}:\n{p.output(1500)}" for p in processes)
-                raise AssertionError(f"timed out after {timeout} s waiting for {what}{said}")
+                raise AssertionError(
+                    f"timed out after {timeout} s waiting for {what}{said(processes)}"
+                )
             self.executor.spin_once(timeout_sec=0.02)
 
     def close(self):

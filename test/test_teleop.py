@@ -13,6 +13,8 @@ import pytest
 
 pytest.importorskip("crtk_msgs.msg", reason="crtk_msgs not built (interfaces/build .venv)")
 
+from ros_testing import said  # noqa: E402
+
 from dvrk_impedance.ros import conversions as cv  # noqa: E402
 from dvrk_impedance.teleop import DVRK_REGISTRATION  # noqa: E402
 
@@ -100,8 +102,7 @@ class Rig:
             if all(s is not None and s.is_homed and not s.is_busy for s in states):
                 return
             if time.monotonic() > deadline:
-                said = "".join(f"\n--- {p.name}:\n{p.output(1500)}" for p in self.procs)
-                raise AssertionError(f"arms not homed: {states}{said}")
+                raise AssertionError(f"arms not homed: {states}{said(self.procs)}")
             for arm, state in zip(arms, states, strict=True):
                 if state is not None and not state.is_homed and not state.is_busy:
                     self.state_cmd[arm].publish(self._StringStamped(string="home"))

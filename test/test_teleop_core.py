@@ -145,8 +145,8 @@ def test_alignment_move_ended_short_is_sent_again_from_where_it_stopped(teleop):
     t.mtm.pose = short
     while t.now < ALIGN_SETTLE:
         assert tick(t).mtm_align is None
-    again = tick(t)
-    assert "ended short" in t.reason and again.mtm_align is None
+    judged = tick(t)
+    assert "ended short" in t.reason and judged.mtm_align is None
     again = tick(t).mtm_align
     assert again is not None and np.allclose(again[:3, :3], first[:3, :3])
 

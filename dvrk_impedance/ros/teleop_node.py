@@ -197,8 +197,7 @@ class TeleopNode:
         if self.jaw_cmd is None:
             self.jaw_cmd = self.psm_jaw
         goal = jaw_from_gripper(self.gripper, jaw_limits=self.jaw_limits)
-        step = self.jaw_step
-        self.jaw_cmd += float(np.clip(goal - self.jaw_cmd, -step, step))
+        self.jaw_cmd += float(np.clip(goal - self.jaw_cmd, -self.jaw_step, self.jaw_step))
         cv.set_stamp(self.msg_jaw.header, stamp)
         self.msg_jaw.position = [self.jaw_cmd]
         self.pub_jaw.publish(self.msg_jaw)

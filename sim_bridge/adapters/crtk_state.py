@@ -30,7 +30,8 @@ class StatePublisher:
 
         self.sim = sim
         # A command (executor thread) and a move's end (physics thread) both report the state:
-        # read and sent as one, or a stale read could be sent last and stay the latched state.
+        # read and sent as one (filling one message), or a stale read could be sent last and
+        # stay the latched state.
         self._state_lock = threading.Lock()
         node, ns, qos = sim.node, sim.ns, sim.qos
         self._Bool = Bool
@@ -192,8 +193,7 @@ class StatePublisher:
         pub = getattr(self, "pub_state", None)
         if pub is None:
             return
-        core = self.sim.core
-        msg = type(self.msg_state)()
+        core, msg = self.sim.core, self.msg_state
         with self._state_lock:
             with self.sim.lock:
                 msg.state = core.state.value
