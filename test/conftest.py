@@ -1,8 +1,15 @@
 """Test-wide settings: DDS stays on this machine, and each test gets its own ROS domain."""
 
 import os
+from pathlib import Path
 
 import pytest
+
+# The real AMBF files (../shared beside the clone, or $DVRK_SHARED): the tests that need them skip
+# with this path as their reason when it is absent.
+SHARED = Path(os.environ.get("DVRK_SHARED") or Path(__file__).resolve().parents[2] / "shared")
+AMBF_MODELS = SHARED / "ambf_models"
+AMBF_ROBOTS = AMBF_MODELS / "descriptions/multi-bodies/robots"
 
 # Discovery and data on loopback / shared memory only: tests never send traffic off the host.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -1,12 +1,12 @@
 """AMBF's multibody semantics on the world core (no ROS): step throttling, joint commands
 through the joint PID, body wrenches, body states, the ADF's joint controller gains."""
 
-import os
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
+from conftest import AMBF_MODELS
 
 from dvrk_impedance.model import load
 from dvrk_impedance.model.adf import parse
@@ -26,13 +26,9 @@ F, P, V = (int(t) for t in JointCommandType)
 
 
 def shared_models() -> Path:
-    for root in (os.environ.get("DVRK_SHARED"), Path(__file__).resolve().parents[2] / "shared"):
-        if root and (Path(root) / "ambf_models").is_dir():
-            return Path(root) / "ambf_models"
-    for root in (Path("/work/shared"),):
-        if (root / "ambf_models").is_dir():
-            return root / "ambf_models"
-    pytest.skip("AMBF reference models (shared/ambf_models) not found; set DVRK_SHARED")
+    if not AMBF_MODELS.is_dir():
+        pytest.skip(f"AMBF reference models not found at {AMBF_MODELS} (set DVRK_SHARED)")
+    return AMBF_MODELS
 
 
 @pytest.fixture(scope="module")

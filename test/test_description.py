@@ -1,16 +1,17 @@
 """One description, two engines: Pinocchio's actuated dynamics against MuJoCo's full model,
 the MTM against its standard-DH table, and the real AMBF files."""
 
-from pathlib import Path
-
 import mujoco
 import numpy as np
 import pytest
+from conftest import AMBF_ROBOTS
 
 from dvrk_impedance.model import mujoco_model
 from dvrk_impedance.model.robot import load
 
-AMBF = Path(__file__).resolve().parents[2] / "shared/ambf_models/descriptions/multi-bodies/robots"
+needs_ambf = pytest.mark.skipif(
+    not AMBF_ROBOTS.is_dir(), reason=f"AMBF reference models not at {AMBF_ROBOTS}"
+)
 PI = np.pi
 # Standard DH of the MTMR (FACTS.md): alpha, a, d, offset.
 MTM_DH = [
@@ -169,9 +170,10 @@ def test_mtm_gravity_holds_in_mujoco_with_the_loop_closed(mtm):
     assert min(falls) > 0.05, falls
 
 
+@needs_ambf
 @pytest.mark.parametrize("name", ["blender-kuka.yaml", "blender-mtm.yaml"])
 def test_real_ambf_files_load_into_both_engines_and_hold(name):
-    robot = load(AMBF / name, gravity=(0.0, 0.0, -9.81))
+    robot = load(AMBF_ROBOTS / name, gravity=(0.0, 0.0, -9.81))
     d = robot.description
     assert robot.nv == 7
     arm = MuJoCoArm(robot)
@@ -228,9 +230,12 @@ def test_mimic_fast_path_equals_the_projected_dynamics(mtm):
         )
 
 
-@pytest.mark.parametrize("name", ["mtm", "ambf-mtm"])
+@pytest.mark.parametrize("name", ["mtm", pytest.param("ambf-mtm", marks=needs_ambf)])
 def test_jacobian_derivative_matches_finite_differences(name):
-    robot = load("mtm") if name == "mtm" else load(AMBF / "blender-mtm.yaml", gravity=(0, 0, -9.81))
+    if name == "mtm":
+        robot = load("mtm")
+    else:
+        robot = load(AMBF_ROBOTS / "blender-mtm.yaml", gravity=(0, 0, -9.81))
     q = random_configurations(robot, 1, seed=10, margin=0.2)[0]
     v = np.random.default_rng(11).normal(size=robot.nv)
     dt = 1e-6
@@ -244,10 +249,10 @@ def test_jacobian_derivative_matches_finite_differences(name):
 
 
 def ambf_files():
-    return sorted(AMBF.glob("*.yaml")) if AMBF.is_dir() else []
+    return sorted(AMBF_ROBOTS.glob("*.yaml")) if AMBF_ROBOTS.is_dir() else []
 
 
-@pytest.mark.skipif(not AMBF.is_dir(), reason=f"AMBF reference models not found at {AMBF}")
+@needs_ambf
 @pytest.mark.parametrize("path", ambf_files(), ids=lambda p: p.name)
 def test_every_ambf_file_loads_into_both_engines(path):
     robot = load(path, gravity=(0.0, 0.0, -9.81))
@@ -271,9 +276,9 @@ PSM_NAMES = {
 }
 
 
-@pytest.mark.skipif(not (AMBF / "blender-psm.yaml").is_file(), reason="AMBF PSM file absent")
+@pytest.mark.skipif(not (AMBF_ROBOTS / "blender-psm.yaml").is_file(), reason="AMBF PSM file absent")
 def test_ambf_psm_loop_closes_and_pinocchio_gravity_holds_it_in_mujoco():
-    robot = load(AMBF / "blender-psm.yaml", gravity=(0.0, 0.0, -9.81))
+    robot = load(AMBF_ROBOTS / "blender-psm.yaml", gravity=(0.0, 0.0, -9.81))
     d = robot.description
     assert list(PSM_NAMES) == robot.joint_names
     types = {j.name: j.type for j in d.actuated}

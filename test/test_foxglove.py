@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import AMBF_ROBOTS
 from mcap_ros2.reader import read_ros2_messages
 from rosbags.highlevel import AnyReader
-from world_bags import AMBF_ROBOTS, record
+from world_bags import record
 
 from dvrk_impedance.bags import read_bag
 from dvrk_impedance.model import mujoco_model

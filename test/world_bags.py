@@ -3,8 +3,6 @@ optionally the Foxglove topics) written through BagWriter exactly as the simulat
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 from types import SimpleNamespace as Msg
 
 import numpy as np
@@ -12,10 +10,6 @@ import numpy as np
 from dvrk_impedance.bags import BagWriter, cdr
 from sim_bridge.world import World
 
-SHARED = Path(os.environ.get("DVRK_SHARED", Path(__file__).resolve().parents[2] / "shared"))
-if not SHARED.is_dir():
-    SHARED = Path("/work/shared")
-AMBF_ROBOTS = SHARED / "ambf_models/descriptions/multi-bodies/robots"
 HOLD_FREQUENCY = 6.0  # [Hz] of the joint PD, per joint on its own inertia, critically damped
 
 
