@@ -2,7 +2,8 @@
 and a sweep's speed-up on 2 Dask workers against 1. Prints each figure with its target.
 
     python bench/engines.py              # in-process factor and the sweep speed-up
-    python bench/engines.py --all        # also dvrk-run --all with each engine (minutes)
+    python bench/engines.py --all        # also dvrk-run --all with each engine, and in-process
+                                         # on 2 Dask workers (minutes)
 """
 
 from __future__ import annotations
@@ -58,12 +59,13 @@ def sweep_speedup() -> tuple[float, float]:
     return walls[0], walls[1]
 
 
-def run_all(engine: str) -> float:
+def run_all(engine: str, workers: int = 1) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         subprocess.run(
-            ["dvrk-run", "--all", "--engine", engine, "--out", tmp, "--bags", f"{tmp}/bags"],
-            check=False, stdout=subprocess.DEVNULL,
+            ["dvrk-run", "--all", "--engine", engine, "--workers", str(workers), "--out", tmp,
+             "--bags", f"{tmp}/bags"],
+            check=True, stdout=subprocess.DEVNULL,
         )  # fmt: skip
         return time.perf_counter() - t0
 
@@ -78,6 +80,8 @@ def main() -> int:
     line("sweep speed-up, 2 workers / 1", one / two, 1.7, "x")
     if args.all:
         line("dvrk-run --all, in-process", run_all("inprocess"), 60.0, "s", higher_is_better=False)
+        line("dvrk-run --all, in-process, 2 Dask workers", run_all("inprocess", 2), 60.0, "s",
+             higher_is_better=False)  # fmt: skip
         line("dvrk-run --all, DDS", run_all("dds"), 340.0, "s", higher_is_better=False)
     return 0
 

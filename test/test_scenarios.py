@@ -5,6 +5,7 @@ break the claim, and on real runs of a controller that differs from the one clai
 stiffer, less damped, no damping, its gravity model 10 % off)."""
 
 import copy
+import json
 import os
 import subprocess
 
@@ -28,20 +29,43 @@ def test_every_claim_has_a_scenario():
 
 # Run over DDS (the nodes as processes): the rest run in-process, the same World and controller
 # core in one process, whose bags equal the DDS engine's message for message (test_engines).
-OVER_DDS = {"disturbance_mtm", "gravity_hold", "selective_stiffness"}
+OVER_DDS = ["disturbance_mtm", "gravity_hold", "selective_stiffness"]
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_scenario_passes(name, tmp_path):
+@pytest.mark.parametrize("name", OVER_DDS)
+def test_scenario_passes_over_dds(name, tmp_path):
     scenario = scenarios.plan(name, quick=True)
     result = run_scenario(
         scenario, tmp_path, domains=new_domain, bags_dir=tmp_path / "bags", log=lambda _: None,
-        engine="dds" if name in OVER_DDS else "inprocess",
-        keyframes=name == "disturbance_mtm",  # rendered once (software GL costs seconds)
+        engine="dds", keyframes=name == "disturbance_mtm",  # rendered once (software GL: seconds)
     )  # fmt: skip
     assert result["passed"], result
     assert (tmp_path / scenario.name / f"{scenario.name}.png").stat().st_size > 10_000
     assert len(result["bags"]) == len(scenario.runs)
+
+
+def test_other_scenarios_pass_in_process_on_dask_workers(tmp_path):
+    """The rest (but teleop_contact: test_teleop_lockstep) through dvrk-run as a user runs
+    them: in-process, every run a task on a LocalCluster of 2 workers, each scenario evaluated
+    after its runs."""
+    names = sorted(set(NAMES) - set(OVER_DDS) - {"teleop_contact"})  # test_teleop_lockstep's
+    out = subprocess.run(
+        [*executable("dvrk-run"), *names, "--quick", "--engine", "inprocess", "--workers", "2",
+         "--no-keyframes", "--out", str(tmp_path / "out"), "--bags", str(tmp_path / "bags")],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    said = out.stdout[-3000:] + out.stderr[-3000:]
+    runs = sum(len(scenarios.plan(n, quick=True).runs) for n in names)
+    assert f"{len(names)} scenarios, {runs} runs, on a LocalCluster of 2 workers" in out.stdout
+    failed = []
+    for name in names:
+        result = json.loads((tmp_path / "out" / name / "result.json").read_text())
+        if not result["passed"]:
+            failed.append(name)
+        assert len(result["bags"]) == len(result["runs"]) and "keyframes" not in result, name
+        assert (tmp_path / "out" / name / f"{name}.png").stat().st_size > 10_000, name
+        assert f"PASS  {name}:" in out.stdout or name in failed, said
+    assert not failed and out.returncode == 0, f"failed: {failed}\n{said}"
 
 
 def synthetic(t, error, push=None):

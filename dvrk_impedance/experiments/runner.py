@@ -1,4 +1,5 @@
-"""dvrk-run SCENARIO [--all] [--out DIR] [--quick]: rerun one of the original work's claims.
+"""dvrk-run SCENARIO ... | --all [--engine dds|inprocess] [--workers N | --scheduler ADDRESS]:
+rerun the original work's claims.
 
 For each run of the scenario: the simulator and the controller start as separate processes on
 a ROS domain of their own, in lockstep, the simulator recording the run to bags/; the pushes
@@ -13,9 +14,13 @@ samples): the first uses ROS_DOMAIN_ID, the next ones the following valid ids (F
 Linux: 0..101 and 215..232), and `ROS domains: ...` says which. An invalid ROS_DOMAIN_ID is an
 error, never mapped to another id.
 
+`--workers N` (or `--scheduler ADDRESS`) runs every run as a task on Dask, a LocalCluster of N
+one-thread workers (or an existing cluster), each scenario evaluated once its runs are done.
+
     dvrk-run disturbance_mtm            # a shipped scenario by name
     dvrk-run my_scenario.yaml --out out
     dvrk-run --all --out docs/results
+    dvrk-run --all --engine inprocess --workers 2
 """
 
 from __future__ import annotations
@@ -184,6 +189,42 @@ def run_dds(run: scenarios.Run, bag: Path, work: Path, env: dict, domain: int) -
         raise RuntimeError(f"run {run.label}: controller and simulator exited with {codes}")
 
 
+def record_run(run, bag: Path, engine: str, work: Path, env: dict, domain) -> tuple[str, float]:
+    """Record one run of a scenario to `bag` with `engine` (a teleoperation run: in-process);
+    returns the bag's path and the wall time it took [s]."""
+    t0 = time.monotonic()
+    if run.teleop is not None:
+        run_teleop(run, bag, typed=typed)
+    elif engine == "inprocess":
+        run_inprocess(run, bag, typed=typed)
+    else:
+        run_dds(run, bag, work, env, domain)
+    return str(bag), time.monotonic() - t0
+
+
+def plan_runs(scenario, out: Path, bags_dir: Path, engine: str, domains):
+    """(work folder, bag paths, ROS domains (DDS runs; [] otherwise)) of a scenario's runs."""
+    if engine not in ENGINES:
+        raise scenarios.ScenarioError(f"engine must be one of {ENGINES}, got {engine!r}")
+    bags_dir.mkdir(parents=True, exist_ok=True)
+    work = out / scenario.name
+    work.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.now().strftime("%Y%m%d_%H%M%S")
+    bags = [(bags_dir / f"{scenario.name}_{run.label}_{stamp}.mcap").resolve()
+            for run in scenario.runs]  # fmt: skip
+    run_domains = []
+    if engine == "dds" and not all(run.teleop for run in scenario.runs):
+        domains = domains or Domains()
+        run_domains = [domains() for _ in scenario.runs]
+    return work, bags, run_domains
+
+
+def run_environment() -> dict:
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
 def run_scenario(
     scenario: scenarios.Scenario,
     out: Path,
@@ -199,39 +240,35 @@ def run_scenario(
     domains: a callable giving each run's ROS domain (default: :class:`Domains` from
     ROS_DOMAIN_ID). engine: "dds" (the nodes as processes over DDS, in lockstep) or
     "inprocess" (the same world and controller core in this process, no DDS)."""
-    if engine not in ENGINES:
-        raise scenarios.ScenarioError(f"engine must be one of {ENGINES}, got {engine!r}")
-    bags_dir = bags_dir or Path("bags")
-    bags_dir.mkdir(parents=True, exist_ok=True)
-    work = out / scenario.name
-    work.mkdir(parents=True, exist_ok=True)
-    stamp = datetime.now().strftime("%Y%m%d_%H%M%S")
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    bags = []
-    t_start = time.monotonic()
-    run_domains = []
-    if engine == "dds" and not all(run.teleop for run in scenario.runs):
-        domains = domains or Domains()
-        run_domains = [domains() for _ in scenario.runs]
+    work, bags, run_domains = plan_runs(scenario, out, bags_dir or Path("bags"), engine, domains)
+    if run_domains:
         log(f"  ROS domains: {_describe(run_domains)}")
-    for k, run in enumerate(scenario.runs):
-        bag = (bags_dir / f"{scenario.name}_{run.label}_{stamp}.mcap").resolve()
+    env = run_environment()
+    t_start = time.monotonic()
+    for k, (run, bag) in enumerate(zip(scenario.runs, bags, strict=True)):
         log(f"  run {k + 1}/{len(scenario.runs)} {run.label}: {run.duration:g} s simulated")
-        if run.teleop is not None:
-            if engine != "inprocess":  # two lockstep simulators over DDS need one clock master
-                log("    teleop: two arms on one clock, in-process (over DDS: dvrk-teleop-sim)")
-            run_teleop(run, bag, typed=typed)
-        elif engine == "inprocess":
-            run_inprocess(run, bag, typed=typed)
-        else:
-            run_dds(run, bag, work, env, run_domains[k])
-        bags.append(bag)
+        if run.teleop is not None and engine != "inprocess":
+            # two lockstep simulators over DDS need one clock master
+            log("    teleop: two arms on one clock, in-process (over DDS: dvrk-teleop-sim)")
+        record_run(run, bag, engine, work, env, run_domains[k] if run_domains else None)
+    return finish_scenario(
+        scenario, bags, work, run_seconds=time.monotonic() - t_start, ros_domains=run_domains,
+        log=log, keyframes=keyframes,
+    )  # fmt: skip
+
+
+def finish_scenario(
+    scenario, bags, work: Path, *, run_seconds=0.0, ros_domains=(), log=print, keyframes=True
+) -> dict:
+    """Evaluate a scenario's recorded runs (`bags`, in run order), write its figure, its
+    keyframes and result.json; returns the result dict. run_seconds: the wall time its runs
+    took (``wall_time_s`` adds the evaluation's)."""
+    t0 = time.monotonic()
+    bags = [Path(b) for b in bags]
     traces = [checks.trace_run(run, bag) for run, bag in zip(scenario.runs, bags, strict=True)]
     result = checks.evaluate(scenario, traces)
     result["bags"] = [str(b) for b in bags]
-    result["ros_domains"] = run_domains
-    result["wall_time_s"] = time.monotonic() - t_start
+    result["ros_domains"] = list(ros_domains)
     figure = plots.scenario_figure(scenario, traces, work / f"{scenario.name}.png")
     result["figure"] = str(figure)
     if keyframes:
@@ -245,6 +282,7 @@ def run_scenario(
         result["summary"] = format_summary(summarize(bag))
         arm = scenario.runs[0].arm
         result["plots"] = plots.analysis_plots(bag, work / scenario.runs[0].label, arm)
+    result["wall_time_s"] = run_seconds + time.monotonic() - t0
     (work / "result.json").write_text(json.dumps(result, indent=2))
     return result
 
@@ -317,7 +355,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="dvrk-run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("scenario", nargs="?", help="scenario name (config/scenarios) or YAML file")
+    parser.add_argument(
+        "scenario", nargs="*", help="scenario names (config/scenarios) or YAML files"
+    )
     parser.add_argument("--all", action="store_true", help="every shipped scenario, and RESULTS.md")
     parser.add_argument(
         "--out", default="out", help="folder for figures and results (default out/)"
@@ -332,35 +372,73 @@ def main(argv=None) -> int:
         default="dds",
         help="dds: simulator and controller nodes over DDS (default); inprocess: one process",
     )
+    parser.add_argument(
+        "--no-keyframes", dest="keyframes", action="store_false",
+        help="skip the rendered keyframe strips (software GL: seconds per run)",
+    )  # fmt: skip
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers", type=int, default=1,
+        help="runs in parallel on a Dask LocalCluster of this many workers (default 1: in turn, "
+        "here)",
+    )  # fmt: skip
+    where.add_argument("--scheduler", help="runs in parallel on this existing Dask scheduler")
     args = parser.parse_args(argv)
-    if not args.all and not args.scenario:
-        parser.error("give a SCENARIO or --all")
+    if args.all == bool(args.scenario):
+        parser.error("give SCENARIO names or --all")
+    if args.workers < 1:
+        parser.error(f"--workers: expected >= 1, got {args.workers}")
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     try:
-        names = [p for p in scenarios.scenario_paths()] if args.all else [args.scenario]
+        names = [p for p in scenarios.scenario_paths()] if args.all else args.scenario
         plans = [scenarios.plan(n, quick=args.quick) for n in names]
         domains = Domains()
     except (scenarios.ScenarioError, DomainError) as exc:
         print(f"dvrk-run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    try:
+        if args.workers > 1 or args.scheduler:
+            results = _main_parallel(plans, out, args, domains)
+        else:
+            results = _main_serial(plans, out, args, domains)
+    except (scenarios.ScenarioError, RuntimeError, TimeoutError) as exc:
+        print(f"dvrk-run: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT if isinstance(exc, scenarios.ScenarioError) else EXIT_FAILED
+    if args.all:
+        print(f"results: {results_table(results, out, args.engine)}")
+    return 0 if all(r["passed"] for r in results) else EXIT_FAILED
+
+
+def _main_serial(plans, out: Path, args, domains) -> list[dict]:
     results = []
     for scenario in plans:
         print(f"{scenario.name}: {scenario.title} ({len(scenario.runs)} runs)")
         try:
             result = run_scenario(
-                scenario, out, domains=domains, bags_dir=Path(args.bags), engine=args.engine
-            )
+                scenario, out, domains=domains, bags_dir=Path(args.bags), engine=args.engine,
+                keyframes=args.keyframes,
+            )  # fmt: skip
         except (scenarios.ScenarioError, RuntimeError, TimeoutError) as exc:
-            print(f"dvrk-run: {scenario.name}: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT if isinstance(exc, scenarios.ScenarioError) else EXIT_FAILED
+            raise type(exc)(f"{scenario.name}: {exc}") from exc
         results.append(result)
         print(verdict(result))
         for bag in result["bags"][:1]:
             print(f"  recorded: {bag}")
-    if args.all:
-        print(f"results: {results_table(results, out, args.engine)}")
-    return 0 if all(r["passed"] for r in results) else EXIT_FAILED
+    return results
+
+
+def _main_parallel(plans, out: Path, args, domains) -> list[dict]:
+    from dvrk_impedance.experiments.cluster import dask_client, run_parallel
+
+    runs = sum(len(s.runs) for s in plans)
+    where = args.scheduler or f"a LocalCluster of {args.workers} workers"
+    print(f"{len(plans)} scenarios, {runs} runs, on {where}")
+    with dask_client(args.workers, args.scheduler) as client:
+        return run_parallel(
+            plans, out, client, bags_dir=Path(args.bags).resolve(), engine=args.engine,
+            domains=domains, keyframes=args.keyframes, log=print,
+        )  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -20,7 +20,6 @@ import copy
 import csv
 import itertools
 import json
-import logging
 import os
 import sys
 import time
@@ -30,16 +29,10 @@ from pathlib import Path
 import yaml
 
 from dvrk_impedance.experiments import scenarios
+from dvrk_impedance.experiments.cluster import SINGLE_THREAD_ENV, dask_client
 from dvrk_impedance.experiments.scenarios import ScenarioError
 
 EXIT_BAD_INPUT = 2
-# One BLAS thread per worker: the workers are the parallelism, and oversubscribed BLAS pools
-# on 2 cores cost more than they give.
-SINGLE_THREAD_ENV = {
-    "OMP_NUM_THREADS": "1",
-    "OPENBLAS_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-}
 
 
 @dataclass
@@ -165,23 +158,11 @@ def run_sweep(
     progress=True,
 ) -> list[dict]:
     """Every point on Dask, in grid order; progress on stderr."""
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import as_completed
 
     out.mkdir(parents=True, exist_ok=True)
     points = sweep.points()
-    if scheduler:
-        cluster, client = None, Client(scheduler)
-    else:
-        os.environ.update(SINGLE_THREAD_ENV)  # inherited by the worker processes
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-        client = Client(cluster)
-    try:
+    with dask_client(workers, scheduler) as client:
         futures = {
             client.submit(run_point, sweep, p, k, out.resolve(), engine, pure=False): k
             for k, p in enumerate(points)
@@ -194,10 +175,6 @@ def run_sweep(
             done += 1
             if progress:
                 print(f"  [{done}/{len(points)}] {point_label(points[k])}", file=sys.stderr)
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
     return results  # type: ignore[return-value]
 
 
