@@ -397,35 +397,32 @@ def main(argv=None) -> int:
     except (scenarios.ScenarioError, DomainError) as exc:
         print(f"dvrk-run: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    try:
-        if args.workers > 1 or args.scheduler:
+    if args.workers > 1 or args.scheduler:
+        try:
             results = _main_parallel(plans, out, args, domains)
-        else:
-            results = _main_serial(plans, out, args, domains)
-    except (scenarios.ScenarioError, RuntimeError, TimeoutError) as exc:
-        print(f"dvrk-run: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT if isinstance(exc, scenarios.ScenarioError) else EXIT_FAILED
+        except (scenarios.ScenarioError, RuntimeError, TimeoutError) as exc:
+            print(f"dvrk-run: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT if isinstance(exc, scenarios.ScenarioError) else EXIT_FAILED
+    else:
+        results = []
+        for scenario in plans:
+            print(f"{scenario.name}: {scenario.title} ({len(scenario.runs)} runs)")
+            try:
+                result = run_scenario(
+                    scenario, out, domains=domains, bags_dir=Path(args.bags),
+                    engine=args.engine, keyframes=args.keyframes,
+                )  # fmt: skip
+            except (scenarios.ScenarioError, RuntimeError, TimeoutError) as exc:
+                print(f"dvrk-run: {scenario.name}: {exc}", file=sys.stderr)
+                bad = isinstance(exc, scenarios.ScenarioError)
+                return EXIT_BAD_INPUT if bad else EXIT_FAILED
+            results.append(result)
+            print(verdict(result))
+            for bag in result["bags"][:1]:
+                print(f"  recorded: {bag}")
     if args.all:
         print(f"results: {results_table(results, out, args.engine)}")
     return 0 if all(r["passed"] for r in results) else EXIT_FAILED
-
-
-def _main_serial(plans, out: Path, args, domains) -> list[dict]:
-    results = []
-    for scenario in plans:
-        print(f"{scenario.name}: {scenario.title} ({len(scenario.runs)} runs)")
-        try:
-            result = run_scenario(
-                scenario, out, domains=domains, bags_dir=Path(args.bags), engine=args.engine,
-                keyframes=args.keyframes,
-            )  # fmt: skip
-        except (scenarios.ScenarioError, RuntimeError, TimeoutError) as exc:
-            raise type(exc)(f"{scenario.name}: {exc}") from exc
-        results.append(result)
-        print(verdict(result))
-        for bag in result["bags"][:1]:
-            print(f"  recorded: {bag}")
-    return results
 
 
 def _main_parallel(plans, out: Path, args, domains) -> list[dict]:
