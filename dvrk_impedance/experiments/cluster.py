@@ -67,11 +67,19 @@ def run_parallel(plans, out: Path, client, *, bags_dir: Path, engine: str, domai
     verdict are logged as they come."""
     from dask.distributed import as_completed
 
-    from dvrk_impedance.experiments.runner import plan_runs, record_run, run_environment, verdict
+    from dvrk_impedance.experiments.runner import (
+        describe_domains,
+        plan_runs,
+        record_run,
+        run_environment,
+        verdict,
+    )
 
     env, finishes, labels = run_environment(), [], {}
     for scenario in plans:
         work, bags, run_domains = plan_runs(scenario, out, bags_dir, engine, domains)
+        if run_domains:
+            log(f"  {scenario.name}: ROS domains: {describe_domains(run_domains)}")
         recorded = []
         for k, (run, bag) in enumerate(zip(scenario.runs, bags, strict=True)):
             domain = run_domains[k] if run_domains else None

@@ -146,7 +146,7 @@ class Domains:
         return [self() for _ in range(count)]
 
 
-def _describe(domains: list[int]) -> str:
+def describe_domains(domains: list[int]) -> str:
     if len(domains) > 6:
         return f"{', '.join(map(str, domains[:3]))}, ..., {domains[-1]} ({len(domains)} runs)"
     return ", ".join(map(str, domains))
@@ -242,7 +242,7 @@ def run_scenario(
     "inprocess" (the same world and controller core in this process, no DDS)."""
     work, bags, run_domains = plan_runs(scenario, out, bags_dir or Path("bags"), engine, domains)
     if run_domains:
-        log(f"  ROS domains: {_describe(run_domains)}")
+        log(f"  ROS domains: {describe_domains(run_domains)}")
     env = run_environment()
     t_start = time.monotonic()
     for k, (run, bag) in enumerate(zip(scenario.runs, bags, strict=True)):
