@@ -14,6 +14,7 @@ from dvrk_impedance.teleop import (
     Teleop,
     TeleopState,
     feedback_wrench,
+    jaw_command,
     jaw_from_gripper,
     registration_matrix,
 )
@@ -174,3 +175,22 @@ def test_feedback_rotates_scales_bounds_and_drops_non_finite():
     with pytest.raises(NonFinite, match="non-finite"):
         feedback_wrench([np.nan, 0, 0, 0, 0, 0], R, scale=1.0, max_force=5.0)
     assert jaw_from_gripper(1.5, jaw_limits=(-0.35, 1.2)) == 1.2
+
+
+def test_jaw_command_is_rate_bounded_and_never_leads_the_measured_jaw_too_far():
+    limits, step, lead = (0.0, 1.0), 0.004, 0.15
+    # A jaw that follows its command: the command ramps to the gripper at `step` a period.
+    cmd, n = 0.0, 0
+    while cmd != 0.5:
+        cmd = jaw_command(cmd, 0.5, cmd, jaw_limits=limits, max_step=step, max_lead=lead)
+        n += 1
+    assert n == 125
+    # A jaw that does not move (a stalled PSM): the command stops `lead` ahead of it, and
+    # goes on once the jaw does.
+    cmd = 0.0
+    for _ in range(200):
+        cmd = jaw_command(cmd, 0.5, 0.1, jaw_limits=limits, max_step=step, max_lead=lead)
+    assert abs(cmd - 0.25) < 1e-12
+    assert jaw_command(cmd, 0.5, 0.2, jaw_limits=limits, max_step=step, max_lead=lead) > cmd
+    # Past the jaw's limits the gripper's angle is held at them.
+    assert jaw_command(0.998, 1.5, 0.998, jaw_limits=limits, max_step=step, max_lead=lead) == 1.0

@@ -29,7 +29,7 @@ from dvrk_impedance.teleop import (
     Teleop,
     TeleopState,
     feedback_wrench,
-    jaw_from_gripper,
+    jaw_command,
 )
 from dvrk_impedance.teleop.parameters import PARAMETERS, settings_from
 from dvrk_impedance.topics import controller_servo_cf
@@ -92,6 +92,7 @@ class TeleopNode:
         self.jaw_cmd: float | None = None  # [rad] the jaw commanded, None while not following
         self.jaw_limits = tuple(p["jaw_limits"])
         self.jaw_step = float(p["jaw_rate"]) * float(p["period"])  # [rad] per period at most
+        self.jaw_lead = float(p["jaw_lead"])
         self.pub_hold = pub(Empty, f"{psm}/hold", qos)
         self.pub_align = pub(PoseStamped, f"{mtm}/move_cp", qos)
         self.via_controller = p["feedback_via"] == "controller"
@@ -190,14 +191,15 @@ class TeleopNode:
                 self._say(self.pub_error if t.state is TeleopState.STALE else None, t.reason)
 
     def _jaw(self, stamp: int) -> None:
-        """The gripper onto the jaw while following, at most jaw_rate: a jump would be a
-        tracking fault on the PSM (and on a real jaw, a snap)."""
+        """The gripper onto the jaw while following (teleop.jaw_command)."""
         if self.gripper is None:
             return
         if self.jaw_cmd is None:
             self.jaw_cmd = self.psm_jaw
-        goal = jaw_from_gripper(self.gripper, jaw_limits=self.jaw_limits)
-        self.jaw_cmd += float(np.clip(goal - self.jaw_cmd, -self.jaw_step, self.jaw_step))
+        self.jaw_cmd = jaw_command(
+            self.jaw_cmd, self.gripper, self.psm_jaw, jaw_limits=self.jaw_limits,
+            max_step=self.jaw_step, max_lead=self.jaw_lead,
+        )  # fmt: skip
         cv.set_stamp(self.msg_jaw.header, stamp)
         self.msg_jaw.position = [self.jaw_cmd]
         self.pub_jaw.publish(self.msg_jaw)

@@ -14,7 +14,12 @@ from dvrk_impedance.teleop.core import (
     TeleopState,
     registration_matrix,
 )
-from dvrk_impedance.teleop.feedback import NonFinite, feedback_wrench, jaw_from_gripper
+from dvrk_impedance.teleop.feedback import (
+    NonFinite,
+    feedback_wrench,
+    jaw_command,
+    jaw_from_gripper,
+)
 
 __all__ = [
     "DVRK_REGISTRATION",
@@ -25,6 +30,7 @@ __all__ = [
     "Teleop",
     "TeleopState",
     "feedback_wrench",
+    "jaw_command",
     "jaw_from_gripper",
     "registration_matrix",
 ]

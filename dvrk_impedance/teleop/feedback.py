@@ -38,3 +38,16 @@ def jaw_from_gripper(gripper: float, *, jaw_limits: tuple[float, float]) -> floa
     mapping), held within the jaw's limits."""
     lo, hi = jaw_limits
     return float(np.clip(gripper, lo, hi))
+
+
+def jaw_command(
+    previous: float, gripper: float, measured: float, *, jaw_limits, max_step: float,
+    max_lead: float,
+) -> float:  # fmt: skip
+    """The next jaw/servo_jp [rad]: from `previous` toward `jaw_from_gripper(gripper)` by at
+    most `max_step`, and never more than `max_lead` from the `measured` jaw. A jump would be a
+    tracking fault on the PSM (a snap on a real jaw); the lead bound makes a PSM that runs
+    slow (a loaded simulator, a stall) slow the jaw down instead of faulting."""
+    goal = jaw_from_gripper(gripper, jaw_limits=jaw_limits)
+    step = min(max(goal - previous, -max_step), max_step)
+    return min(max(previous + step, measured - max_lead), measured + max_lead)

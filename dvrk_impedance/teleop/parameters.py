@@ -48,6 +48,10 @@ PARAMETERS = (
         length=2, minimum=-3.2, maximum=3.2),
     _ro("jaw_rate", Type.DOUBLE, 2.0, "fastest the jaw follows the gripper", unit="rad/s",
         minimum=0.0, exclusive_minimum=True, maximum=20.0),
+    _ro("jaw_lead", Type.DOUBLE, 0.15,
+        "farthest the jaw command runs ahead of the measured jaw (dvrk-sim faults past its "
+        "tracking_error_limit, 0.3 rad): a slow PSM slows the jaw instead", unit="rad",
+        minimum=0.0, exclusive_minimum=True, maximum=3.2),
     _ro("max_force", Type.DOUBLE, 5.0, "bound on the feedback force's norm", unit="N",
         minimum=0.0, exclusive_minimum=True, maximum=40.0),
 )
