@@ -143,18 +143,21 @@ class Rig:
             )
 
     def settled(self, arm: str, seconds: float = 0.3, band: float = 1e-4) -> np.ndarray:
-        """Wait until the tip stays within band [m] for `seconds`; its position."""
-        deadline = time.monotonic() + 10.0
+        """Wait until the tip stays within band [m] for `seconds` of the simulator's time (its
+        stamps: a loaded simulator runs slower than the wall clock, and a stall of it is no
+        rest); its position."""
+        deadline = time.monotonic() + 20.0
         while True:
-            self.spin(seconds)
-            recent = [
-                cv.pose_matrix(m.pose)[:3, 3]
-                for t, m in self.history[f"/{arm}/measured_cp"]
-                if t > time.monotonic() - seconds
+            self.spin(0.1)
+            history = [
+                (cv.stamp_ns(m.header.stamp) * 1e-9, cv.pose_matrix(m.pose)[:3, 3])
+                for _, m in self.history.get(f"/{arm}/measured_cp", [])[-400:]
             ]
-            if recent and np.ptp(np.array(recent), axis=0).max() < band:
-                return recent[-1]
-            assert time.monotonic() < deadline, f"{arm} did not settle"
+            if history and history[0][0] <= history[-1][0] - seconds:
+                recent = np.array([p for t, p in history if t >= history[-1][0] - seconds])
+                if np.ptp(recent, axis=0).max() < band:
+                    return recent[-1]
+            assert time.monotonic() < deadline, f"{arm} did not settle{said(self.procs)}"
 
 
 def start_rig(start_node, peer, *, scene: str = "", state_rate: float = 200.0, **teleop):
