@@ -181,7 +181,7 @@ def test_jaw_command_is_rate_bounded_and_never_leads_the_measured_jaw_too_far():
     limits, step, lead = (0.0, 1.0), 0.004, 0.15
     # A jaw that follows its command: the command ramps to the gripper at `step` a period.
     cmd, n = 0.0, 0
-    while cmd != 0.5:
+    while cmd != 0.5 and n < 1000:  # bounded: a command that never arrives fails, not hangs
         cmd = jaw_command(cmd, 0.5, cmd, jaw_limits=limits, max_step=step, max_lead=lead)
         n += 1
     assert n == 125

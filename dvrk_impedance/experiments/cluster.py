@@ -60,8 +60,17 @@ def _finish_task(scenario, recorded, work, ros_domains, keyframes) -> dict:
     )  # fmt: skip
 
 
-def run_parallel(plans, out: Path, client, *, bags_dir: Path, engine: str, domains=None,
-                 keyframes=True, log=print) -> list[dict]:  # fmt: skip
+def run_parallel(
+    plans,
+    out: Path,
+    client,
+    *,
+    bags_dir: Path,
+    engine: str,
+    domains=None,
+    keyframes=True,
+    log=print,
+) -> list[dict]:
     """Every run of every scenario in `plans` as a task on `client` (Dask), each scenario's
     evaluation a task after its runs; results in the order of `plans`. Progress and each
     verdict are logged as they come."""

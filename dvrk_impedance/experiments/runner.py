@@ -400,9 +400,9 @@ def main(argv=None) -> int:
     if args.workers > 1 or args.scheduler:
         try:
             results = _main_parallel(plans, out, args, domains)
-        except (scenarios.ScenarioError, RuntimeError, TimeoutError) as exc:
+        except RUN_ERRORS as exc:
             print(f"dvrk-run: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT if isinstance(exc, scenarios.ScenarioError) else EXIT_FAILED
+            return _exit_code(exc)
     else:
         results = []
         for scenario in plans:
@@ -412,10 +412,9 @@ def main(argv=None) -> int:
                     scenario, out, domains=domains, bags_dir=Path(args.bags),
                     engine=args.engine, keyframes=args.keyframes,
                 )  # fmt: skip
-            except (scenarios.ScenarioError, RuntimeError, TimeoutError) as exc:
+            except RUN_ERRORS as exc:
                 print(f"dvrk-run: {scenario.name}: {exc}", file=sys.stderr)
-                bad = isinstance(exc, scenarios.ScenarioError)
-                return EXIT_BAD_INPUT if bad else EXIT_FAILED
+                return _exit_code(exc)
             results.append(result)
             print(verdict(result))
             for bag in result["bags"][:1]:
@@ -423,6 +422,14 @@ def main(argv=None) -> int:
     if args.all:
         print(f"results: {results_table(results, out, args.engine)}")
     return 0 if all(r["passed"] for r in results) else EXIT_FAILED
+
+
+# What a run raises for a scenario that cannot run (2) or a run that failed (1).
+RUN_ERRORS = (scenarios.ScenarioError, RuntimeError, TimeoutError)
+
+
+def _exit_code(exc: Exception) -> int:
+    return EXIT_BAD_INPUT if isinstance(exc, scenarios.ScenarioError) else EXIT_FAILED
 
 
 def _main_parallel(plans, out: Path, args, domains) -> list[dict]:
