@@ -327,3 +327,62 @@ def test_psm_description_holds_and_speaks_dvrk_names():
     drifts = [arm.hold_drift(q, 2.0) for q in random_configurations(psm, 5, seed=14, margin=0.05)]
     assert max(drifts) < 1e-4, drifts
     assert arm.hold_drift(psm.home, 1.0, compensate=False) > 0.05
+
+
+@needs_ambf
+@pytest.mark.parametrize("name", ["blender-mtm.yaml", "blender-psm.yaml"])
+def test_solved_loop_terms_agree_with_differences_of_kinematics_and_energy(name):
+    """AMBF's own MTM and PSM loops are not exact parallelograms, so their passive joints are
+    solved every cycle (no mimic joints). The one-pass `compute` of that path against routes
+    that use only the loop solve (`full_configuration`) and Pinocchio's energies: J and
+    Jdot v from differences of the end-effector pose, g from the potential energy's gradient,
+    v^T M v from the kinetic energy, v^T C v from M's rate (v^T (Mdot - 2C) v = 0)."""
+    import pinocchio as pin
+
+    robot = load(AMBF_ROBOTS / name, gravity=(0.0, 0.0, -9.81))
+    assert robot.closure.P is None and robot._dm is None  # the solved path, not the mimic one
+    model, data = robot.model, robot.model.createData()
+    eps = 1e-6
+
+    def pose(q):
+        T = robot.forward_kinematics(q)
+        return T[:3, 3].copy(), T[:3, :3].copy()
+
+    def q_dot_full(q, v):
+        return (robot.full_configuration(q + eps * v) - robot.full_configuration(q - eps * v)) / (
+            2 * eps
+        )
+
+    rng = np.random.default_rng(21)
+    for q in random_configurations(robot, 4, seed=22, margin=0.1):
+        v = rng.normal(size=robot.nv)
+        t = robot.compute(q, v)
+        J_fd = np.zeros((6, robot.nv))
+        for i in range(robot.nv):
+            dq = np.zeros(robot.nv)
+            dq[i] = eps
+            (p1, R1), (p0, R0) = pose(q + dq), pose(q - dq)
+            J_fd[:3, i] = (p1 - p0) / (2 * eps)
+            J_fd[3:, i] = pin.log3(R1 @ R0.T) / (2 * eps)
+        np.testing.assert_allclose(t.J, J_fd, atol=1e-6)
+        Jv = [robot.compute(q + s * eps * v, v).J @ v for s in (1.0, -1.0)]
+        np.testing.assert_allclose(t.Jdot_v, (Jv[0] - Jv[1]) / (2 * eps), atol=1e-5)
+
+        def potential(q):
+            return pin.computePotentialEnergy(model, data, robot.full_configuration(q))
+
+        g_fd = np.array(
+            [
+                (potential(q + eps * e) - potential(q - eps * e)) / (2 * eps)
+                for e in np.eye(robot.nv)
+            ]
+        )
+        assert not robot.spring_torque(q).any()  # AMBF's files: no joint springs
+        np.testing.assert_allclose(t.g, g_fd, atol=1e-5)
+        qd_full = q_dot_full(q, v)
+        q_full = robot.full_configuration(q)
+        kinetic = pin.computeKineticEnergy(model, data, q_full, qd_full)
+        kinetic += 0.5 * float(model.armature @ qd_full**2)
+        assert v @ t.M @ v == pytest.approx(2 * kinetic, rel=1e-6)
+        M_dot = (robot.compute(q + eps * v, v).M - robot.compute(q - eps * v, v).M) / (2 * eps)
+        assert v @ t.c == pytest.approx(0.5 * v @ M_dot @ v, rel=1e-5, abs=1e-7)

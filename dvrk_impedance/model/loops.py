@@ -11,12 +11,14 @@ computes it once per description.
 
 from __future__ import annotations
 
+import eigenpy
 import numpy as np
 import pinocchio as pin
 
 from dvrk_impedance.model.mechanism import LOOP_TOLERANCE, Description, DescriptionError
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+PREDICT_STEP = 0.01  # [rad or m] largest change of q predicted along the loop's tangent
 
 
 def se3(T: np.ndarray) -> pin.SE3:
@@ -112,6 +114,10 @@ class Closure:
         self.closing = [j for j in d.loops if j.role == "loop"]
         self.data = self.model.createData()
         self.ip = self._unknowns()
+        # Least squares on the passive joints' constraint columns: Eigen's complete orthogonal
+        # decomposition gives numpy's pinv / lstsq (minimum norm: a planar loop's third
+        # row is redundant) at a fortieth of their cost on these small matrices.
+        self._cod = eigenpy.CompleteOrthogonalDecomposition(3 * len(self.frames), len(self.ip))
         q_full = np.zeros(self.nq_full)
         q_full[self.ia] = self.home
         q_full, residual = self.close(q_full, iterations=100)
@@ -127,6 +133,7 @@ class Closure:
         self.anchors = self._anchor(q_full)
         self.q_full0 = q_full
         self._last_full = q_full.copy()
+        self._last_S = None  # S at _last_full, once `coupling` has run
         self.P, self.c = self._affine_coupling(q_full)
 
     def _add_frames(self, k, j):
@@ -181,6 +188,7 @@ class Closure:
         other = object.__new__(Closure)
         other.__dict__.update(self.__dict__)
         other.data = self.model.createData()
+        other._cod = eigenpy.CompleteOrthogonalDecomposition(*self._cod.matrixQTZ().shape)
         other._last_full = self._last_full.copy()
         return other
 
@@ -206,25 +214,42 @@ class Closure:
 
     def close(self, q_full, *, iterations=30, tol=1e-13):
         """Gauss-Newton on the passive loop joints; returns (q_full, worst residual [m])."""
+        q_full, r, _ = self._newton(q_full, iterations, tol)
+        return q_full, _worst(r)
+
+    def _newton(self, q_full, iterations=30, tol=1e-13):
+        """`close`, returning the residuals r and constraint Jacobian Jc at the q_full it
+        returns (the last evaluation, which callers reuse instead of another)."""
         q_full = q_full.copy()
         for _ in range(iterations):
             r, Jc = self.constraint(q_full)
             if float(r @ r) < tol * tol:
-                break
-            step, *_ = np.linalg.lstsq(Jc[:, self.ip], -r, rcond=None)
-            q_full[self.ip] += step
-        return q_full, float(np.max(self.residuals(q_full)))
+                return q_full, r, Jc
+            self._cod.compute(Jc[:, self.ip])
+            q_full[self.ip] -= self._cod.solve(r)
+        r, Jc = self.constraint(q_full)
+        return q_full, r, Jc
 
     def velocity_map(self, q_full) -> np.ndarray:
         """S (nv_full, n): v_full = S v for velocities that keep every loop closed."""
-        _, Jc = self.constraint(q_full)
+        return self._velocity_map(self.constraint(q_full)[1])[0]
+
+    def _velocity_map(self, Jc):
+        """(S, pinv of Jc's passive columns) from the constraint Jacobian Jc."""
         S = np.zeros((self.nq_full, self.nv))
         S[self.ia, np.arange(self.nv)] = 1.0
-        S[self.ip] = -np.linalg.pinv(Jc[:, self.ip]) @ Jc[:, self.ia]
-        return S
+        self._cod.compute(Jc[:, self.ip])
+        Jp_pinv = self._cod.pseudoInverse()
+        S[self.ip] = -Jp_pinv @ Jc[:, self.ia]
+        return S, Jp_pinv
 
     def acceleration_bias(self, q_full, v_full) -> np.ndarray:
         """b (nv_full,): a_full = S a + b keeps the loops closed (Jc a_full + Jcdot v_full = 0)."""
+        return self._acceleration_bias(
+            q_full, v_full, self._velocity_map(self.constraint(q_full)[1])[1]
+        )
+
+    def _acceleration_bias(self, q_full, v_full, Jp_pinv):
         model, data = self.model, self.data
         pin.forwardKinematics(model, data, q_full, v_full, np.zeros(self.nq_full))
         jcdot_v = np.concatenate(
@@ -234,10 +259,29 @@ class Closure:
                 for a, b in self.frames
             ]
         )
-        _, Jc = self.constraint(q_full)
         bias = np.zeros(self.nq_full)
-        bias[self.ip] = -np.linalg.pinv(Jc[:, self.ip]) @ jcdot_v
+        bias[self.ip] = -Jp_pinv @ jcdot_v
         return bias
+
+    def coupling(self, q, v=None):
+        """(q_full, S, v_full, b) for actuated q (and v): the loops closed, v_full = S v and
+        a_full = S a + b, from one solve and one constraint Jacobian (None for v_full and b
+        without v). For loops solved each call; a parallelogram has `P` and `c`."""
+        q = np.asarray(q, dtype=float)
+        start, S = self._last_full, self._last_S
+        dq = q - start[self.ia]
+        if S is not None and np.max(np.abs(dq)) < PREDICT_STEP:
+            # Along the loop's tangent first: the Newton step then starts O(dq^2) off the
+            # loop instead of O(dq), one constraint evaluation fewer per control cycle.
+            start = start + S @ dq
+        q_full, Jc = self._solve(q, start)
+        self._last_full = q_full
+        S, Jp_pinv = self._velocity_map(Jc)
+        self._last_S = S
+        if v is None:
+            return q_full.copy(), S, None, None
+        v_full = S @ np.asarray(v, dtype=float)
+        return q_full.copy(), S, v_full, self._acceleration_bias(q_full, v_full, Jp_pinv)
 
     def _affine_coupling(self, q_full0):
         """(P, c) with q_full = P q + c when the loops are affine (parallelograms), else None."""
@@ -258,19 +302,23 @@ class Closure:
     def solve(self, q, start) -> np.ndarray:
         """Full configuration for actuated q, continuing from `start` in small steps so the
         solution stays on the same branch of the mechanism."""
+        return self._solve(q, start)[0]
+
+    def _solve(self, q, start):
+        """`solve`, with the constraint Jacobian at the solution."""
         q_full = start.copy()
         steps = max(1, int(np.ceil(np.max(np.abs(q - start[self.ia])) / 0.1)))
         q0 = start[self.ia].copy()
         for k in range(1, steps + 1):
             q_full[self.ia] = q0 + (q - q0) * k / steps
-            q_full, _ = self.close(q_full)
-        residual = float(np.max(self.residuals(q_full)))
+            q_full, r, Jc = self._newton(q_full)
+        residual = _worst(r)
         if residual > 1e-9:
             raise RuntimeError(
                 f"{self.description.name}: loop closure did not converge at q={q.tolist()} "
                 f"(residual {residual:.2e} m)"
             )
-        return q_full
+        return q_full, Jc
 
     def configuration(self, q) -> np.ndarray:
         """(nq_full,) positions of every movable tree joint for actuated q, loops closed."""
@@ -278,3 +326,8 @@ class Closure:
             return self.P @ q + self.c
         self._last_full = self.solve(q, self._last_full)
         return self._last_full.copy()
+
+
+def _worst(r) -> float:
+    """The largest loop residual [m] of stacked (3L,) residual vectors."""
+    return float(np.max(np.linalg.norm(r.reshape(-1, 3), axis=1)))

@@ -190,13 +190,9 @@ class Robot:
 
     def _coupled(self, q, v=None):
         """Slow path for loops solved each call: q_full, v_full, S, and the passive joints'
-        acceleration bias b (a_full = S a + b)."""
-        q_full = self.full_configuration(q)
-        S = self.closure.velocity_map(q_full)
-        if v is None:
-            return q_full, None, S, None
-        v_full = S @ np.asarray(v, dtype=float)
-        return q_full, v_full, S, self.closure.acceleration_bias(q_full, v_full)
+        acceleration bias b (a_full = S a + b), from one solve (`Closure.coupling`)."""
+        q_full, S, v_full, bias = self.closure.coupling(q, v)
+        return q_full, v_full, S, bias
 
     def _init_springs(self):
         """Joint springs of the tree (passive joints too), in full-q order."""
@@ -208,17 +204,19 @@ class Robot:
         self._springs = bool(np.any(k > 0))
         self._k_full, self._q_eq_full = k, q_eq
 
-    def spring_torque(self, q) -> np.ndarray:
-        """(n,) torque [N m or N] the joint springs apply at q, -S^T k (q_full - q_eq)."""
+    def spring_torque(self, q, coupled=None) -> np.ndarray:
+        """(n,) torque [N m or N] the joint springs apply at q, -S^T k (q_full - q_eq).
+        coupled: (q_full, S) of q if already solved (loops solved each call)."""
         if not self._springs:
             return np.zeros(self.nv)
-        q_full = self.full_configuration(q)
         if self._serial:
-            S = None
+            q_full, S = np.asarray(q, dtype=float), None
         elif self._P is not None:
-            S = self._P
+            q_full, S = self.full_configuration(q), self._P
+        elif coupled is not None:
+            q_full, S = coupled
         else:
-            S = self.closure.velocity_map(q_full)
+            q_full, _, S, _ = self._coupled(q)
         tau = -self._k_full * (q_full - self._q_eq_full)
         return tau if S is None else S.T @ tau
 
@@ -229,7 +227,7 @@ class Robot:
             return g - self.spring_torque(q) if self._springs else g.copy()
         q_full, _, S, _ = self._coupled(q)
         g = S.T @ pin.computeGeneralizedGravity(self.model, self.data, q_full)
-        return g - self.spring_torque(q) if self._springs else g
+        return g - self.spring_torque(q, (q_full, S)) if self._springs else g
 
     def mass_matrix(self, q) -> np.ndarray:
         """(n,n) joint-space inertia M(q), armature included."""
@@ -248,7 +246,7 @@ class Robot:
         q_full, v_full, S, bias = self._coupled(q, v)
         M = pin.crba(self.model, self.data, q_full)
         h = S.T @ (pin.nonLinearEffects(self.model, self.data, q_full, v_full) + M @ bias)
-        return h - self.spring_torque(q) if self._springs else h
+        return h - self.spring_torque(q, (q_full, S)) if self._springs else h
 
     def forward_kinematics(self, q) -> np.ndarray:
         """(4,4) oMee: end-effector frame in the base frame."""
@@ -280,16 +278,7 @@ class Robot:
     def compute(self, q, v) -> Terms:
         """All the terms of one control cycle in one pass over the model."""
         if self._dm is None:
-            g, h = self.gravity(q), self.nonlinear_effects(q, v)
-            return Terms(
-                g=g,
-                M=self.mass_matrix(q),
-                h=h,
-                oMee=self.forward_kinematics(q),
-                J=self.jacobian(q),
-                Jdot_v=self.ee_bias_acceleration(q, v),
-                c=h - g,
-            )
+            return self._compute_coupled(q, v)
         model, data, ee = self._dm, self._dd, self._ee_direct
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
         # The world-convention CRBA leaves the joint Jacobians in data as well as M, so
@@ -307,6 +296,26 @@ class Robot:
             g -= spring
             h -= spring
         return Terms(g, M, h, oMee, J, Jdot_v, h - g)  # positional: half the cost of keywords
+
+    def _compute_coupled(self, q, v) -> Terms:
+        """`compute` for loops solved each call: one solve, then the pass of the direct path
+        over the tree, projected (a_full = S a + b: the passive joints' bias b enters Jdot v
+        as the tree's acceleration and h as M_full b)."""
+        q_full, v_full, S, bias = self._coupled(q, v)
+        model, data, ee = self.model, self.data, self.ee_frame
+        pin.forwardKinematics(model, data, q_full, v_full, bias)
+        oMee = pin.updateFramePlacement(model, data, ee).homogeneous
+        Jdot_v = pin.getFrameClassicalAcceleration(model, data, ee, LWA).vector.copy()
+        M_full = pin.crba(model, data, q_full, WORLD)
+        J = pin.getFrameJacobian(model, data, ee, LWA) @ S
+        h = S.T @ (pin.nonLinearEffects(model, data, q_full, v_full) + M_full @ bias)
+        M = S.T @ M_full @ S
+        g = S.T @ pin.computeGeneralizedGravity(model, data, q_full)
+        if self._springs:
+            spring = self.spring_torque(q, (q_full, S))
+            g -= spring
+            h -= spring
+        return Terms(g, M, h, oMee, J, Jdot_v, h - g)
 
 
 def load(path, *, gravity=None) -> Robot:
