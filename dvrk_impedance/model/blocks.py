@@ -16,8 +16,10 @@ from dvrk_impedance.model.mechanism import DescriptionError, transform
 _NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 
 
-class UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that refuses duplicate keys (PyYAML silently keeps the last one)."""
+class UniqueKeyLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+    """SafeLoader that refuses duplicate keys (PyYAML silently keeps the last one); on
+    libyaml's parser where PyYAML has it (its wheels do): a mesh-rich ADF file parses in a
+    tenth of the pure-Python parser's time, and every run, check and drawing loads its robot."""
 
 
 def _construct_mapping(loader, node, deep=False):
@@ -29,7 +31,7 @@ def _construct_mapping(loader, node, deep=False):
                 None, None, f"duplicate key {key!r}", key_node.start_mark
             )
         seen.add(key)
-    return yaml.SafeLoader.construct_mapping(loader, node, deep)
+    return yaml.constructor.SafeConstructor.construct_mapping(loader, node, deep)
 
 
 UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
