@@ -45,13 +45,18 @@ class Trace:
 
 
 def _at(stamps_from, values, stamps_to, fill=np.nan):
-    """Values at exactly the given stamps (matched to the microsecond)."""
-    index = {round(s * 1e6): k for k, s in enumerate(stamps_from)}
+    """Values at exactly the given stamps (matched to the microsecond; of several samples
+    with one stamp, the last)."""
     out = np.full((len(stamps_to), values.shape[1]), fill)
-    for k, s in enumerate(stamps_to):
-        j = index.get(round(s * 1e6))
-        if j is not None:
-            out[k] = values[j]
+    keys = np.rint(np.asarray(stamps_from) * 1e6).astype(np.int64)
+    if keys.size == 0:
+        return out
+    unique, first_reversed = np.unique(keys[::-1], return_index=True)
+    last = keys.size - 1 - first_reversed
+    wanted = np.rint(np.asarray(stamps_to) * 1e6).astype(np.int64)
+    k = np.minimum(np.searchsorted(unique, wanted), unique.size - 1)
+    found = unique[k] == wanted
+    out[found] = values[last[k[found]]]
     return out
 
 
