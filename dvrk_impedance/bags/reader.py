@@ -242,11 +242,14 @@ class Bag:
 def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Bag:
     """Load a bag (complete, or truncated by a crash) for analysis.
 
-    :param path: ``.mcap`` file, or a rosbag2 directory holding one.
+    :param path: ``.mcap`` file, or a rosbag2 directory holding one; or a loaded :class:`Bag`,
+        returned as it is (with its decoded topics: one read serves a check and a drawing).
     :param topics: only keep these topics; each must be in the bag.
     :raises BagError: missing, empty, non-MCAP, truncated before any chunk, corrupt, or lacking
         a requested topic.
     """
+    if isinstance(path, Bag) and topics is None:
+        return path
     path = resolve_path(path)
     wanted = None if topics is None else list(topics)
     scan = Scan(path, wanted)

@@ -265,7 +265,8 @@ def finish_scenario(
     took (``wall_time_s`` adds the evaluation's)."""
     t0 = time.monotonic()
     bags = [Path(b) for b in bags]
-    traces = [checks.trace_run(run, bag) for run, bag in zip(scenario.runs, bags, strict=True)]
+    loaded = [read_bag(b) for b in bags]  # read once: the checks, strips and plots share them
+    traces = [checks.trace_run(run, bag) for run, bag in zip(scenario.runs, loaded, strict=True)]
     result = checks.evaluate(scenario, traces)
     result["bags"] = [str(b) for b in bags]
     result["ros_domains"] = list(ros_domains)
@@ -274,9 +275,9 @@ def finish_scenario(
     if keyframes:
         from dvrk_impedance.viz.render import scenario_strips  # MuJoCo's GL only when drawing
 
-        result["keyframes"] = scenario_strips(scenario.runs, bags, work, log=log)
+        result["keyframes"] = scenario_strips(scenario.runs, loaded, work, log=log)
     if len(bags) == 1:  # a single run gets the bag's summary and analysis plots too
-        bag = read_bag(bags[0])
+        bag = loaded[0]
         # The bag's summary (topics, counts, rates) only: the scenario's check, not
         # dvrk-analyze's generic step metrics, is what judges its events.
         result["summary"] = format_summary(summarize(bag))
