@@ -4,7 +4,8 @@ servo loops the real arm runs itself. Pure (numpy and Pinocchio, no ROS).
 States (CRTK): DISABLED (motors off; the simulator holds the joints where they were, as
 brakes would), ENABLED, PAUSED (holds its setpoint, refuses commands), FAULT (like DISABLED,
 after a joint-limit or tracking error; left by `enable`). `home` drives the arm to its home
-pose along a joint move (is_busy while it moves, is_homed after). Commands are refused
+pose along a joint move (is_busy while it moves and settles, is_homed once within
+HOME_TOLERANCE of home). Commands are refused
 (`Refused`, the message says why) unless the arm is enabled, and homed for motion.
 
 Command modes follow the last command received: joint position (servo_jp, servo_jv, servo_cp,
@@ -40,6 +41,11 @@ MTM_D = (10.0, 5.0, 5.0, 0.35, 0.028, 0.015, 0.005)  # [N m s/rad]
 OTHER_BANDWIDTH = 2 * np.pi * 8.0  # [rad/s] other arms: critically damped at 8 Hz at home
 JAW = "jaw"  # a PSM's jaw joint: commanded apart, on jaw/servo_jp (as the dVRK's)
 LIMIT_MARGIN = 0.02  # [rad or m] measured beyond a joint limit by this much: FAULT
+# Homed means at home: after the move, the arm holds home until every joint is this close,
+# then says is_homed (the MTM wrist's soft dVRK gains still lag ~0.02 rad at the move's end);
+# not within HOME_SETTLE of the move's end: not homed, and an error saying how far off.
+HOME_TOLERANCE = 0.01  # [rad or m]
+HOME_SETTLE = 2.0  # [s]
 ORIENTATION_LOCK = (0.2, 0.01)  # [N m/rad, N m s/rad] MTM wrist orientation lock gains
 
 
@@ -347,6 +353,21 @@ class Arm:
         self.is_busy = True
         self.outbox.append(("state", None))
 
+    def _settle(self, q) -> None:
+        """A move's time is up: a move ends; homing ends once the joints are at home."""
+        if not self.homing:
+            self._end_move(reached=True)
+            return
+        off = float(np.max(np.abs(self.q_d - q)))  # q_d: the goal, once the time is up
+        if off <= HOME_TOLERANCE:
+            self._end_move(reached=True)
+        elif self.move_t >= self.move.duration + HOME_SETTLE:
+            self._end_move(reached=False)
+            self.outbox.append(
+                ("error", f"home: still {off:.3f} rad (or m) off home {HOME_SETTLE:g} s after "
+                          f"the move (tolerance {HOME_TOLERANCE:g}): not homed")
+            )  # fmt: skip
+
     def _end_move(self, *, reached: bool) -> None:
         if self.move is None:
             return
@@ -376,7 +397,7 @@ class Arm:
             self.move_t += self.dt
             self.q_d, self.v_d = self.move(self.move_t)
             if self.move_t >= self.move.duration:
-                self._end_move(reached=True)
+                self._settle(q)
         elif mode is Mode.POSITION and self.twist is not None:
             self.v_d = dls(self.robot.jacobian(self.q_d), self.twist)
             self.q_d = np.clip(self.q_d + self.v_d * self.dt, *self.limits.T)

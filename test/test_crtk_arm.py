@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from dvrk_impedance.model.robot import load
-from sim_bridge.arm import Arm, Mode, Refused, State
+from sim_bridge.arm import HOME_SETTLE, HOME_TOLERANCE, Arm, Mode, Refused, State
 from sim_bridge.motion import Unreachable, inverse_kinematics
 from sim_bridge.world import World
 
@@ -61,7 +61,13 @@ def test_home_then_move_jp_reaches_goal_on_time(rig, mtm):
     assert arm.is_busy and arm.state is State.ENABLED
     steps = int(np.ceil(arm.move.duration / world.control_period)) + 1
     run(world, arm, steps)
-    assert arm.is_homed and not arm.is_busy
+    # Homed means at home: past the move's time it holds home until every joint is close.
+    settle, q_end = 0, world.measured_js()[0]
+    while arm.is_busy and settle < HOME_SETTLE / world.control_period:
+        q_end = run(world, arm, 1)[-1]
+        settle += 1
+    assert arm.is_homed and not arm.is_busy, f"still busy after {settle} settling steps"
+    assert np.abs(q_end - mtm.home).max() <= HOME_TOLERANCE
     goal = mtm.home + [0.3, 0.2, -0.2, 0.0, 0.0, 0.0, 0.0]
     arm.outbox.clear()
     arm.move_jp(goal)
@@ -75,6 +81,21 @@ def test_home_then_move_jp_reaches_goal_on_time(rig, mtm):
     Q = run(world, arm, round(duration / world.control_period) + 1)
     assert ("goal_reached", True) in arm.outbox and not arm.is_busy
     assert np.abs(Q[-1] - goal).max() < 5e-3  # the PID a few mrad behind at the end
+
+
+def test_home_held_off_by_a_push_is_not_homed_and_says_how_far(rig, mtm):
+    world, arm = rig
+    world.data.qpos[world._qadr[0]] = 0.2  # not at home
+    # A torque at the tip: the wrist's soft dVRK gains give way ~0.065 rad (0.3 faults).
+    world.set_applied_wrench(world.check_wrench([0.0, 0.0, 0.0, 0.01, 0.01, 0.01]))
+    arm.state_command("home")
+    run(world, arm, int(np.ceil((arm.move.duration + HOME_SETTLE) / world.control_period)) + 2)
+    assert not arm.is_homed and not arm.is_busy
+    errors = [text for kind, text in arm.outbox if kind == "error"]
+    assert errors and "off home" in errors[-1] and "not homed" in errors[-1], arm.outbox
+    off = float(errors[-1].split("still ")[1].split(" ")[0])
+    assert off > HOME_TOLERANCE
+    assert np.abs(world.measured_js()[0] - mtm.home).max() == pytest.approx(off, abs=2e-3)
 
 
 def test_servo_cp_holds_pose_and_unreachable_is_refused(rig, mtm):
