@@ -3,9 +3,9 @@ servo loops the real arm runs itself. Pure (numpy and Pinocchio, no ROS).
 
 States (CRTK): DISABLED (motors off; the simulator holds the joints where they were, as
 brakes would), ENABLED, PAUSED (holds its setpoint, refuses commands), FAULT (like DISABLED,
-after a joint-limit or tracking error; left by `enable`). `home` drives the arm to its home
-pose along a joint move (is_busy while it moves and settles, is_homed once within
-HOME_TOLERANCE of home). Commands are refused
+after a joint-limit or tracking error or a home not reached; left by `enable`). `home` drives
+the arm to its home pose along a joint move (is_busy while it moves and settles, is_homed once
+within HOME_TOLERANCE of home). Commands are refused
 (`Refused`, the message says why) unless the arm is enabled, and homed for motion.
 
 Command modes follow the last command received: joint position (servo_jp, servo_jv, servo_cp,
@@ -41,9 +41,9 @@ MTM_D = (10.0, 5.0, 5.0, 0.35, 0.028, 0.015, 0.005)  # [N m s/rad]
 OTHER_BANDWIDTH = 2 * np.pi * 8.0  # [rad/s] other arms: critically damped at 8 Hz at home
 JAW = "jaw"  # a PSM's jaw joint: commanded apart, on jaw/servo_jp (as the dVRK's)
 LIMIT_MARGIN = 0.02  # [rad or m] measured beyond a joint limit by this much: FAULT
-# Homed means at home: after the move, the arm holds home until every joint is this close,
-# then says is_homed (the MTM wrist's soft dVRK gains still lag ~0.02 rad at the move's end);
-# not within HOME_SETTLE of the move's end: not homed, and an error saying how far off.
+# Homed means at home, as on the dVRK: after the move the arm holds home until every joint is
+# this close, then says is_homed (the MTM wrist's soft gains still lag ~0.02 rad at the move's
+# end); not within HOME_SETTLE of the move's end: FAULT, the error saying how far off.
 HOME_TOLERANCE = 0.01  # [rad or m]
 HOME_SETTLE = 2.0  # [s]
 ORIENTATION_LOCK = (0.2, 0.01)  # [N m/rad, N m s/rad] MTM wrist orientation lock gains
@@ -363,10 +363,10 @@ class Arm:
             self._end_move(reached=True)
         elif self.move_t >= self.move.duration + HOME_SETTLE:
             self._end_move(reached=False)
-            self.outbox.append(
-                ("error", f"home: still {off:.3f} rad (or m) off home {HOME_SETTLE:g} s after "
-                          f"the move (tolerance {HOME_TOLERANCE:g}): not homed")
-            )  # fmt: skip
+            self._fault(
+                f"home: unable to reach home position, still {off:.3f} rad (or m) off "
+                f"{HOME_SETTLE:g} s after the move (tolerance {HOME_TOLERANCE:g})"
+            )
 
     def _end_move(self, *, reached: bool) -> None:
         if self.move is None:

@@ -83,16 +83,16 @@ def test_home_then_move_jp_reaches_goal_on_time(rig, mtm):
     assert np.abs(Q[-1] - goal).max() < 5e-3  # the PID a few mrad behind at the end
 
 
-def test_home_held_off_by_a_push_is_not_homed_and_says_how_far(rig, mtm):
+def test_home_held_off_by_a_push_faults_not_homed_saying_how_far(rig, mtm):
     world, arm = rig
     world.data.qpos[world._qadr[0]] = 0.2  # not at home
     # A torque at the tip: the wrist's soft dVRK gains give way ~0.065 rad (0.3 faults).
     world.set_applied_wrench(world.check_wrench([0.0, 0.0, 0.0, 0.01, 0.01, 0.01]))
     arm.state_command("home")
     run(world, arm, int(np.ceil((arm.move.duration + HOME_SETTLE) / world.control_period)) + 2)
-    assert not arm.is_homed and not arm.is_busy
+    assert arm.state is State.FAULT and not arm.is_homed and not arm.is_busy  # as the dVRK
     errors = [text for kind, text in arm.outbox if kind == "error"]
-    assert errors and "off home" in errors[-1] and "not homed" in errors[-1], arm.outbox
+    assert errors and "unable to reach home position" in errors[-1], arm.outbox
     off = float(errors[-1].split("still ")[1].split(" ")[0])
     assert off > HOME_TOLERANCE
     assert np.abs(world.measured_js()[0] - mtm.home).max() == pytest.approx(off, abs=2e-3)
