@@ -362,7 +362,6 @@ class Arm:
         if off <= HOME_TOLERANCE:
             self._end_move(reached=True)
         elif self.move_t >= self.move.duration + HOME_SETTLE:
-            self._end_move(reached=False)
             self._fault(
                 f"home: unable to reach home position, still {off:.3f} rad (or m) off "
                 f"{HOME_SETTLE:g} s after the move (tolerance {HOME_TOLERANCE:g})"

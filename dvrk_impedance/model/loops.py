@@ -117,7 +117,7 @@ class Closure:
         # Least squares on the passive joints' constraint columns: Eigen's complete orthogonal
         # decomposition gives numpy's pinv / lstsq (minimum norm: a planar loop's third
         # row is redundant) at a fortieth of their cost on these small matrices.
-        self._cod = eigenpy.CompleteOrthogonalDecomposition(3 * len(self.frames), len(self.ip))
+        self._cod = self._decomposition()
         q_full = np.zeros(self.nq_full)
         q_full[self.ia] = self.home
         q_full, residual = self.close(q_full, iterations=100)
@@ -188,9 +188,12 @@ class Closure:
         other = object.__new__(Closure)
         other.__dict__.update(self.__dict__)
         other.data = self.model.createData()
-        other._cod = eigenpy.CompleteOrthogonalDecomposition(*self._cod.matrixQTZ().shape)
+        other._cod = other._decomposition()
         other._last_full = self._last_full.copy()
         return other
+
+    def _decomposition(self):
+        return eigenpy.CompleteOrthogonalDecomposition(3 * len(self.frames), len(self.ip))
 
     def residuals(self, q_full) -> np.ndarray:
         pin.framesForwardKinematics(self.model, self.data, q_full)
@@ -243,13 +246,9 @@ class Closure:
         S[self.ip] = -Jp_pinv @ Jc[:, self.ia]
         return S, Jp_pinv
 
-    def acceleration_bias(self, q_full, v_full) -> np.ndarray:
-        """b (nv_full,): a_full = S a + b keeps the loops closed (Jc a_full + Jcdot v_full = 0)."""
-        return self._acceleration_bias(
-            q_full, v_full, self._velocity_map(self.constraint(q_full)[1])[1]
-        )
-
     def _acceleration_bias(self, q_full, v_full, Jp_pinv):
+        """b (nv_full,): a_full = S a + b keeps the loops closed (Jc a_full + Jcdot v_full = 0);
+        Jp_pinv from `_velocity_map` at q_full."""
         model, data = self.model, self.data
         pin.forwardKinematics(model, data, q_full, v_full, np.zeros(self.nq_full))
         jcdot_v = np.concatenate(
@@ -264,7 +263,7 @@ class Closure:
         return bias
 
     def coupling(self, q, v=None):
-        """(q_full, S, v_full, b) for actuated q (and v): the loops closed, v_full = S v and
+        """(q_full, v_full, S, b) for actuated q (and v): the loops closed, v_full = S v and
         a_full = S a + b, from one solve and one constraint Jacobian (None for v_full and b
         without v). For loops solved each call; a parallelogram has `P` and `c`."""
         q = np.asarray(q, dtype=float)
@@ -279,9 +278,9 @@ class Closure:
         S, Jp_pinv = self._velocity_map(Jc)
         self._last_S = S
         if v is None:
-            return q_full.copy(), S, None, None
+            return q_full.copy(), None, S, None
         v_full = S @ np.asarray(v, dtype=float)
-        return q_full.copy(), S, v_full, self._acceleration_bias(q_full, v_full, Jp_pinv)
+        return q_full.copy(), v_full, S, self._acceleration_bias(q_full, v_full, Jp_pinv)
 
     def _affine_coupling(self, q_full0):
         """(P, c) with q_full = P q + c when the loops are affine (parallelograms), else None."""
@@ -324,8 +323,7 @@ class Closure:
         """(nq_full,) positions of every movable tree joint for actuated q, loops closed."""
         if self.P is not None:
             return self.P @ q + self.c
-        self._last_full = self.solve(q, self._last_full)
-        return self._last_full.copy()
+        return self.coupling(q)[0]
 
 
 def _worst(r) -> float:

@@ -188,12 +188,6 @@ class Robot:
             return q.copy()
         return self.closure.configuration(q)
 
-    def _coupled(self, q, v=None):
-        """Slow path for loops solved each call: q_full, v_full, S, and the passive joints'
-        acceleration bias b (a_full = S a + b), from one solve (`Closure.coupling`)."""
-        q_full, S, v_full, bias = self.closure.coupling(q, v)
-        return q_full, v_full, S, bias
-
     def _init_springs(self):
         """Joint springs of the tree (passive joints too), in full-q order."""
         k, q_eq = np.zeros(self.nq_full), np.zeros(self.nq_full)
@@ -216,7 +210,7 @@ class Robot:
         elif coupled is not None:
             q_full, S = coupled
         else:
-            q_full, _, S, _ = self._coupled(q)
+            q_full, _, S, _ = self.closure.coupling(q)
         tau = -self._k_full * (q_full - self._q_eq_full)
         return tau if S is None else S.T @ tau
 
@@ -225,7 +219,7 @@ class Robot:
         if self._dm is not None:
             g = pin.computeGeneralizedGravity(self._dm, self._dd, np.asarray(q, dtype=float))
             return g - self.spring_torque(q) if self._springs else g.copy()
-        q_full, _, S, _ = self._coupled(q)
+        q_full, _, S, _ = self.closure.coupling(q)
         g = S.T @ pin.computeGeneralizedGravity(self.model, self.data, q_full)
         return g - self.spring_torque(q, (q_full, S)) if self._springs else g
 
@@ -233,7 +227,7 @@ class Robot:
         """(n,n) joint-space inertia M(q), armature included."""
         if self._dm is not None:
             return pin.crba(self._dm, self._dd, np.asarray(q, dtype=float)).copy()
-        q_full, _, S, _ = self._coupled(q)
+        q_full, _, S, _ = self.closure.coupling(q)
         M = pin.crba(self.model, self.data, q_full)  # Pinocchio 4 fills both triangles
         return S.T @ M @ S
 
@@ -243,7 +237,7 @@ class Robot:
             q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
             h = pin.nonLinearEffects(self._dm, self._dd, q, v)
             return h - self.spring_torque(q) if self._springs else h.copy()
-        q_full, v_full, S, bias = self._coupled(q, v)
+        q_full, v_full, S, bias = self.closure.coupling(q, v)
         M = pin.crba(self.model, self.data, q_full)
         h = S.T @ (pin.nonLinearEffects(self.model, self.data, q_full, v_full) + M @ bias)
         return h - self.spring_torque(q, (q_full, S)) if self._springs else h
@@ -261,7 +255,7 @@ class Robot:
         if self._dm is not None:
             q = np.asarray(q, dtype=float)
             return pin.computeFrameJacobian(self._dm, self._dd, q, self._ee_direct, LWA)
-        q_full, _, S, _ = self._coupled(q)
+        q_full, _, S, _ = self.closure.coupling(q)
         return pin.computeFrameJacobian(self.model, self.data, q_full, self.ee_frame, LWA) @ S
 
     def ee_bias_acceleration(self, q, v) -> np.ndarray:
@@ -271,7 +265,7 @@ class Robot:
             q, v, a = np.asarray(q, dtype=float), np.asarray(v, dtype=float), self._zero_a
         else:
             model, data, ee = self.model, self.data, self.ee_frame
-            q, v, _, a = self._coupled(q, v)
+            q, v, _, a = self.closure.coupling(q, v)
         pin.forwardKinematics(model, data, q, v, a)
         return pin.getFrameClassicalAcceleration(model, data, ee, LWA).vector.copy()
 
@@ -301,7 +295,7 @@ class Robot:
         """`compute` for loops solved each call: one solve, then the pass of the direct path
         over the tree, projected (a_full = S a + b: the passive joints' bias b enters Jdot v
         as the tree's acceleration and h as M_full b)."""
-        q_full, v_full, S, bias = self._coupled(q, v)
+        q_full, v_full, S, bias = self.closure.coupling(q, v)
         model, data, ee = self.model, self.data, self.ee_frame
         pin.forwardKinematics(model, data, q_full, v_full, bias)
         oMee = pin.updateFramePlacement(model, data, ee).homogeneous
