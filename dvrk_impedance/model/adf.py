@@ -107,8 +107,12 @@ def _given_inertia(r: Reader, node: dict, inertial: np.ndarray):
     return Ri @ np.diag(principal) @ Ri.T
 
 
-def _estimated_inertia(r: Reader, mass, mesh, scale, shapes):
-    """(centroid, inertia about it, source) from the mesh, else the first shape."""
+MISSING = "missing"  # inertia_source of a body with mass, no inertia and nothing to compute it
+
+
+def _estimated_inertia(mass, mesh, scale, shapes):
+    """(centroid, inertia about it, source) from the mesh, else the first shape, else
+    (zeros, MISSING)."""
     if mesh is not None:
         tri = geometry.read_stl(mesh) * scale
         solid = geometry.mesh_inertia(tri, mass)
@@ -122,7 +126,8 @@ def _estimated_inertia(r: Reader, mass, mesh, scale, shapes):
         R = s.pose[:3, :3]
         inertia = R @ geometry.shape_inertia(s, mass) @ R.T
         return geometry.shape_centroid(s), inertia, f"shape {s.kind}"
-    raise r.error("inertia", "missing, and there is no mesh or shape to compute it from")
+    # Needed only if the body moves: the root (e.g. `world`) is the fixed base (see parse).
+    return np.zeros(3), np.zeros((3, 3)), MISSING
 
 
 def _read_body(path: Path, top: dict, key: str, node) -> Body:
@@ -138,14 +143,14 @@ def _read_body(path: Path, top: dict, key: str, node) -> Body:
     inertial = r.pose("inertial offset")
     shapes = _read_shapes(r, node, scale)
     mesh = None
-    if isinstance(node.get("mesh"), str):
+    if isinstance(node.get("mesh"), str) and node["mesh"].strip():  # '': no geometry
         mesh = _resolve_mesh(r, top, node["mesh"])
 
     com = inertial[:3, 3].copy() if r.has("inertial offset") else None
     inertia = _given_inertia(r, node, inertial)
     source = "none" if inertia is None else "given"
     if inertia is None and mass > 0:
-        centroid, inertia, source = _estimated_inertia(r, mass, mesh, scale, shapes)
+        centroid, inertia, source = _estimated_inertia(mass, mesh, scale, shapes)
         if com is None:
             com = centroid
         else:  # the given centre of mass wins; the inertia is taken about it
@@ -370,6 +375,14 @@ def parse(path, *, gravity=None) -> Description:
     _unique(path, joints, "joint")
 
     tree, loops, root, ignored = spanning_tree(path, bodies, joints)
+    for j in tree:
+        if bodies[j.child].inertia_source == MISSING:
+            raise DescriptionError(
+                path,
+                bodies[j.child].key,
+                "inertia",
+                "missing, and there is no mesh or shape to compute it from",
+            )
     _assign_roles(path, bodies, tree, loops)
     settle_loops(path, root, tree, loops)
 

@@ -34,6 +34,9 @@ TYPE_NAMES = {
     "angular spring": ("revolute", True),
 }
 LOOP_TOLERANCE = 1e-3  # [m] closure residual above which a loop "cannot close"
+# [m] pivots of a loop this far apart at the zero pose are closed by solving its passive joints
+# (AMBF's ECM file leaves a p2p 2.3 mm open; Bullet pulls it shut); farther: a wrong pivot.
+LOOP_GAP_LIMIT = 0.01
 SHAPES = ("box", "sphere", "cylinder", "capsule", "cone")
 LOOP_AXIS_TOLERANCE = math.radians(5.0)
 
@@ -55,11 +58,11 @@ def transform(R: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Shortest rotation taking unit vector a onto unit vector b.
+    """Shortest rotation taking unit vector a onto unit vector b (Eigen's FromTwoVectors).
 
-    For opposite vectors the half turn is about the normal Bullet's shortestArcQuat picks
-    (btPlaneSpace1), which Eigen's FromTwoVectors does not: the child's angle about the joint
-    axis depends on that choice.
+    For opposite vectors any half turn about a normal of a will do, and the child's angle
+    about the joint axis depends on which: AMBF's `afUtils::getRotBetweenVectors` turns about
+    a x (1, 0, 0), or a x (0, 1, 0) when a is along x; Eigen picks another.
     """
     if float(np.dot(a, b)) > -1.0 + 1e-12:
         return pin.Quaternion.FromTwoVectors(a, b).toRotationMatrix()
@@ -122,6 +125,7 @@ class Joint:
     equilibrium: float = 0.0
     declared_type: str = ""  # the ADF type name, e.g. "torsion spring"
     demoted: bool = False  # not passive in the file, but the loops determine it
+    gap: float = 0.0  # [m] loop joints: how far apart the pivots are at the zero pose
 
     # Derived at parse time; `axis` may be re-aligned for loops (see align_loop_axes).
     placement: np.ndarray = field(default=None, repr=False)  # (4,4) child in parent at q = 0
@@ -138,6 +142,11 @@ class Joint:
     @property
     def movable(self) -> bool:
         return self.type not in ("fixed", "p2p")
+
+    @property
+    def spring(self) -> bool:
+        """A spring joint (linear or torsion): passive by nature, it may close a loop."""
+        return TYPE_NAMES.get(self.declared_type, ("", False))[1]
 
     def child_in_parent(self, q: float) -> np.ndarray:
         """(4,4) pose of the child frame in the parent frame at joint position q: a rotation
@@ -275,38 +284,41 @@ def _loop_groups(root, tree, loops):
 
 
 def settle_loops(path, root, tree, loops):
-    """Check each group of loops can close, demote the non-passive joints the loops determine
-    to passive, and make the passive axes exactly parallel to the group's actuated axis.
+    """Measure each loop's gap at the zero pose, check each group of loops can close, demote
+    the non-passive joints the loops determine to passive, and make the passive axes exactly
+    parallel to the group's actuated axis.
 
-    ADF exporters round axes to 4 decimals, so a planar parallelogram arrives with axes a few
-    milliradians apart: as a spatial mechanism it could then only close at one pose. Axes
-    further apart than LOOP_AXIS_TOLERANCE mean the loop cannot close at all.
+    A gap up to LOOP_GAP_LIMIT is closed later by solving the passive joints (`loops.Closure`,
+    which refuses a loop that cannot close). ADF exporters round axes to 4 decimals, so a
+    planar parallelogram arrives with axes a few milliradians apart: as a spatial mechanism it
+    could then only close at one pose. Axes further apart than LOOP_AXIS_TOLERANCE mean the
+    loop cannot close at all.
     """
     T = _zero_pose(root, tree)
     for j in loops:
-        if j.type != "p2p":
-            continue
         a = T[j.parent][:3, :3] @ j.parent_pivot + T[j.parent][:3, 3]
         b = T[j.child][:3, :3] @ j.child_pivot + T[j.child][:3, 3]
-        if np.linalg.norm(a - b) > LOOP_TOLERANCE:
+        j.gap = float(np.linalg.norm(a - b))
+        if j.type == "p2p" and j.gap > LOOP_GAP_LIMIT:
             raise DescriptionError(
                 path,
                 j.key,
                 "child pivot",
-                f"the p2p pivots do not coincide at the zero pose: "
-                f"{np.linalg.norm(a - b) * 1e3:.1f} mm apart (parent pivot at "
-                f"{np.round(a, 4).tolist()}, child pivot at {np.round(b, 4).tolist()})",
+                f"the p2p pivots do not coincide at the zero pose: {j.gap * 1e3:.1f} mm apart, "
+                f"more than the {LOOP_GAP_LIMIT * 1e3:g} mm a loop is closed across (parent "
+                f"pivot at {np.round(a, 4).tolist()}, child pivot at {np.round(b, 4).tolist()})",
             )
     groups, side, depth = _loop_groups(root, tree, loops)
     for group, inside in groups:
-        if not any(j.role == "passive" for j in inside):
+        if not any(j.role == "passive" or j.spring for j in inside):
             raise DescriptionError(
                 path,
                 group[0].key,
                 "parent",
-                "the loop cannot close: it has no passive joint to move",
+                "the loop cannot close: it has no passive (or spring) joint to move",
             )
-        driven = [j for j in inside if j.role == "actuated"] or inside
+        driven = [j for j in inside if j.role == "actuated" and not j.spring]
+        driven = driven or [j for j in inside if j.role == "actuated"] or inside
         ref_joint = min(driven, key=lambda j: depth[j.child])
         ref = T[ref_joint.child][:3, :3] @ ref_joint.axis
         _check_axes(path, T, group, inside, ref_joint, ref)
@@ -351,7 +363,8 @@ def _demote_dependent(T, group, inside, ref, side, depth):
     keeps it, as AMBF does, but the coupling ignores it (the file's rounded pivots make it
     slightly inconsistent with the others). Then the passive joints' columns must span the
     actuated ones': if not, non-passive joints become passive, the deepest first (AMBF drives
-    only the joints it is told to; the PSM marks one of its parallelogram joints active).
+    only the joints it is told to; the PSM marks one of its parallelogram joints active), and
+    spring joints before any other (AMBF's springy MTM makes its parallelogram of springs).
     """
     pivots = {id(j): T[j.child][:3, :3] @ j.child_pivot + T[j.child][:3, 3] for j in inside}
 
@@ -377,7 +390,10 @@ def _demote_dependent(T, group, inside, ref, side, depth):
         else:
             loop.role = "redundant"
     passive = [j for j in inside if j.role == "passive"]
-    actuated = sorted((j for j in inside if j.role == "actuated"), key=lambda j: -depth[j.child])
+    # Springs first (passive by nature), then the deepest joints.
+    actuated = sorted(
+        (j for j in inside if j.role == "actuated"), key=lambda j: (not j.spring, -depth[j.child])
+    )
     target = rank(kept, passive + actuated)
     for j in actuated:
         if rank(kept, passive) >= target:

@@ -35,6 +35,8 @@ def describe(robot) -> str:
         )
         if j.demoted:
             note += ", not passive in the file but determined by the loops"
+        if j.gap > 1e-6:
+            note += f", pivots {j.gap * 1e3:.2f} mm apart at the zero pose: closed by solving"
         if j.role == "redundant":
             note += ", closed by the other loops already: left out"
         if j.stiffness:
