@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from dvrk_impedance.experiments import checks, scenarios
+from dvrk_impedance.experiments import checks, scenarios, theory
 from dvrk_impedance.experiments.teleop_check import teleop_figures
 from dvrk_impedance.experiments.teleop_inprocess import run_teleop
 from dvrk_impedance.model.robot import config_dir, load
@@ -46,7 +46,7 @@ def main() -> int:
     base = yaml.safe_load(path.read_text())
     mtm = load("mtm")
     K = float(base["controller"]["stiffness"][2])
-    Lambda = checks.task_inertia(mtm, mtm.home)[0][2, 2]
+    Lambda = theory.task_inertia(mtm, mtm.home)[0][2, 2]
     D = 2 * float(base["controller"]["damping_ratio"]) * np.sqrt(Lambda * K)
     psm = load("psm")
     k_insertion = default_gains(psm)[0][psm.joint_names.index("outer_insertion")]

@@ -14,7 +14,7 @@ import pytest
 from rosbags.typesys import Stores, get_typestore
 
 from dvrk_impedance.bags import BagWriter, read_bag
-from dvrk_impedance.experiments import analyze, metrics, plots
+from dvrk_impedance.experiments import analyze, metrics, plots, theory, trace
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
@@ -167,10 +167,15 @@ def test_summary_counts_and_rates(result):
     json.dumps(result, allow_nan=False)  # plain JSON
 
 
+def _event(result, kind):
+    return next(e for e in result["arms"]["MTMR"]["events"] if e["event"] == kind)
+
+
 def test_step_response_overshoot_damping_settling(result):
-    x = result["arms"]["MTMR"]["axes"]["x"]
-    assert x["event"] == "setpoint_step"
-    assert x["event_time_s"] == pytest.approx(T_STEP, abs=1e-9)
+    steps = _event(result, "setpoint steps")
+    assert steps["count"] == 1 and "step response" in steps["model"]
+    x = steps["steps"][0]
+    assert x["axis"] == "x" and x["t_s"] == pytest.approx(T_STEP, abs=1e-9)
     overshoot = math.exp(-math.pi * ZETA / math.sqrt(1 - ZETA**2))  # 0.3723 for zeta 0.3
     assert x["overshoot_pct"] == pytest.approx(100 * overshoot, abs=0.01)
     assert x["damping_ratio"] == pytest.approx(ZETA, abs=1e-4)
@@ -181,40 +186,50 @@ def test_step_response_overshoot_damping_settling(result):
     t, desired, measured, _f = synthetic_signals()
     last_outside = max(i for i in range(N) if t[i] >= T_STEP and abs(measured[i, 0] - STEP) > 5e-4)
     assert x["settling_time_s"] == pytest.approx(t[last_outside + 1] - T_STEP, abs=1e-9)
+    first_in = min(i for i in range(N) if t[i] >= T_STEP and abs(measured[i, 0] - STEP) <= 5e-4)
+    assert x["arrival_s"] == pytest.approx(t[first_in] - T_STEP, abs=1e-9)
     # tracking error over all samples, here on identical stamps
     error = measured[:, 0] - desired[:, 0]
-    assert x["rms_error_m"] == pytest.approx(math.sqrt(sum(e * e for e in error) / N), rel=1e-9)
-    assert x["max_error_m"] == pytest.approx(STEP, rel=1e-12)  # at the step instant
-    assert x["steady_deflection_m"] == pytest.approx(0.0, abs=1e-9)
-    assert x["stiffness_n_per_m"] is None  # no force along x
+    tracking = result["arms"]["MTMR"]["tracking"]["axes"]["x"]
+    assert tracking["rms_error_m"] == pytest.approx(math.sqrt(sum(e * e for e in error) / N))
+    assert tracking["max_error_m"] == pytest.approx(STEP, rel=1e-12)  # at the step instant
 
 
 def test_constant_push_gives_deflection_force_and_stiffness(result):
-    y = result["arms"]["MTMR"]["axes"]["y"]
-    assert result["arms"]["MTMR"]["force_topic"] == "/MTMR/spatial/measured_cf"
-    assert y["event"] == "push"
-    assert y["event_time_s"] == pytest.approx(T_PUSH, abs=1e-9)
-    assert y["steady_deflection_m"] == pytest.approx(FORCE / STIFFNESS, rel=1e-9)
-    assert y["steady_force_n"] == pytest.approx(FORCE, rel=1e-12)
+    arm = result["arms"]["MTMR"]
+    assert arm["force_source"]["topic"] == "/MTMR/spatial/measured_cf"  # no applied wrench
+    push = _event(result, "push")
+    assert push["t_on_s"] == pytest.approx(T_PUSH, abs=1e-9) and push["t_off_s"] is None
+    assert list(push["axes"]) == ["y"]  # the axis the push is along
+    y = push["axes"]["y"]
+    assert y["kind"] == "sustained push" and y["model"].startswith("static deflection")
+    assert y["static_deflection_m"] == pytest.approx(FORCE / STIFFNESS, rel=1e-9)
+    assert y["force_n"] == pytest.approx(FORCE, rel=1e-12)
     assert y["stiffness_n_per_m"] == pytest.approx(STIFFNESS, rel=1e-9)
-    assert y["overshoot_pct"] == pytest.approx(0.0, abs=1e-9)  # first order: no overshoot
-    assert y["damping_ratio"] is None
+    assert y["step_overshoot_ratio"] == pytest.approx(0.0, abs=1e-9)  # first order
     # |y - yf| = d e^(-t/tau) <= 0.5 mm from t = tau ln(d / 0.5 mm), rounded up to a sample
     expected = math.ceil(TAU * math.log((FORCE / STIFFNESS) / 5e-4) * RATE) / RATE
     assert y["settling_time_s"] == pytest.approx(expected, abs=1.01 / RATE)
-    z = result["arms"]["MTMR"]["axes"]["z"]
+    z = arm["tracking"]["axes"]["z"]
     assert z["rms_error_m"] == 0.0 and z["max_error_m"] == 0.0
-    assert z["stiffness_n_per_m"] is None and z["overshoot_pct"] is None
+    # what the poses-only bag cannot give, and why
+    assert "measured_js" in arm["unavailable"]["joint_drift"]
+    assert "released" in arm["unavailable"]["damping_ratio"]
 
 
-def test_setpoint_interpolated_onto_measured_stamps():
+def test_stamps_matched_else_interpolated_inside_the_span():
     t_measured = np.arange(1001) / 1000
     t_setpoint = np.arange(10, 91) / 100  # 100 Hz, shorter span: 0.1 .. 0.9 s
     ramp = np.column_stack([t_setpoint, 2 * t_setpoint, np.zeros_like(t_setpoint)])
-    mask, desired = metrics.interpolate_setpoint(t_measured, t_setpoint, ramp)
-    assert t_measured[mask][0] == pytest.approx(0.1) and t_measured[mask][-1] == pytest.approx(0.9)
-    np.testing.assert_allclose(desired[:, 0], t_measured[mask], atol=1e-12)
-    np.testing.assert_allclose(desired[:, 1], 2 * t_measured[mask], atol=1e-12)
+    desired = trace.at_stamps(t_setpoint, ramp, t_measured)
+    inside = (t_measured >= 0.1 - 1e-12) & (t_measured <= 0.9 + 1e-12)
+    assert np.all(np.isnan(desired[~inside])) and not np.any(np.isnan(desired[inside]))
+    np.testing.assert_allclose(desired[inside, 0], t_measured[inside], atol=1e-12)
+    np.testing.assert_allclose(desired[inside, 1], 2 * t_measured[inside], atol=1e-12)
+    # of two samples with one stamp, the last
+    twice = trace.at_stamps(np.array([0.0, 0.5, 0.5, 1.0]), np.array([0.0, 1.0, 3.0, 4.0]),
+                            np.array([0.5]))  # fmt: skip
+    assert twice[0, 0] == 3.0
 
 
 def test_damping_ratio_formulas():
@@ -260,7 +275,8 @@ def test_cli_json_and_plots(run_bag, tmp_path):
     out = run_cli(run_bag, "--json", "--plot", tmp_path)
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
-    assert data["arms"]["MTMR"]["axes"]["y"]["stiffness_n_per_m"] == pytest.approx(STIFFNESS)
+    push = next(e for e in data["arms"]["MTMR"]["events"] if e["event"] == "push")
+    assert push["axes"]["y"]["stiffness_n_per_m"] == pytest.approx(STIFFNESS)
     assert len(data["plots"]) == 4 and all(Path(p).exists() for p in data["plots"])
     text = run_cli(run_bag)
     assert text.returncode == 0, text.stderr
@@ -306,7 +322,7 @@ def test_second_order_response_matches_the_closed_form():
     m, k, F = 0.5, 450.0, 2.0
     t = np.arange(0, 1, 1e-3)
     d = 2 * ZETA * math.sqrt(m * k)
-    x = metrics.second_order_response(
+    x = theory.second_order_response(
         np.array([[m]]), np.array([[d]]), np.array([[k]]), [(0.1, np.array([F]))], t
     )[:, 0]
     omega = math.sqrt(k / m)
@@ -321,7 +337,7 @@ def test_second_order_response_matches_the_closed_form():
     L = np.array([[0.4, 0.1], [0.1, 0.3]])
     K = np.diag([100.0, 400.0])
     t = np.arange(0, 5, 1e-3)
-    x = metrics.second_order_response(L, 2 * np.sqrt(L * K), K, [(0.0, np.array([1.0, 1.0]))], t)
+    x = theory.second_order_response(L, 2 * np.sqrt(L * K), K, [(0.0, np.array([1.0, 1.0]))], t)
     np.testing.assert_allclose(x[-1], [0.01, 0.0025], rtol=1e-6)
 
 
@@ -332,14 +348,19 @@ def test_pulse_response_definitions():
     back = np.interp(t, [0.7, 0.72], [0.004, -0.001])
     swing = -0.001 * np.exp(-(t - 0.72) / 0.05)
     dev = np.where(t < 0.5, 0.0, np.where(t < 0.7, 0.004, np.where(t < 0.72, back, swing)))
-    r = metrics.pulse_response(t, dev, 0.5, 0.7, band=5e-4)
+    r = metrics.push_response(t, dev, 0.5, 0.7, band=5e-4)
+    # held at 4 mm for the last half of its 0.2 s: settled, a sustained push (no force given)
+    assert r["kind"] == "sustained push" and r["static_deflection_m"] == pytest.approx(0.004)
+    assert r["stiffness_n_per_m"] is None
     assert r["peak_deviation_m"] == pytest.approx(0.004)
     assert r["overshoot_ratio"] == pytest.approx(0.001 / 0.004, rel=1e-6)
     # |dev| <= 0.5 mm once exp(-(t - 0.72) / 0.05) <= 1/2
-    assert r["settling_time_s"] == pytest.approx(0.02 + 0.05 * math.log(2), abs=1.01e-3)
-    assert metrics.pulse_response(t, -dev, 0.5, 0.7)["overshoot_ratio"] == r["overshoot_ratio"]
-    never = metrics.pulse_response(t, np.where(t < 0.5, 0.0, 0.004), 0.5, 0.7, band=5e-4)
-    assert never["settling_time_s"] is None and never["overshoot_ratio"] == 0.0
+    assert r["return_settling_time_s"] == pytest.approx(0.02 + 0.05 * math.log(2), abs=1.01e-3)
+    flipped = metrics.push_response(t, -dev, 0.5, 0.7)
+    assert flipped["overshoot_ratio"] == r["overshoot_ratio"]
+    never = metrics.push_response(t, np.where(t < 0.5, 0.0, 0.004), 0.5, 0.7, band=5e-4)
+    assert never["return_settling_time_s"] is None and never["overshoot_ratio"] == 0.0
+    assert never["damping_ratio"] is None and never["damping_ratio_min"] == 0.9
 
 
 def test_hooke_ratio_and_completion_time():

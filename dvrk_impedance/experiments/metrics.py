@@ -3,11 +3,14 @@
 Arrays in, plain numbers out: times in s (increasing), positions in m, forces in N. The
 tracking error is ``e(t) = y(t) - d(t)`` (measured minus desired) per Cartesian axis x, y, z.
 
-- transients: :func:`step_response` (a setpoint jump or a sustained push), :func:`pulse_response`
-  (a push that is released: the return), :func:`settling_time` shared by both;
+- events: :func:`push_events` (pushes from a force record), :func:`setpoint_steps`;
+- transients: :func:`push_response` (a push: a pulse's free return, with its second-order fit
+  :func:`free_response_fit`, or a sustained push's static deflection and stiffness),
+  :func:`step_response` (a setpoint jump), :func:`settling_time` shared by them;
 - tracking: :func:`tracking_error`; stiffness: :func:`hooke_ratio`; line loops:
-  :func:`completion_time`; noise: :func:`velocity_noise`;
-- theory: :func:`second_order_response`, the response of ``Lambda e'' + D e' + K e = F(t)``.
+  :func:`completion_time`, :func:`arrival_times`; noise: :func:`velocity_noise`.
+
+The model each prediction compares against is in :mod:`.theory`.
 """
 
 from __future__ import annotations
@@ -22,29 +25,23 @@ AXES = ("x", "y", "z")
 DEFAULT_BAND = 5e-4  # m, settling band half-width
 DEFAULT_STEP_MIN = 1e-3  # m, smallest setpoint jump between two samples counted as a step
 DEFAULT_FORCE_MIN = 0.2  # N, force magnitude that marks a push (onset / release at half)
-DEFAULT_STEADY_FRACTION = 0.2  # last fraction of the response window taken as steady state
+DEFAULT_STEADY_FRACTION = 0.2  # last fraction of a setpoint step's window taken as steady state
+DEFAULT_STEADY = 0.5  # s, the end of a push's hold averaged as its static deflection
+DEFAULT_SMOOTHING = 50  # samples of the moving average velocity noise is measured against
 PRE_EVENT_WINDOW = 0.05  # s, averaging window for the value before an event
 MIN_DEFLECTION = 1e-6  # m, below this the stiffness F/deflection is undefined
 MIN_OVERSHOOT = 1e-3  # fraction: a smaller overshoot is noise (it would mean zeta > 0.91)
+# A return that swings through the path by less than a second-order system with this damping
+# ratio would is reported as "no overshoot: damping ratio NO_OVERSHOOT_ZETA or more": the
+# damping of an arm that does not overshoot cannot be read from its return.
+NO_OVERSHOOT_ZETA = 0.9
 
 
-def interpolate_setpoint(
-    t_measured: np.ndarray, t_setpoint: np.ndarray, p_setpoint: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Desired position at the measured stamps.
-
-    :param t_measured: (N,) measured stamps, s, increasing.
-    :param t_setpoint: (M,) setpoint stamps, s.
-    :param p_setpoint: (M, 3) desired positions, m.
-    :returns: (mask (N,) bool of measured samples inside the setpoint's span,
-        d (K, 3) desired positions at ``t_measured[mask]``).
-    """
-    order = np.argsort(t_setpoint, kind="stable")
-    ts, ps = t_setpoint[order], p_setpoint[order]
-    mask = (t_measured >= ts[0]) & (t_measured <= ts[-1])
-    tm = t_measured[mask]
-    d = np.column_stack([np.interp(tm, ts, ps[:, k]) for k in range(ps.shape[1])])
-    return mask, d
+def overshoot_of(zeta: float) -> float:
+    """Fractional step overshoot of a 2nd-order system (no zeros): exp(-pi zeta / sqrt(1 -
+    zeta^2)), 0 from zeta 1 on. It is also a free return's swing through its rest over its
+    starting deflection, when it starts at rest (at the peak of a push)."""
+    return math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)) if zeta < 1 else 0.0
 
 
 def damping_from_overshoot(overshoot: float) -> float | None:
@@ -168,34 +165,6 @@ def step_response(
     return result
 
 
-def pulse_response(
-    t: np.ndarray, dev: np.ndarray, t_on: float, t_off: float, *, band: float = DEFAULT_BAND
-) -> dict[str, float | None]:
-    """The return after a push that starts at ``t_on`` and is released at ``t_off``.
-
-    :param t: (N,) stamps, s. :param dev: (N,) deviation from the path on the pushed axis, m
-        (NaN samples are dropped). Definitions, with s the sign of the mean deviation during
-        the push:
-
-    - ``peak_deviation_m`` P = max over ``t >= t_on`` of s dev;
-    - ``overshoot_ratio`` = max(0, max over ``t >= t_off`` of -s dev) / P: how far the arm
-      swings through the path on its way back, as a fraction of how far it was pushed;
-    - ``settling_time_s``: :func:`settling_time` of dev within ``band`` after ``t_off``.
-    """
-    finite = np.isfinite(dev)
-    t, dev = t[finite], dev[finite]
-    during = (t >= t_on) & (t <= t_off)
-    sign = float(np.sign(dev[during].mean())) if during.any() else 1.0
-    after_on, after_off = t >= t_on, t >= t_off
-    peak = float(np.max(sign * dev[after_on]))
-    swing = max(0.0, float(np.max(-sign * dev[after_off])))
-    return {
-        "peak_deviation_m": peak,
-        "overshoot_ratio": swing / peak if peak > 0 else None,
-        "settling_time_s": settling_time(t[after_off], dev[after_off], t_off, band),
-    }
-
-
 def tracking_error(error: np.ndarray) -> dict[str, float]:
     """RMS and maximum of the error's norm |e(t)| over its finite samples, m."""
     e = np.linalg.norm(error, axis=1)
@@ -244,79 +213,149 @@ def velocity_noise(v: np.ndarray, width: int) -> float:
     return float(np.linalg.norm(v - smooth, axis=1)[width:-width].max())
 
 
-def first_step(t_sp: np.ndarray, p_sp: np.ndarray, step_min: float) -> float | None:
-    """Stamp of the sample after the largest jump between consecutive setpoints, if >= step_min."""
-    if len(t_sp) < 2:
+def setpoint_steps(t: np.ndarray, target: np.ndarray, step_min: float) -> list[int]:
+    """Indices k where the desired position (N, 3) jumps by at least ``step_min`` [m] (norm)
+    from sample k - 1 to k (NaN samples skipped)."""
+    finite = np.flatnonzero(np.all(np.isfinite(target), axis=1))
+    jumps = np.linalg.norm(np.diff(target[finite], axis=0), axis=1)
+    return [int(finite[i + 1]) for i in np.flatnonzero(jumps >= step_min)]
+
+
+def push_events(
+    t: np.ndarray, force: np.ndarray, force_min: float = DEFAULT_FORCE_MIN
+) -> list[tuple[float, float | None]]:
+    """(onset, release) of each push in a force record (N, 3) [N] on stamps t (N,) [s]: the
+    magnitude first at or above ``force_min``, then first below half of it (release None:
+    held to the end)."""
+    magnitude = np.linalg.norm(np.nan_to_num(force), axis=1)
+    events: list[tuple[float, float | None]] = []
+    k = 0
+    while True:
+        on = np.flatnonzero(magnitude[k:] >= force_min)
+        if not len(on):
+            return events
+        onset = k + int(on[0])
+        off = np.flatnonzero(magnitude[onset:] < force_min / 2)
+        if not len(off):
+            return [*events, (float(t[onset]), None)]
+        k = onset + int(off[0])
+        events.append((float(t[onset]), float(t[k])))
+
+
+def free_response_fit(t: np.ndarray, x: np.ndarray) -> dict[str, float] | None:
+    """Damping ratio and natural frequency of ``x`` (N,) [m] on stamps t (N,) [s] taken as the
+    free response of a second-order system about a rest value: the least-squares fit of
+    x[k+2] = a1 x[k+1] + a2 x[k] + c (exact for such a response, sampled evenly; the samples
+    are put on an even grid at their median step first), whose two poles z give s = ln(z)/dt,
+    omega_n = sqrt(s1 s2), zeta = -(s1 + s2) / (2 omega_n). None with fewer than 10 samples or
+    unstable poles."""
+    if len(t) < 10:
         return None
-    jumps = np.abs(np.diff(p_sp))
-    k = int(np.argmax(jumps))
-    return float(t_sp[k + 1]) if jumps[k] >= step_min else None
+    dt = float(np.median(np.diff(t)))
+    grid = np.arange(t[0], t[-1] + dt / 2, dt)
+    xs = np.interp(grid, t, x)
+    A = np.column_stack([xs[1:-1], xs[:-2], np.ones(len(xs) - 2)])
+    a1, a2, _ = np.linalg.lstsq(A, xs[2:], rcond=None)[0]
+    z = np.roots([1.0, -a1, -a2]).astype(complex)
+    if np.any(np.abs(z) >= 1) or np.any(z == 0):
+        return None
+    s = np.log(z) / dt
+    omega = math.sqrt(abs(s[0] * s[1]))
+    return {"damping_ratio": float(-(s[0] + s[1]).real / (2 * omega)), "omega_n_rad_s": omega}
 
 
-def push_window(t_f: np.ndarray, force: np.ndarray, force_min: float) -> tuple[float, float]:
-    """(onset, release) stamps of a push: |F| first >= force_min, then first < force_min / 2.
-
-    NaN onset when no push; release = last stamp when the push lasts to the end.
-    """
-    magnitude = np.linalg.norm(force, axis=1)
-    on = np.flatnonzero(magnitude >= force_min)
-    if len(on) == 0:
-        return math.nan, math.nan
-    onset = int(on[0])
-    off = np.flatnonzero(magnitude[onset:] < force_min / 2)
-    release = float(t_f[onset + off[0]]) if len(off) else float(t_f[-1])
-    return float(t_f[onset]), release
-
-
-# --- theory ---------------------------------------------------------------------------------
-
-
-def _expm(A: np.ndarray) -> np.ndarray:
-    """Matrix exponential: scaling and squaring of a degree-16 Taylor series (numpy has none;
-    exact enough for the small, well-conditioned state matrices used here)."""
-    norm = np.linalg.norm(A, 1)
-    squarings = max(0, math.ceil(math.log2(norm)) + 1) if norm > 0 else 0
-    X = A / 2**squarings
-    term, out = np.eye(len(A)), np.eye(len(A))
-    for k in range(1, 17):
-        term = term @ X / k
-        out = out + term
-    for _ in range(squarings):
-        out = out @ out
-    return out
-
-
-def second_order_response(
-    Lambda: np.ndarray,
-    D: np.ndarray,
-    K: np.ndarray,
-    pushes: list[tuple[float, np.ndarray]],
+def push_response(
     t: np.ndarray,
-) -> np.ndarray:
-    """Response e(t) of ``Lambda e'' + D e' + K e = F(t)`` from rest, F piecewise constant.
+    dev: np.ndarray,
+    t_on: float,
+    t_off: float | None,
+    *,
+    force: np.ndarray | None = None,
+    t_end: float | None = None,
+    band: float = DEFAULT_BAND,
+    steady: float = DEFAULT_STEADY,
+) -> dict[str, Any]:
+    """One axis' response to a push held from ``t_on`` to ``t_off`` (None: to the end) [s].
 
-    :param Lambda, D, K: (n, n) inertia, damping, stiffness. :param pushes: (time [s], force
-        (n,)) pairs, each force held until the next. :param t: (N,) sample times, s, evenly
-        spaced from 0. :returns: (N, n) e at the samples, exact for that input (zero-order
-        hold on the sample grid: a push starts at the first sample at or after its time).
+    :param t: (N,) stamps, s, increasing. :param dev: (N,) deviation from the path on the axis
+        (tracking error), m; NaN samples are dropped. :param force: (N,) force on the axis, N.
+    :param t_end: end of the event's window (the next event), default the last sample.
+
+    With s the sign of dev's mean during the push and the hold's steady part its last
+    ``steady`` s (at most half of it):
+
+    - ``kind``: ``"sustained push"`` when dev stays within ``band`` of its mean over the steady
+      part (the arm came to rest under the push), else ``"pulse push"`` (released before it
+      settled; held to the end without settling: ``"sustained push"``, ``settled`` False);
+    - ``force_n``: mean force over the steady part (a pulse: over the hold); NaN without
+      ``force``;
+    - ``peak_deviation_m`` P = max of s dev from the onset to ``t_end`` (from the path);
+    - a settled push: ``static_deflection_m`` X = its mean dev L over the steady part minus
+      the mean over the ``PRE_EVENT_WINDOW`` before the push (where the arm rested),
+      ``stiffness_n_per_m`` = force_n / X (None when |X| < ``MIN_DEFLECTION``),
+      ``step_overshoot_ratio`` = max(0, max s (dev - L) during the hold) / |X| and
+      ``settling_time_s`` (:func:`settling_time` of dev - L from the onset);
+    - a released push, its free return: ``overshoot_ratio`` = max(0, max -s dev after the
+      release) / P (how far it swings through the path), ``return_settling_time_s`` (dev
+      within ``band`` after the release), and from
+      the peak after the release on, :func:`free_response_fit`'s ``damping_ratio`` and
+      ``omega_n_rad_s``, ``damping_ratio_log_decrement`` where it rings (2 peaks or more above
+      ``band``); with ``overshoot_ratio`` under :func:`overshoot_of` (``NO_OVERSHOOT_ZETA``),
+      ``damping_ratio`` is None and ``damping_ratio_min`` = ``NO_OVERSHOOT_ZETA``.
     """
-    n = len(K)
-    dt = float(t[1] - t[0])
-    M_inv = np.linalg.inv(Lambda)
-    A = np.zeros((2 * n, 2 * n))
-    A[:n, n:] = np.eye(n)
-    A[n:, :n], A[n:, n:] = -M_inv @ K, -M_inv @ D
-    augmented = np.zeros((3 * n, 3 * n))
-    augmented[: 2 * n, : 2 * n] = A * dt
-    augmented[n : 2 * n, 2 * n :] = M_inv * dt
-    Phi = _expm(augmented)
-    Ad, Bd = Phi[: 2 * n, : 2 * n], Phi[: 2 * n, 2 * n :]
-    force = np.zeros((len(t), n))
-    for at, f in sorted(pushes, key=lambda p: p[0]):
-        force[t >= at - 1e-9] = f
-    x = np.zeros(2 * n)
-    out = np.zeros((len(t), n))
-    for k in range(len(t)):
-        out[k] = x[:n]
-        x = Ad @ x + Bd @ force[k]
+    finite = np.isfinite(dev)
+    t, dev = t[finite], dev[finite]
+    f = np.full_like(t, np.nan) if force is None else np.asarray(force, dtype=float)[finite]
+    t_end = float(t[-1]) if t_end is None else float(t_end)
+    before = (t < t_on) & (t >= t_on - PRE_EVENT_WINDOW)
+    rest = float(dev[before].mean()) if before.any() else 0.0
+    d = dev
+    hold_end = t_end if t_off is None else t_off
+    hold = (t >= t_on) & (t < hold_end) if t_off is not None else (t >= t_on) & (t <= t_end)
+    sign = float(np.sign(d[hold].mean())) if hold.any() and d[hold].mean() != 0 else 1.0
+    span = max(0.0, hold_end - t_on)
+    steady_part = hold & (t >= hold_end - min(steady, span / 2))
+    level = float(d[steady_part].mean()) if steady_part.any() else math.nan
+    settled = bool(steady_part.any()) and bool(np.all(np.abs(d[steady_part] - level) <= band))
+    static = level - rest
+    window = (t >= t_on) & (t <= t_end)
+    peak = float(np.max(sign * d[window])) if window.any() else math.nan
+    out: dict[str, Any] = {
+        "kind": "sustained push" if settled or t_off is None else "pulse push",
+        "settled": settled,
+        "force_n": float(f[steady_part if settled else hold].mean()) if hold.any() else math.nan,
+        "peak_deviation_m": peak,
+    }
+    if settled:
+        step = sign * (d[hold] - level)
+        out.update(
+            static_deflection_m=static,
+            stiffness_n_per_m=out["force_n"] / static
+            if abs(static) >= MIN_DEFLECTION and math.isfinite(out["force_n"])
+            else None,
+            step_overshoot_ratio=max(0.0, float(step.max())) / abs(static) if static else None,
+            settling_time_s=settling_time(t[hold], d[hold] - level, t_on, band),
+        )
+    if t_off is None:
+        return out
+    after = (t >= t_off) & (t <= t_end)
+    swing = max(0.0, float(np.max(-sign * d[after]))) if after.any() else 0.0
+    overshoot = swing / peak if peak > 0 else None
+    out.update(
+        overshoot_ratio=overshoot,
+        return_settling_time_s=settling_time(t[after], d[after], t_off, band),
+        damping_ratio=None,
+        omega_n_rad_s=None,
+    )
+    if overshoot is None or overshoot < overshoot_of(NO_OVERSHOOT_ZETA):
+        out["damping_ratio_min"] = NO_OVERSHOOT_ZETA
+        return out
+    ta, da = t[after], sign * d[after]
+    k = int(np.argmax(da))
+    fit = free_response_fit(ta[k:], da[k:])
+    if fit:
+        out.update(fit)
+    out["damping_ratio_log_decrement"] = damping_from_log_decrement(
+        _positive_lobe_peaks(da[k:], band)
+    )
     return out

@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dvrk_impedance.experiments.analyze import find_arms, has_wrenches, sorted_by_stamp
 from dvrk_impedance.experiments.metrics import AXES
+from dvrk_impedance.experiments.theory import predicted_response
+from dvrk_impedance.experiments.trace import find_arms, has_wrenches, sorted_by_stamp
 from dvrk_impedance.topics import desired_pose
 
 
@@ -160,7 +161,6 @@ def _signal(kind: str, check: dict, run, tr, ax) -> str:
         a = "xyz".index(check.get("axis", "y"))
         (line,) = ax.plot(t, 1e3 * tr.error[:, a], label=f"{label} measured")
         if kind == "damping":
-            from dvrk_impedance.experiments.checks import predicted_response
             from dvrk_impedance.model.robot import load
 
             theory = predicted_response(load(run.robot), run, tr, a)
@@ -194,6 +194,10 @@ def scenario_figure(scenario, traces: list, path) -> Path:
     pushed or touched something, the forces on the tip below it."""
     plt = _pyplot()
     kind = scenario.check["kind"]
+    if kind == "teleop_delay":  # its own three panels (experiments.teleop_delay)
+        from dvrk_impedance.experiments.teleop_delay import delay_figure
+
+        return delay_figure(scenario, scenario.runs, traces, path)
     forces = any(np.any(tr.push) or np.any(tr.contact) or tr.peer is not None for tr in traces)
     if forces:
         fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), height_ratios=(3, 1))

@@ -1,5 +1,5 @@
 """The teleoperation contact scenario's check: numbers from the two arms' traces (the MTM's,
-with the PSM's as its `peer`, see checks.trace_run). Pure: no ROS."""
+with the PSM's as its `peer`, see trace.read_teleop_trace). Pure: no ROS."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
-from dvrk_impedance.experiments.checks import Trace
 from dvrk_impedance.experiments.teleop_inprocess import TeleopSpec
+from dvrk_impedance.experiments.trace import Trace
 
 
 def teleop_figures(tr: Trace, *, contact_min: float, settle: float) -> dict:
