@@ -17,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from dvrk_impedance.model import adf, loops
+from dvrk_impedance.model import overlay as inertial_overlay
 from dvrk_impedance.model.loops import LWA, se3
 from dvrk_impedance.model.mechanism import Description, DescriptionError
 
@@ -312,10 +313,15 @@ class Robot:
         return Terms(g, M, h, oMee, J, Jdot_v, h - g)
 
 
-def load(path, *, gravity=None) -> Robot:
+def load(path, *, gravity=None, overlay=None) -> Robot:
     """Load an ADF robot description (a path, or a shipped name: 'mtm', 'kuka', 'psm').
 
     gravity: (3,) world-frame gravity [m/s^2] overriding the file's `gravity`.
+    overlay: path of an inertial overlay (`model.overlay`: identified masses and centres of
+    mass) applied on top of the file; None or "" for none.
     Raises DescriptionError naming the file, block and key of anything wrong.
     """
-    return Robot(adf.parse(robot_path(path), gravity=gravity))
+    description = adf.parse(robot_path(path), gravity=gravity)
+    if overlay:
+        description = inertial_overlay.apply(description, overlay)
+    return Robot(description)
