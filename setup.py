@@ -23,6 +23,7 @@ EXECUTABLES = [
     ("sweep", "dvrk-sweep", "dvrk_impedance.experiments.sweep:main"),
     ("teleop", "dvrk-teleop", "dvrk_impedance.ros.teleop_node:main"),
     ("teleop_sim", "dvrk-teleop-sim", "dvrk_impedance.ros.teleop_sim:main"),
+    ("identify", "dvrk-identify", "dvrk_impedance.calibration.cli:main"),
 ]
 
 
