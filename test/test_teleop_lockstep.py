@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from analysis_agreement import assert_analysis_agrees
 
 from dvrk_impedance.experiments import checks, runner, scenarios
 from dvrk_impedance.experiments.teleop_check import teleop_figures
@@ -73,9 +74,10 @@ def test_non_finite_feedback_is_dropped_and_reported():
     scenario = scenarios.plan(SCENARIO, quick=True)
     run = TeleopRun(scenario.runs[0], TeleopSpec.from_dict(scenario.runs[0].teleop))
     run.teleop.state = TeleopState.FOLLOWING
-    good = run._feedback(np.array([0.0, 0.0, 10.0, 0.0, 0.0, 0.0]))
+    still = np.zeros(3)  # the MTM at rest: the passivity layer has nothing to damp
+    good = run._feedback(0.0, np.array([0.0, 0.0, 10.0, 0.0, 0.0, 0.0]), still)
     np.testing.assert_allclose(good[:3], [0.0, 0.0, 0.2 * 10.0])
-    kept = run._feedback(np.array([np.nan, 0.0, 1.0, 0.0, 0.0, 0.0]))
+    kept = run._feedback(0.001, np.array([np.nan, 0.0, 1.0, 0.0, 0.0, 0.0]), still)
     np.testing.assert_array_equal(kept, good)  # the last finite one stays
     assert run.dropped == 1 and "non-finite" in run.errors[-1]
 
@@ -109,9 +111,10 @@ def contact(tmp_path_factory):
 
 
 def test_contact_scenario_passes(contact):
-    _, result, _ = contact
+    scenario, result, _ = contact
     print(json.dumps(result["runs"], indent=1))
     assert result["passed"], result["runs"]
+    assert_analysis_agrees(scenario, result)  # dvrk-analyze of its bag: the check's numbers
     row = result["runs"][0]
     assert row["peak_contact_n"] > 3.0 and row["peak_feedback_n"] > 0.6
 
@@ -145,10 +148,10 @@ def test_one_bag_holds_both_arms_and_one_analysis_reports_both(contact):
 
 def test_feedback_delay_as_over_dds_destabilises_the_loop(tmp_path):
     """The check fails where the loop is unstable: the same scenario with the feedback 0.3 s
-    late (what the loaded DDS run saw) does not settle."""
+    late (what the loaded DDS run saw) and the passivity layer off does not settle."""
     doc = yaml.safe_load(SCENARIO.read_text())
     doc = copy.deepcopy(doc)
-    doc["teleop"]["feedback_delay"] = 0.3
+    doc["teleop"].update(feedback_delay=0.3, passivity=False)
     scenario, tr, _ = _run(tmp_path, doc, "delayed")
     result = checks.evaluate(scenario, [tr])
     print(json.dumps(result["runs"], indent=1))

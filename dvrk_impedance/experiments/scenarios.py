@@ -48,6 +48,15 @@ CHECK_KEYS = {
         {"ratio_tolerance": NUMBER, "slowdown_max": NUMBER, "energy_decay_max": NUMBER},
         {"contact_min": NUMBER, "correlation_min": NUMBER, "settle": NUMBER},
     ),
+    "teleop_delay": (  # experiments.teleop_delay
+        {"peak_ratio_max": NUMBER, "speed_ratio_max": NUMBER, "energy_decay_max": NUMBER},
+        {
+            "energy_min": NUMBER,
+            "unstable_without_layer": list,
+            "contact_min": NUMBER,
+            "settle": NUMBER,
+        },
+    ),
 }
 CHECKS = tuple(CHECK_KEYS)
 PUSHES_NEEDED = {"disturbance": 2, "damping": 2, "selective": 2, "stiffness": 1}
@@ -282,7 +291,7 @@ def _validate_run(error, where: str, values: dict, kind: str, robots: dict) -> N
 
 def _teleop(error, where: str, block, kind: str) -> None:
     """A teleop block (and only a teleop check has one): keys, kinds, its PSM and scene."""
-    if (block is None) != (kind != "teleop"):
+    if (block is None) != (kind not in ("teleop", "teleop_delay")):
         error(where, "a teleop check needs a teleop block, and only it takes one")
     if block is None:
         return

@@ -1,6 +1,8 @@
 """Teleoperation in lockstep, in one process: an MTM World under the impedance controller core,
 a PSM World under the simulated arm's own servo_cp loop, and the teleop core between them, all
-stepped on one clock. No DDS, no delays but the one control period each message takes.
+stepped on one clock. No DDS: no delays but the one control period each message takes and
+the block's `delay` (one way, both directions; `teleop.channel`), through the channel's
+passivity layer (`teleop.passivity`, on unless `passivity: false`).
 
 Each period, in the order the nodes would: both simulators' states (recorded as they publish
 them), the teleop's update on those states (PSM servo_cp, hold, MTM alignment), the force
@@ -17,7 +19,6 @@ block's /sim/block/measured_cp, /MTMR_PSM1/current_state), so `dvrk-analyze` rep
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -39,6 +40,8 @@ from dvrk_impedance.teleop import (
     feedback_wrench,
     registration_matrix,
 )
+from dvrk_impedance.teleop.channel import TeleopChannel, check_delay
+from dvrk_impedance.teleop.parameters import MAX_DAMPING
 from dvrk_impedance.topics import controller_servo_cf, controller_setpoint_cp
 
 STRING = "std_msgs/msg/String"
@@ -61,7 +64,10 @@ TELEOP_KEYS = {
     "operator_at": float,  # [s] operator present from then on
     "clutch": list,  # [[t_on, t_off], ...] [s]
     "align": bool,  # start the MTM with its orientation on the PSM's (inverse kinematics)
-    "feedback_delay": float,  # [s] the feedback held back this long (a transport's latency)
+    "delay": float,  # [s] one way, both directions (a transport's latency)
+    "feedback_delay": float,  # [s] the feedback held back this long more
+    "passivity": bool,  # the channel's passivity layer (teleop.passivity); False: off
+    "passivity_max_damping": float,  # [N s/m] its bound on the MTM's damper
 }
 
 
@@ -80,7 +86,10 @@ class TeleopSpec:
     operator_at: float = 0.0
     clutch: list = field(default_factory=list)
     align: bool = True
+    delay: float = 0.0
     feedback_delay: float = 0.0
+    passivity: bool = True
+    passivity_max_damping: float = MAX_DAMPING
 
     @classmethod
     def from_dict(cls, block: dict, where: str = "teleop") -> TeleopSpec:
@@ -98,9 +107,9 @@ class TeleopSpec:
             if not ok:
                 raise ValueError(f"{where}.{key}: expected {kind.__name__}, got {value!r}")
         spec = cls(**block)
-        if spec.feedback_delay < 0:
-            raise ValueError(f"{where}.feedback_delay: must be >= 0 [s], got {spec.feedback_delay}")
-        for name in ("scale", "force_scale", "max_force"):
+        for name in ("delay", "feedback_delay"):
+            check_delay(getattr(spec, name), f"{where}.{name}")
+        for name in ("scale", "force_scale", "max_force", "passivity_max_damping"):
             if not getattr(spec, name) > 0:
                 raise ValueError(f"{where}.{name}: must be > 0, got {getattr(spec, name)!r}")
         for k, window in enumerate(spec.clutch):
@@ -228,15 +237,22 @@ class TeleopRun:
             arm.state, arm.is_homed = "ENABLED", True
         self.insertion = list(self.psm_world.joint_names).index("outer_insertion")
         self.feedback = np.zeros(6)
-        lag = round(spec.feedback_delay / self.psm_world.control_period)
-        self.in_transit = deque([np.zeros(6)] * lag)  # feedback_delay: what is on its way
+        self.channel = TeleopChannel(
+            delay=spec.delay, feedback_delay=spec.feedback_delay,
+            passivity=spec.passivity and spec.force_feedback,
+            max_damping=spec.passivity_max_damping, max_force=spec.max_force,
+            power_scale=spec.force_scale / spec.scale,
+        )  # fmt: skip
+        self.dt = self.psm_world.control_period
+        self.following = False  # the channel carries commands (reset on every change)
         self.dropped = 0  # non-finite PSM wrenches not fed back
         self.errors: list[str] = []  # what the PSM's arm refused, what was dropped
         self.states: list[tuple[float, str]] = []  # (t, teleop state text) on every change
 
-    def _feedback(self, cf_psm: np.ndarray) -> np.ndarray:
+    def _feedback(self, t: float, cf_psm: np.ndarray, v_mtm: np.ndarray) -> np.ndarray:
         """The wrench for the MTM this period: the scaled contact force while following,
-        zero otherwise (clutched: the MTM free of it); a non-finite one is dropped."""
+        through the channel (delayed, made passive against the MTM tip's velocity v_mtm (3,)
+        [m/s]), zero otherwise (clutched: the MTM free of it); a non-finite one is dropped."""
         s = self.spec
         w = np.zeros(6)
         if s.force_feedback and self.teleop.state is TeleopState.FOLLOWING:
@@ -247,13 +263,11 @@ class TeleopRun:
             except NonFinite as exc:
                 self.dropped += 1
                 self.errors.append(f"feedback dropped ({self.dropped} so far): {exc}")
-            w = self.feedback
-        if not self.in_transit:
-            return w
-        self.in_transit.append(w)
-        return self.in_transit.popleft()
+            self.channel.send_feedback(t, self.feedback[:3])
+            w[:3] = self.channel.feedback(t, v_mtm, self.dt)
+        return w
 
-    def _teleop(self, t: float, T_mtm, T_psm, q_psm, topics, t_ns) -> None:
+    def _teleop(self, t: float, T_mtm, T_psm, q_psm, cf_psm, topics, t_ns) -> None:
         from sim_bridge.arm import Refused
 
         tel, spec = self.teleop, self.spec
@@ -264,14 +278,20 @@ class TeleopRun:
         tel.operator_present = t >= spec.operator_at
         tel.clutch = spec.clutched(t)
         cmd = tel.update(t)
+        if cmd.following != self.following:  # nothing in flight survives a stop or a start
+            self.channel.reset()
+            self.following = cmd.following
         try:
             if cmd.psm_hold:
                 self.psm.hold()
             if cmd.mtm_align is not None:  # the MTM's move_cp: its impedance target turns
                 self.controller.servo_cp(cmd.mtm_align)
             if cmd.psm_servo_cp is not None:
-                self.psm.servo_cp(cmd.psm_servo_cp)
-                topics.write(f"/{self.psm_arm_name}/servo_cp", t_ns, topics.pose(cmd.psm_servo_cp))
+                self.channel.send_command(t, cmd.psm_servo_cp)
+            T_cmd = self.channel.command(t, cf_psm[:3], self.dt) if cmd.following else None
+            if T_cmd is not None:
+                self.psm.servo_cp(T_cmd)
+                topics.write(f"/{self.psm_arm_name}/servo_cp", t_ns, topics.pose(T_cmd))
         except Refused as exc:
             self.errors.append(f"t = {t:.3f} s: {exc}")
         if cmd.changed or not self.states:
@@ -317,8 +337,8 @@ class TeleopRun:
                 if t_ns >= end_ns:
                     break
                 t = t_ns * 1e-9
-                self._teleop(t, T_m, T_p, q_p, topics, t_ns)
-                w = self._feedback(cf_p)
+                self._teleop(t, T_m, T_p, q_p, cf_p, topics, t_ns)
+                w = self._feedback(t, cf_p, mtm_w.measured_cv()[:3])
                 self.controller.servo_cf(w)
                 topics.write(controller_servo_cf(self.mtm_arm), t_ns, w)
                 while gains and t_ns >= round(float(gains[0]["at"]) * 1e9):

@@ -2,7 +2,9 @@
 
 `core.Teleop` is the operator state machine (arms ready, PSM inserted, orientation aligned,
 operator present, clutch, stale streams) and the mapping of MTM motion onto PSM servo_cp;
-`feedback` maps the PSM's contact wrench onto the MTM.
+`feedback` maps the PSM's contact wrench onto the MTM; `channel` carries both directions
+with a one-way delay, made passive by `passivity` (time-domain passivity observers and
+controllers).
 """
 
 from dvrk_impedance.teleop.core import (

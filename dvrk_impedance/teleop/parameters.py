@@ -7,9 +7,14 @@ from __future__ import annotations
 import numpy as np
 
 from dvrk_impedance.parameter_spec import Spec, Type, check_all
+from dvrk_impedance.teleop.channel import MAX_DELAY
 from dvrk_impedance.teleop.core import DVRK_REGISTRATION, Settings
 
 FEEDBACK_VIA = ("arm", "controller")
+# [N s/m] the passivity controller's damper on the MTM at most: 3x the MTM's own critical
+# damping in the contact scenario (30 N s/m); with the force's norm held under max_force
+# the wrench never exceeds what the feedback alone may command.
+MAX_DAMPING = 100.0
 
 
 def _ro(*args, **kw) -> Spec:
@@ -54,6 +59,15 @@ PARAMETERS = (
         minimum=0.0, exclusive_minimum=True, maximum=3.2),
     _ro("max_force", Type.DOUBLE, 5.0, "bound on the feedback force's norm", unit="N",
         minimum=0.0, exclusive_minimum=True, maximum=40.0),
+    _ro("delay", Type.DOUBLE, 0.0,
+        "one-way delay added to both directions (PSM commands, MTM feedback), to study it",
+        unit="s", minimum=0.0, maximum=MAX_DELAY),
+    _ro("passivity", Type.BOOL, True,
+        "time-domain passivity observer and controller on both directions (with "
+        "force_feedback); false: off, for comparison"),
+    _ro("passivity_max_damping", Type.DOUBLE, MAX_DAMPING,
+        "bound on the passivity controller's damper on the MTM", unit="N s/m", minimum=0.0,
+        maximum=1000.0),
 )
 # fmt: on
 

@@ -1,0 +1,114 @@
+"""A transport's one-way delay, for the teleoperation's two directions (MTM -> PSM position
+commands, PSM -> MTM feedback): what is sent at t arrives at t + delay. Pure: no ROS; times
+are seconds of the caller's clock (the node's monotonic clock, or a lockstep's simulated
+time), so a run in lockstep is deterministic."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+MAX_DELAY = 2.0  # [s] longer is no teleoperation (and a refused parameter)
+
+
+def check_delay(value, name: str = "delay") -> float:
+    """value [s] as a float; ValueError naming `name` when negative, non-finite or longer
+    than MAX_DELAY."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name}: expected a number of seconds, got {value!r}")
+    if not math.isfinite(value) or value < 0 or value > MAX_DELAY:
+        raise ValueError(f"{name}: expected a one-way delay in [0, {MAX_DELAY:g}] s, got {value!r}")
+    return float(value)
+
+
+class DelayLine:
+    """One direction: `send(t, x)`, then `receive(t)` gives the newest x sent at or before
+    t - delay (None until one has arrived); what arrived stays until something newer does."""
+
+    def __init__(self, delay: float, name: str = "delay"):
+        self.delay = check_delay(delay, name)
+        self._queue: deque = deque()
+        self.last = None
+
+    def send(self, t: float, payload) -> None:
+        self._queue.append((t + self.delay, payload))
+
+    def receive(self, t: float):
+        # A tolerance for the lockstep's sums of periods (t + delay not exactly representable).
+        while self._queue and self._queue[0][0] <= t + 1e-9:
+            self.last = self._queue.popleft()[1]
+        return self.last
+
+    def clear(self) -> None:
+        """Forget what is on its way and what arrived (the PSM stopped: no stale command
+        may move it afterwards)."""
+        self._queue.clear()
+        self.last = None
+
+
+class TeleopChannel:
+    """Both directions of the MTM-PSM channel, delayed by `delay` [s] each way (the feedback
+    by `feedback_delay` more), made passive by `passivity.MasterPassivity` at the MTM's end
+    and `passivity.SlavePassivity` at the PSM's (`passivity` False: delayed only, for
+    comparison). The energy each end takes in travels with its signal.
+
+    Per period, in this order: `send_command` (the MTM's end), `command` (the PSM's end),
+    `send_feedback` (the PSM's end), `feedback` (the MTM's end)."""
+
+    def __init__(
+        self, *, delay: float = 0.0, feedback_delay: float = 0.0, passivity: bool = True,
+        max_damping: float, max_force: float, power_scale: float,
+    ):  # fmt: skip
+        from dvrk_impedance.teleop.passivity import MasterPassivity, SlavePassivity
+
+        self.to_psm = DelayLine(delay, "delay")
+        self.to_mtm = DelayLine(check_delay(delay) + check_delay(feedback_delay, "feedback_delay"))
+        self.passivity = bool(passivity)
+        self.mtm_end = MasterPassivity(max_damping=max_damping, max_force=max_force)
+        self.psm_end = SlavePassivity(power_scale=power_scale)
+
+    def reset(self) -> None:
+        """Following (re)starts or stops: nothing on its way, no energy counted."""
+        self.to_psm.clear()
+        self.to_mtm.clear()
+        self.mtm_end.reset()
+        self.psm_end.reset()
+
+    def send_command(self, t: float, T_psm) -> None:
+        """T_psm (4, 4): the PSM goal the mapping computed from the MTM, PSM base."""
+        self.to_psm.send(t, (np.array(T_psm, dtype=float), self.mtm_end.port.e_in))
+
+    def command(self, t: float, f_e, dt: float):
+        """(4, 4) the PSM servo_cp due now (None before the first arrives); f_e (3,) [N] the
+        PSM's measured contact force, PSM base; dt [s] since the last call."""
+        got = self.to_psm.receive(t)
+        if got is None:
+            return None
+        T, e_in_mtm = got
+        if not self.passivity:
+            return T
+        T = T.copy()
+        T[:3, 3] = self.psm_end.position(T[:3, 3], f_e, e_in_mtm, dt)
+        return T
+
+    def send_feedback(self, t: float, f_fb) -> None:
+        """f_fb (3,) [N]: the feedback force the mapping computed, MTM base."""
+        self.to_mtm.send(t, (np.array(f_fb, dtype=float), self.psm_end.port.e_in))
+
+    def feedback(self, t: float, v_m, dt: float) -> np.ndarray:
+        """(3,) the force for the MTM now [N] (zero before the first arrives); v_m (3,) [m/s]
+        the MTM tip's measured velocity, MTM base."""
+        got = self.to_mtm.receive(t)
+        if got is None:
+            return np.zeros(3)
+        f, e_in_psm = got
+        if not self.passivity:
+            return f
+        return self.mtm_end.force(f, v_m, e_in_psm, dt)
+
+    @property
+    def observed(self) -> tuple[float, float]:
+        """[J] the two ends' observed energies (MTM's, PSM's): >= 0 while passive."""
+        return self.mtm_end.observed, self.psm_end.observed

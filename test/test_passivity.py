@@ -1,0 +1,97 @@
+"""The teleoperation channel's delay and passivity layer (teleop.channel, teleop.passivity),
+pure: a 1-D MTM (a mass) bounces off a wall through a delayed position-force channel.
+
+Judged on the simulated physics, not on the layer's own observers: the mass's kinetic energy
+after the bounce against before it (a passive channel cannot give back more than it got),
+and the forces and damping the MTM was sent against their bounds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dvrk_impedance.teleop.channel import DelayLine, TeleopChannel, check_delay
+from dvrk_impedance.teleop.passivity import MasterPassivity
+
+DT = 0.001  # [s]
+MASS = 1.0  # [kg] the MTM's, moving along x only
+K_WALL = 300.0  # [N/m] the PSM's servo against the block, seen at the MTM's scale
+V0 = 0.05  # [m/s] toward the wall
+
+
+def bounce(*, delay: float, passivity: bool, max_damping: float = 100.0, max_force: float = 5.0):
+    """The MTM coasts into the wall (at x = 0) and back; the PSM's position command is the
+    MTM's (scale 1), its contact force a spring on the command's penetration (an ideal servo),
+    fed back at scale 1. Returns (speed after, forces sent (N, 3), damping per period)."""
+    ch = TeleopChannel(
+        delay=delay, passivity=passivity, max_damping=max_damping, max_force=max_force,
+        power_scale=1.0,
+    )  # fmt: skip
+    x, v = -0.005, V0
+    f_e = np.zeros(3)
+    sent, damping = [], []
+    for k in range(4000):
+        t = k * DT
+        T = np.eye(4)
+        T[0, 3] = x
+        ch.send_command(t, T)
+        T_psm = ch.command(t, f_e, DT)
+        x_sd = -1.0 if T_psm is None else T_psm[0, 3]
+        f_e = np.array([-K_WALL * max(x_sd, 0.0), 0.0, 0.0])  # the wall pushes back (-x)
+        ch.send_feedback(t, f_e)
+        f = ch.feedback(t, np.array([v, 0.0, 0.0]), DT)
+        sent.append(f)
+        damping.append(ch.mtm_end.damping)
+        v += f[0] / MASS * DT  # semi-implicit Euler: itself energy-neutral on a spring
+        x += v * DT
+        if x < -0.01 and v < 0:
+            break
+    return abs(v), np.array(sent), np.array(damping)
+
+
+def test_undelayed_channel_is_a_spring_with_or_without_the_layer():
+    for passivity in (False, True):
+        v_after, _, _ = bounce(delay=0.0, passivity=passivity)
+        assert v_after == pytest.approx(V0, rel=0.05), passivity
+
+
+def test_delay_makes_the_bounce_gain_energy_and_the_layer_stops_it():
+    for delay in (0.05, 0.15, 0.3):
+        plain, _, _ = bounce(delay=delay, passivity=False)
+        passive, forces, _ = bounce(delay=delay, passivity=True)
+        print(f"delay {delay}: speed after {plain:.4f} m/s without, {passive:.4f} with the layer")
+        assert plain > 1.2 * V0  # the delayed spring gave back energy it never got
+        # Never more than it came in with, but for the velocity's one-period sampling (the
+        # damper answers v_k, the mass moves at v_k+1): 1.1 % at 50 ms, also with no bound
+        # on the damper.
+        assert passive <= 1.02 * V0
+        assert np.all(np.linalg.norm(forces, axis=1) <= 5.0 + 1e-9)
+
+
+def test_the_damper_is_bounded_and_so_is_the_force():
+    _, forces, damping = bounce(delay=0.15, passivity=True, max_damping=20.0, max_force=2.0)
+    assert damping.max() == pytest.approx(20.0)  # it wanted more, and got its bound
+    assert np.linalg.norm(forces, axis=1).max() <= 2.0 + 1e-9
+    with pytest.raises(ValueError, match="passivity_max_damping"):
+        MasterPassivity(max_damping=-1.0, max_force=5.0)
+
+
+def test_delay_line_delivers_at_the_delay_and_keeps_the_last():
+    line = DelayLine(0.05)
+    assert line.receive(0.0) is None
+    for k in range(100):
+        line.send(k * DT, k)
+        got = line.receive(k * DT)
+        assert got == (None if k < 50 else k - 50), k
+    line.clear()
+    assert line.receive(1.0) is None
+
+
+@pytest.mark.parametrize("value", [-0.01, math.nan, math.inf, 2.5, True, "0.1"])
+def test_bad_delay_is_refused_naming_it(value):
+    with pytest.raises(ValueError, match="^teleop.delay: "):
+        check_delay(value, "teleop.delay")
+    with pytest.raises(ValueError, match="feedback_delay"):
+        TeleopChannel(feedback_delay=-1.0, max_damping=1.0, max_force=1.0, power_scale=1.0)
