@@ -44,6 +44,9 @@ PARAMETERS = (
          read_only=True, variants={"kuka": "kuka"}),
     Spec("arm", Type.STRING, "", "topic namespace; empty: MTMR for the MTM, KUKA for the KUKA",
          read_only=True),
+    Spec("overlay", Type.STRING, "",
+         "the model's calibration: an inertial overlay YAML (dvrk-identify) or a dVRK "
+         "gc-MTMx.json gravity model; empty: the description as it is", read_only=True),
     Spec("crtk_handshake", Type.BOOL, True,
          "enable and home the arm (operating_state / state_command) and command it only while "
          "ENABLED; also sets the arm's use_gravity_compensation to the opposite of ours",

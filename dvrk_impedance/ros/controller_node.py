@@ -36,9 +36,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from dvrk_impedance.calibration import loading as calibration
 from dvrk_impedance.control.core import Controller
 from dvrk_impedance.control.parameters import PARAMETERS, ROBOTS, SPECS, robot_key
-from dvrk_impedance.model.robot import DescriptionError, default_arm, load
+from dvrk_impedance.model.robot import DescriptionError, default_arm
 from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.ros import conversions as cv
 from dvrk_impedance.ros.common import spin
@@ -55,7 +56,7 @@ class ControllerNode(Node):
         robot_param = declare(self, [SPECS["robot"]])["robot"]
         values = {"robot": robot_param}
         values.update(declare(self, PARAMETERS[1:], robot_key(robot_param)))
-        self.robot = load(robot_param)
+        self.robot = calibration.load(robot_param, values["overlay"])
         self.arm = values["arm"] or default_arm(robot_param, self.robot)
         self.controller = Controller(self.robot, values)
         self.joint_names = self.robot.joint_names
