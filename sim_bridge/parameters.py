@@ -29,6 +29,10 @@ def _ratio(name, description) -> Spec:
 # fmt: off
 PARAMETERS = (
     _ro("robot", Type.STRING, "mtm", "mtm, kuka or a path to an ADF file"),
+    _ro("overlay", Type.STRING, "",
+        "the simulated arm's calibration: an inertial overlay YAML (its masses and centres of "
+        "mass in the physics: a 'true' arm) or a dVRK gc-MTMx.json (the arm's own gravity "
+        "compensation only); empty: the description as it is"),
     _ro("arm", Type.STRING, "", "topic namespace; empty: MTMR / KUKA"),
     _positive("physics_dt", 0.001, "MuJoCo time step", "s", 0.1),
     _positive("control_period", 0.001,

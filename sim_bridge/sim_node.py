@@ -46,12 +46,13 @@ class Simulator:
     def __init__(self, node, stop: threading.Event):
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        from dvrk_impedance.model.robot import default_arm, load
+        from dvrk_impedance.calibration import loading as calibration
+        from dvrk_impedance.model.robot import default_arm
 
         self.node, self.stop = node, stop
         self.log = node.get_logger()
         p = parameters.declare(node)
-        robot = load(p["robot"])
+        robot = calibration.load(p["robot"], p["overlay"])
         self.arm = p["arm"] or default_arm(p["robot"], robot)
         initial = p["initial_joint_positions"]
         self.world = World(
