@@ -55,6 +55,7 @@ def _agree(kind: str, check: dict, row: dict, report: dict, peer: dict | None) -
         elif "measured_damping_ratio" in row:
             _same(push["damping_ratio"], row["measured_damping_ratio"], f"{label} zeta")
             _same(push["omega_n_rad_s"], row["measured_omega_n_rad_s"], f"{label} omega_n")
+            _same(push["fit_damping_ratio"], row["fit_damping_ratio"], f"{label} zeta fit")
         else:
             _same(push["damping_ratio_min"], row["measured_damping_ratio_min"], f"{label} zeta")
     elif kind == "stiffness":
@@ -83,12 +84,33 @@ def _agree(kind: str, check: dict, row: dict, report: dict, peer: dict | None) -
         if "contact_force_max_n" in row:
             peak = _event(report, "contact")["peak_force_n"]
             _same(peak, row["contact_force_max_n"], f"{label} contact")
-    elif kind == "teleop":
+    elif kind.startswith("teleop"):  # the PSM's contact, as every teleop check reports it
         contact = _event(peer, "contact")
-        _same(contact["t_on_s"], row["contact_time_s"], f"{label} contact time")
+        if "contact_time_s" in row:
+            _same(contact["t_on_s"], row["contact_time_s"], f"{label} contact time")
         _same(contact["peak_force_n"], row["peak_contact_n"], f"{label} peak contact")
     else:
         raise AssertionError(f"no agreement defined for check kind {kind!r}")
+
+
+def assert_accurate(run, report: dict, check: dict) -> None:
+    """The issue's accuracy on a damping or stiffness run's analysis: the push's force within
+    2 % of the scheduled one; the damping ratio within 0.05 of the commanded one below 1, at
+    1.0 reported as 0.9 or more; the stiffness within 2 % of the claimed K."""
+    axis = check.get("axis", "y")
+    k = AXES.index(axis)
+    scheduled = next(e["push"] for e in run.events if "push" in e)[k]
+    push = _push(report, axis)
+    assert abs(push["force_n"] / scheduled - 1) <= 0.02, (run.label, push)
+    if check["kind"] == "damping":
+        zeta = float(run.controller["damping_ratio"])
+        if zeta < 1:
+            assert abs(push["damping_ratio"] - zeta) <= 0.05, (run.label, zeta, push)
+        else:
+            assert push["damping_ratio"] is None and push["damping_ratio_min"] >= 0.9, push
+    elif check["kind"] == "stiffness":
+        K = float(run.values.get("stiffness", run.controller["stiffness"][k]))
+        assert abs(push["stiffness_n_per_m"] / K - 1) <= 0.02, (run.label, K, push)
 
 
 def assert_analysis_agrees(scenario, result: dict) -> int:
@@ -110,6 +132,8 @@ def assert_analysis_agrees(scenario, result: dict) -> int:
         if run.teleop is None:
             report = analyze.analyze(bag, run.arm, **params)["arms"][run.arm]
             _agree(c["kind"], c, row, report, None)
+            if c["kind"] in ("damping", "stiffness"):
+                assert_accurate(run, report, c)
             continue
         psm = default_arm(run.teleop.get("psm", "psm"))
         arms = analyze.analyze(bag, None, **params)["arms"]

@@ -126,8 +126,9 @@ def test_sample_bag_is_a_whole_disturbance_run_that_dvrk_analyze_reads():
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)
     assert result["summary"]["message_count"] == bag.message_count
-    y = result["arms"]["MTMR"]["axes"]["y"]
-    assert y["event"] == "push" and abs(y["event_time_s"] - pushes[0]["at"]) < 2e-3
+    push = next(e for e in result["arms"]["MTMR"]["events"] if e["event"] == "push")
+    assert abs(push["t_on_s"] - pushes[0]["at"]) < 2e-3 and "y" in push["axes"]
+    y = result["arms"]["MTMR"]["tracking"]["axes"]["y"]
     # its peak error along y, recomputed here from the poses themselves
     cp, target = (
         bag.topic("/MTMR/measured_cp"),

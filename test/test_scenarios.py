@@ -11,6 +11,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from analysis_agreement import assert_analysis_agrees
 from conftest import new_domain
 
 from dvrk_impedance.experiments import checks, scenarios
@@ -42,6 +43,7 @@ def test_scenario_passes_over_dds(name, tmp_path):
     assert result["passed"], result
     assert (tmp_path / scenario.name / f"{scenario.name}.png").stat().st_size > 10_000
     assert len(result["bags"]) == len(scenario.runs)
+    assert_analysis_agrees(scenario, result)  # dvrk-analyze of its bags: the check's numbers
 
 
 def test_other_scenarios_pass_in_process_on_dask_workers(tmp_path):
@@ -65,6 +67,7 @@ def test_other_scenarios_pass_in_process_on_dask_workers(tmp_path):
         assert len(result["bags"]) == len(result["runs"]) and "keyframes" not in result, name
         assert (tmp_path / "out" / name / f"{name}.png").stat().st_size > 10_000, name
         assert f"PASS  {name}:" in out.stdout or name in failed, said
+        assert_analysis_agrees(scenarios.plan(name, quick=True), result)
     assert not failed and out.returncode == 0, f"failed: {failed}\n{said}"
 
 

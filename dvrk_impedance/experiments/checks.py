@@ -152,7 +152,11 @@ def check_damping(scenario, runs, traces):
         ok &= abs((measured["overshoot_ratio"] or 0.0) - expected) <= tol
         zeta = (response or {}).get("damping_ratio")
         fit = (
-            {"measured_damping_ratio": zeta, "measured_omega_n_rad_s": response["omega_n_rad_s"]}
+            {
+                "measured_damping_ratio": zeta,
+                "measured_omega_n_rad_s": response["omega_n_rad_s"],
+                "fit_damping_ratio": response["fit_damping_ratio"],
+            }
             if zeta is not None
             else {"measured_damping_ratio_min": (response or {}).get("damping_ratio_min")}
         )

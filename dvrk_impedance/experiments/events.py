@@ -4,8 +4,9 @@ this; the scenario checks call the same functions on the same trace (pure: no RO
 
 - a **push** (from the force the simulator applied, ``sim/applied_wrench``, else the arm's
   ``spatial/measured_cf``), on each axis that carries it: a pulse's free return (overshoot,
-  settling, damping ratio and natural frequency from a second-order fit, log decrement where it
-  rings) or a sustained push's static deflection and stiffness K = F / deflection
+  settling, damping ratio and natural frequency of the second-order model through its first
+  swing and of a least-squares fit of all of it, log decrement where it rings) or a
+  sustained push's static deflection and stiffness K = F / deflection
   (:func:`.metrics.push_response`);
 - a **setpoint step** (the desired position jumps): the step response on its axis (overshoot,
   the damping ratio it implies, settling), the arrival within the band, and the arrivals'
@@ -79,8 +80,8 @@ def _model(response: dict) -> str:
         )
     if response.get("damping_ratio") is not None:
         rings = response.get("damping_ratio_log_decrement") is not None
-        return "free response after release: second-order fit" + (
-            ", log decrement" if rings else ""
+        return "free response after release: second-order model through its first swing" + (
+            "; log decrement" if rings else ""
         )
     bound = response.get("damping_ratio_min", metrics.NO_OVERSHOOT_ZETA)
     return f"free response after release: no overshoot (damping ratio {bound} or more)"

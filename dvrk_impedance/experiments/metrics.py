@@ -4,7 +4,8 @@ Arrays in, plain numbers out: times in s (increasing), positions in m, forces in
 tracking error is ``e(t) = y(t) - d(t)`` (measured minus desired) per Cartesian axis x, y, z.
 
 - events: :func:`push_events` (pushes from a force record), :func:`setpoint_steps`;
-- transients: :func:`push_response` (a push: a pulse's free return, with its second-order fit
+- transients: :func:`push_response` (a push: a pulse's free return, with the second-order
+  model through its first swing :func:`first_swing_fit` and the least-squares fit of all of it
   :func:`free_response_fit`, or a sustained push's static deflection and stiffness),
   :func:`step_response` (a setpoint jump), :func:`settling_time` shared by them;
 - tracking: :func:`tracking_error`; stiffness: :func:`hooke_ratio`; line loops:
@@ -264,6 +265,22 @@ def free_response_fit(t: np.ndarray, x: np.ndarray) -> dict[str, float] | None:
     return {"damping_ratio": float(-(s[0] + s[1]).real / (2 * omega)), "omega_n_rad_s": omega}
 
 
+def first_swing_fit(t: np.ndarray, x: np.ndarray) -> dict[str, float | None]:
+    """The second-order model through a free return's first swing: ``x`` (N,) [m] from a
+    peak at rest (x[0] > 0) on stamps t (N,) [s] swings through its rest to -Mp x[0] half a
+    damped period later; zeta from Mp (:func:`damping_from_overshoot`, exact for a
+    second-order system released at rest), omega_n = pi / (half period sqrt(1 - zeta^2)).
+    The first swing is the arm's dominant mode; the coupled axes' slower modes that a
+    least-squares fit of the whole return also sees (:func:`free_response_fit`) hardly move
+    it. None for what the swing does not show (no swing, or still swinging at the end)."""
+    j = int(np.argmin(x))
+    zeta = damping_from_overshoot(-float(x[j]) / float(x[0])) if x[0] > 0 and x[j] < 0 else None
+    if zeta is None or j == len(x) - 1:
+        return {"damping_ratio": zeta, "omega_n_rad_s": None}
+    half = float(t[j] - t[0])
+    return {"damping_ratio": zeta, "omega_n_rad_s": math.pi / (half * math.sqrt(1 - zeta**2))}
+
+
 def push_response(
     t: np.ndarray,
     dev: np.ndarray,
@@ -297,10 +314,11 @@ def push_response(
       ``settling_time_s`` (:func:`settling_time` of dev - L from the onset);
     - a released push, its free return: ``overshoot_ratio`` = max(0, max -s dev after the
       release) / P (how far it swings through the path), ``return_settling_time_s`` (dev
-      within ``band`` after the release), and from
-      the peak after the release on, :func:`free_response_fit`'s ``damping_ratio`` and
-      ``omega_n_rad_s``, ``damping_ratio_log_decrement`` where it rings (2 peaks or more above
-      ``band``); with ``overshoot_ratio`` under :func:`overshoot_of` (``NO_OVERSHOOT_ZETA``),
+      within ``band`` after the release), and from the peak after the release on:
+      ``damping_ratio`` and ``omega_n_rad_s`` of :func:`first_swing_fit`, ``fit_damping_ratio``
+      and ``fit_omega_n_rad_s`` of :func:`free_response_fit` (the whole return),
+      ``damping_ratio_log_decrement`` where it rings (2 peaks or more above ``band``); with
+      ``overshoot_ratio`` under :func:`overshoot_of` (``NO_OVERSHOOT_ZETA``),
       ``damping_ratio`` is None and ``damping_ratio_min`` = ``NO_OVERSHOOT_ZETA``.
     """
     finite = np.isfinite(dev)
@@ -352,9 +370,10 @@ def push_response(
         return out
     ta, da = t[after], sign * d[after]
     k = int(np.argmax(da))
-    fit = free_response_fit(ta[k:], da[k:])
-    if fit:
-        out.update(fit)
+    out.update(first_swing_fit(ta[k:], da[k:]))
+    fit = free_response_fit(ta[k:], da[k:]) or {}
+    out["fit_damping_ratio"] = fit.get("damping_ratio")
+    out["fit_omega_n_rad_s"] = fit.get("omega_n_rad_s")
     out["damping_ratio_log_decrement"] = damping_from_log_decrement(
         _positive_lobe_peaks(da[k:], band)
     )

@@ -7,24 +7,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import expm
 
 from dvrk_impedance.experiments import metrics
 from dvrk_impedance.experiments.trace import Trace
-
-
-def _expm(A: np.ndarray) -> np.ndarray:
-    """Matrix exponential: scaling and squaring of a degree-16 Taylor series (numpy has none;
-    exact enough for the small, well-conditioned state matrices used here)."""
-    norm = np.linalg.norm(A, 1)
-    squarings = max(0, math.ceil(math.log2(norm)) + 1) if norm > 0 else 0
-    X = A / 2**squarings
-    term, out = np.eye(len(A)), np.eye(len(A))
-    for k in range(1, 17):
-        term = term @ X / k
-        out = out + term
-    for _ in range(squarings):
-        out = out @ out
-    return out
 
 
 def second_order_response(
@@ -50,7 +36,7 @@ def second_order_response(
     augmented = np.zeros((3 * n, 3 * n))
     augmented[: 2 * n, : 2 * n] = A * dt
     augmented[n : 2 * n, 2 * n :] = M_inv * dt
-    Phi = _expm(augmented)
+    Phi = expm(augmented)
     Ad, Bd = Phi[: 2 * n, : 2 * n], Phi[: 2 * n, 2 * n :]
     force = np.zeros((len(t), n))
     for at, f in sorted(pushes, key=lambda p: p[0]):
