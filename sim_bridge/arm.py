@@ -5,8 +5,8 @@ States (CRTK): DISABLED (motors off; the simulator holds the joints where they w
 brakes would), ENABLED, PAUSED (holds its setpoint, refuses commands), FAULT (like DISABLED,
 after a joint-limit or tracking error or a home not reached; left by `enable`). `home` drives
 the arm to its home pose along a joint move (is_busy while it moves and settles, is_homed once
-within HOME_TOLERANCE of home). Commands are refused
-(`Refused`, the message says why) unless the arm is enabled, and homed for motion.
+within HOME_TOLERANCE of home). Commands are refused (`Refused`, the message says why) unless
+the arm is enabled, and homed for motion.
 
 Command modes follow the last command received: joint position (servo_jp, servo_jv, servo_cp,
 servo_cv, move_jp, move_cp and hold all end in a joint setpoint tracked by the joint PID plus
@@ -22,9 +22,8 @@ import enum
 import math
 
 import numpy as np
-import pinocchio as pin
 
-from sim_bridge.motion import JointMove, Unreachable, dls, inverse_kinematics, pose_error
+from sim_bridge.motion import JointMove, Unreachable, dls, inverse_kinematics, wrench_torque
 
 # dVRK MTM joint PID gains (FACTS), used for an arm with the MTM's joints.
 MTM_JOINTS = (
@@ -46,7 +45,6 @@ LIMIT_MARGIN = 0.02  # [rad or m] measured beyond a joint limit by this much: FA
 # end); not within HOME_SETTLE of the move's end: FAULT, the error saying how far off.
 HOME_TOLERANCE = 0.01  # [rad or m]
 HOME_SETTLE = 2.0  # [s]
-ORIENTATION_LOCK = (0.2, 0.01)  # [N m/rad, N m s/rad] MTM wrist orientation lock gains
 
 
 class State(enum.StrEnum):
@@ -409,7 +407,11 @@ class Arm:
             if self.mode is Mode.BRAKE:  # just faulted
                 return self.p * (self.q_brake - q) - self.d * v + self.robot.gravity(q)
             return self.p * (self.q_d - q) + self.d * (self.v_d - v) + self.robot.gravity(q)
-        tau = self._wrench_torque(q, v) if mode is Mode.WRENCH else np.zeros(self.n)
+        if mode is Mode.WRENCH:
+            body = self.wrench_body and not self.cf_orientation_absolute
+            tau = wrench_torque(self.robot, q, v, self.wrench, body, self.locked_orientation)
+        else:
+            tau = np.zeros(self.n)
         if mode is Mode.EFFORT:
             tau = self.tau_cmd.copy()
         if mode is Mode.FREE or self.use_gravity_compensation:
@@ -430,19 +432,6 @@ class Arm:
                 f"(limit {self.tracking_limit:g})"
             )
 
-    def _wrench_torque(self, q, v) -> np.ndarray:
-        T = self.robot.forward_kinematics(q)
-        J = self.robot.jacobian(q)
-        w = self.wrench.copy()
-        if self.wrench_body and not self.cf_orientation_absolute:
-            R = T[:3, :3]
-            w = np.concatenate((R @ w[:3], R @ w[3:]))
-        if self.locked_orientation is not None:
-            k, d = ORIENTATION_LOCK
-            omega = J[3:] @ v
-            w[3:] = k * pin.log3(self.locked_orientation @ T[:3, :3].T) - d * omega
-        return J.T @ w
-
     # --- what the arm tracks ------------------------------------------------------------
 
     def setpoint_js(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -454,4 +443,4 @@ class Arm:
         return None
 
 
-__all__ = ["Arm", "Mode", "Refused", "State", "default_gains", "pose_error"]
+__all__ = ["Arm", "Mode", "Refused", "State", "default_gains"]

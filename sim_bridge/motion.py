@@ -1,5 +1,6 @@
 """The arm's own motion generation, pure (numpy and Pinocchio, no ROS): joint moves with
-velocity and acceleration limits, and damped least-squares inverse kinematics.
+velocity and acceleration limits, damped least-squares inverse kinematics, and the joint
+torque of a tip wrench (servo_cf).
 
 Poses are (4, 4) in the base frame; errors and Jacobians [linear; angular], base axes at the
 tool tip (the Robot's convention).
@@ -17,6 +18,7 @@ IK_DAMPING = 1e-3  # lambda of the damped least squares [m or rad]
 IK_TOLERANCE = (1e-6, 1e-5)  # [m, rad] converged
 REACH_TOLERANCE = (1e-4, 1e-3)  # [m, rad] beyond this residual a pose is unreachable
 IK_STEP = 0.2  # [rad] largest joint change per iteration (keeps DLS in its linear range)
+ORIENTATION_LOCK = (0.2, 0.01)  # [N m/rad, N m s/rad] MTM wrist orientation lock gains
 
 
 def pose_error(T_d: np.ndarray, T: np.ndarray) -> np.ndarray:
@@ -80,3 +82,19 @@ class JointMove:
             return self.q0.copy(), np.zeros_like(self.q0)
         s, s_dot, _ = self.profile(t)
         return self.q0 + self.delta * (s / self.length), self.delta * (s_dot / self.length)
+
+
+def wrench_torque(robot, q, v, wrench, body: bool, locked=None) -> np.ndarray:
+    """(n,) tau = J^T w [N m] of a tip wrench (6,) [N; N m] at joint state q, v (n,): w in the
+    tip's axes when `body`, else the base's; with `locked` (3, 3) the torque part is replaced
+    by the MTM's orientation lock holding that tip orientation (base frame)."""
+    T = robot.forward_kinematics(q)
+    J = robot.jacobian(q)
+    w = np.array(wrench, dtype=float)
+    if body:
+        R = T[:3, :3]
+        w = np.concatenate((R @ w[:3], R @ w[3:]))
+    if locked is not None:
+        k, d = ORIENTATION_LOCK
+        w[3:] = k * pin.log3(locked @ T[:3, :3].T) - d * (J[3:] @ v)
+    return J.T @ w

@@ -96,12 +96,17 @@ class JointServo:
     """AMBF joint commands of one multibody: force, position (PID) or velocity (PID on a set
     point moving at the commanded velocity), with the 0.5 s wall-clock watchdog.
 
-    gains: JointGains; dt: control period [s] (the PID's time step)."""
+    gains: JointGains; dt: control period [s] (the PID's time step); limits: (n, 2) joint
+    limits [rad or m] a position target must lie within (None: unlimited)."""
 
-    def __init__(self, joint_names, gains: JointGains, dt: float, *, timeout=WATCHDOG_TIMEOUT):
+    def __init__(
+        self, joint_names, gains: JointGains, dt: float, *, limits=None, timeout=WATCHDOG_TIMEOUT
+    ):
         self.joint_names = list(joint_names)
         self.n = len(self.joint_names)
         self.gains, self.dt, self.timeout = gains, float(dt), float(timeout)
+        unlimited = np.tile([-np.inf, np.inf], (self.n, 1))
+        self.limits = unlimited if limits is None else np.asarray(limits, dtype=float)
         self.reset()
         self.commanded_at = -np.inf  # wall time of the last valid command
         self.expired = True
@@ -114,11 +119,10 @@ class JointServo:
         self._integral = np.zeros(self.n)
         self._target = np.full(self.n, np.nan)  # velocity mode: the moving set point [rad]
 
-    def restart(self, q: np.ndarray) -> None:
-        """Keep the commands, clear the PID memory; velocity set points restart at q (n,)."""
-        self._integral[:] = 0.0
-        moving = ~np.isnan(self._target)
-        self._target[moving] = q[moving]
+    def drop(self) -> None:
+        """Every command dropped, as by the watchdog (a world reset)."""
+        self.reset()
+        self.expired = True
 
     def check(self, types, cmds, field: str = "joint_cmds") -> tuple[np.ndarray, np.ndarray]:
         """Validated (types (k,), values (k,)) of one command, k <= n. Empty types mean all
@@ -148,7 +152,23 @@ class JointServo:
                 + ", ".join(f"{int(t)} (TYPE_{t.name})" for t in JointCommandType),
                 "type",
             )
+        self._within_limits(kinds, values, field)
         return kinds.astype(np.int8), values
+
+    def _within_limits(self, kinds, values, field) -> None:
+        """Position targets outside the joint limits are refused, as CRTK's servo_jp does."""
+        k = np.arange(values.size)
+        lo, hi = self.limits[k].T
+        bad = (kinds == JointCommandType.POSITION) & ((values < lo) | (values > hi))
+        if bad.any():
+            raise CommandError(
+                f"{field}: TYPE_POSITION targets outside the joint limits: "
+                + "; ".join(
+                    f"{self.joint_names[i]} = {values[i]:.4g} outside [{lo[i]:.4g}, {hi[i]:.4g}]"
+                    for i in np.flatnonzero(bad)
+                ),
+                "limits",
+            )
 
     def command(self, types: np.ndarray, values: np.ndarray, q: np.ndarray, now: float) -> None:
         """Apply a checked command at wall time `now`: joints beyond it get zero effort.

@@ -74,6 +74,11 @@ PARAMETERS = (
         "more topics to record, 'topic' or 'topic:pkg/msg/Type'"),
     _ro("initial_joint_positions", Type.DOUBLE_ARRAY, [],
         "start (and reset) pose in joint order; empty: the description's home", "rad"),
+    _positive("max_applied_force", 1000.0,
+              "largest force of a push (sim/applied_wrench, wrench_schedule, an AMBF body "
+              "wrench); beyond it the push is refused", "N", 1e6),
+    _positive("max_applied_torque", 100.0, "largest torque of a push, as max_applied_force",
+              "N m", 1e5),
     _ro("wrench_schedule", Type.DOUBLE_ARRAY, [],
         f"pushes at the tip, {PUSH} numbers each: t, fx, fy, fz, tx, ty, tz (base frame)",
         "s, N, N m"),
@@ -101,7 +106,28 @@ def declare(node) -> dict:
         (round(schedule[k] * 1e9), np.array(schedule[k + 1 : k + PUSH], dtype=float))
         for k in range(0, len(schedule), PUSH)
     ]
+    limits = values["max_applied_force"], values["max_applied_torque"]
+    for k, (_, wrench) in enumerate(values["wrench_schedule"]):
+        check_push(wrench, *limits, f"wrench_schedule: push #{k + 1}")
     return values
+
+
+def check_push(wrench: np.ndarray, force_limit: float, torque_limit: float, field: str) -> None:
+    """Refuse a push (6,) [N; N m] whose force or torque is beyond its limit [N, N m]
+    (max_applied_force, max_applied_torque): such a push makes the physics unstable.
+    Raises CommandError (a ValueError) naming `field`."""
+    from sim_bridge.world import CommandError
+
+    for part, size, limit, unit, name in (
+        ("force", np.linalg.norm(wrench[:3]), force_limit, "N", "max_applied_force"),
+        ("torque", np.linalg.norm(wrench[3:]), torque_limit, "N m", "max_applied_torque"),
+    ):
+        if size > limit:
+            raise CommandError(
+                f"{field}: {part} of {size:.4g} {unit} beyond the simulator's {name} "
+                f"({limit:g} {unit})",
+                "bound",
+            )
 
 
 def make_arm(p: dict, world, robot):

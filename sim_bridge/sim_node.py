@@ -26,15 +26,16 @@ import numpy as np
 import yaml
 
 from dvrk_impedance.errors import EXIT_BAD_INPUT
+from dvrk_impedance.model.mujoco_model import load_scene
 from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.topics import controller_setpoint_cp
 from sim_bridge import loops, parameters
 from sim_bridge.adapters import adapter_class
 from sim_bridge.adapters.sim_control import SimControl
 from sim_bridge.arm import Arm, Mode, Refused
-from sim_bridge.world import CommandError, World, load_scene
+from sim_bridge.reports import ReportFilter
+from sim_bridge.world import CommandError, World
 
-THROTTLE = 1.0  # [s, wall] per kind of warning/error: a 1 kHz stream of one mistake says it once
 LISTENERS_PERIOD = 0.1  # [s, wall]
 
 
@@ -86,10 +87,11 @@ class Simulator:
         self.reset_requested = False
         # Pushes due at a simulated time [ns]: from the wrench_schedule parameter (part of the
         # initial state, re-armed by reset) and from applied_wrench messages stamped ahead.
+        self.push_limits = p["max_applied_force"], p["max_applied_torque"]  # [N, N m]
         self.initial_schedule = sorted(p["wrench_schedule"], key=lambda item: item[0])
         self.scheduled: list[tuple[int, np.ndarray]] = list(self.initial_schedule)
         self._said_waiting = False
-        self._last_said: dict[str, float] = {}
+        self._reports = ReportFilter()  # what reaches error / warning (both share it)
         self.published_js = 0  # states published, servo_jf received (for the record)
         self.received_jf = 0
         # Publishers nobody listens to are skipped (serialising for no reader costs ~10-40 us
@@ -216,7 +218,7 @@ class Simulator:
                 apply(*args, **kwargs)
             ok = True
         except Refused as exc:
-            self.error(str(exc), f"refused:{verb}:{str(exc)[:40]}")
+            self.error(str(exc), f"refused:{verb}")
             ok = False
         self.deliver()
         return ok
@@ -237,26 +239,19 @@ class Simulator:
 
     # --- reporting ----------------------------------------------------------------------
 
-    def _throttled(self, key: str | None) -> bool:
-        if key is None:
-            return False
-        now = time.monotonic()
-        if now - self._last_said.get(key, -1e9) < THROTTLE:
-            return True
-        self._last_said[key] = now
-        return False
-
-    def warn(self, text: str, key: str | None = None) -> None:
-        """Log a warning and publish it on /<arm>/warning (once a second per key)."""
-        if not self._throttled(key):
+    def warn(self, text: str, kind: str | None = None) -> None:
+        """Log a warning and publish it on /<arm>/warning (see `sim_bridge.reports`)."""
+        text = self._reports.admit(text, kind, time.monotonic())
+        if text is not None:
             self.log.warning(text)
             message = self._String(data=text)
             self.pub_warning.publish(message)
             self.record(self.pub_warning, message)
 
-    def error(self, text: str, key: str | None = None, *, log_level: str = "error") -> None:
-        """Log (at `log_level`) and publish on /<arm>/error (once a second per key)."""
-        if not self._throttled(key):
+    def error(self, text: str, kind: str | None = None, *, log_level: str = "error") -> None:
+        """Log (at `log_level`) and publish on /<arm>/error (see `sim_bridge.reports`)."""
+        text = self._reports.admit(text, kind, time.monotonic())
+        if text is not None:
             # Separate calls: rclpy's logger pins one severity per call site.
             if log_level == "warning":
                 self.log.warning(text)
@@ -306,10 +301,12 @@ class Simulator:
                 self.log.info("servo_jf resumed: watchdog cleared")
 
     def reset_locked(self) -> None:
+        """Back to the initial state: the world, the arm and every interface's commands."""
         self.world.reset()
         self.core.reset(self.world.initial_joint_positions)
-        if self.ambf is not None:
-            self.ambf.reset()
+        for adapter in self.adapters:
+            if hasattr(adapter, "reset"):
+                adapter.reset()
         self.scheduled = list(self.initial_schedule)
         self.armed = self.tripped = False
         self.reset_requested = True

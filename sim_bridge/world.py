@@ -16,9 +16,9 @@ from collections.abc import Sequence
 
 import mujoco
 import numpy as np
-import yaml
 
 from dvrk_impedance.model import mujoco_model as mjcf
+from dvrk_impedance.model.mujoco_model import load_scene  # re-exported: the node's scene file
 
 __all__ = ["World", "CommandError", "load_scene"]
 
@@ -50,21 +50,6 @@ def _finite_vector(value, size: int, what: str) -> np.ndarray:
         bad = np.flatnonzero(~np.isfinite(v)).tolist()
         raise CommandError(f"{what}: non-finite values at indices {bad}", "non-finite")
     return v
-
-
-def load_scene(path: str) -> list[dict]:
-    """Objects of a scene YAML file (`objects:` list of dicts); [] for an empty path."""
-    if not path:
-        return []
-    try:
-        with open(path) as f:
-            doc = yaml.safe_load(f) or {}
-    except OSError as exc:
-        raise ValueError(f"scene {path}: {exc.strerror or exc}") from None
-    objects = doc.get("objects", []) if isinstance(doc, dict) else None
-    if not isinstance(objects, list) or not all(isinstance(o, dict) for o in objects):
-        raise ValueError(f"{path}: 'objects' must be a list of object dicts")
-    return objects
 
 
 class World:

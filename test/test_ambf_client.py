@@ -128,16 +128,17 @@ def test_gravity_compensation_through_the_client_holds_the_mtm(start_node, clien
 
     for _ in range(200):
         compensate()
-    # Back to rest at home, with the command already G(home): the command of a fallen pose
-    # would kick the light wrist joints during the first steps after the reset.
-    g_home = mtm.gravity(mtm.home)
-    base.set_multiple_joint_effort(g_home.tolist(), index)
-    deadline = time.monotonic() + 10.0
-    while np.abs(np.array(base.get_all_joint_effort()) - g_home).max() > 1e-6:  # applied
-        assert time.monotonic() < deadline, "the simulator never applied G(home)"
-        time.sleep(0.001)
+    # Back to rest at home, with the command already G(home) when the world starts: a reset
+    # drops every command, so the world is held (step throttling) across it until G(home) is
+    # in; a fallen pose's command, or none, would kick the light wrist joints.
     step = base.get_sim_step()
+    world.enable_throttling(True)
+    time.sleep(0.2)  # the client's thread publishes it; the world is held from then on
     world.reset()
+    time.sleep(0.2)
+    base.set_multiple_joint_effort(mtm.gravity(mtm.home).tolist(), index)
+    time.sleep(0.2)
+    world.enable_throttling(False)
     while base.get_sim_step() >= step:  # pre-reset states would give G of the fallen pose
         time.sleep(0.001)
     settle = time.monotonic() + 0.5

@@ -352,7 +352,8 @@ def test_applied_wrench_pushes_tip_and_reset(robots, start_sim, controller, tmp_
         "objects:\n- {name: table, type: box, size: [0.4, 0.4, 0.02], mass: 0.0,\n"
         "   position: [0.0, -0.4, -0.6], orientation: [0, 0, 0], friction: 0.5}\n"
     )
-    start_sim(robot="mtm", mode="lockstep", scene=str(scene))
+    # The largest push allowed (max_applied_force): enough to make the physics blow up.
+    start_sim(robot="mtm", mode="lockstep", scene=str(scene), max_applied_force="1000000.0")
     c = controller()
     c.subscribe_poses("/MTMR/measured_cp")
     c.subscribe_poses("/sim/table/measured_cp")
@@ -392,7 +393,7 @@ def test_applied_wrench_pushes_tip_and_reset(robots, start_sim, controller, tmp_
     assert np.abs(Q - Q[0]).max() < 1e-3  # the reset cleared the push
 
     # An absurd (finite) push makes the physics blow up: reset and reported, never garbage.
-    c.push([1e30, 0, 0, 0, 0, 0])
+    c.push([1e6, 0, 0, 0, 0, 0])
     c.spin_until(lambda: any("unstable" in e for e, _ in c.errors), 10, "the instability")
     c.steps(20)
     assert all(np.isfinite(s[1]).all() and np.isfinite(s[2]).all() for s in c.states)

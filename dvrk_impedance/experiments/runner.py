@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -41,6 +40,7 @@ import yaml
 from dvrk_impedance.bags import read_bag
 from dvrk_impedance.control.core import SPECS
 from dvrk_impedance.errors import EXIT_BAD_INPUT, EXIT_FAILED
+from dvrk_impedance.executables import executable
 from dvrk_impedance.experiments import checks, plots, scenarios
 from dvrk_impedance.experiments.analyze import format_summary, summarize
 from dvrk_impedance.experiments.conductor import Conductor, typed
@@ -48,30 +48,6 @@ from dvrk_impedance.experiments.inprocess import run_inprocess
 from dvrk_impedance.experiments.teleop_inprocess import run_teleop
 
 ENGINES = ("dds", "inprocess")
-MODULES = {
-    "dvrk-sim": "sim_bridge.sim_node",
-    "dvrk-controller": "dvrk_impedance.ros.controller_node",
-    "dvrk-record": "dvrk_impedance.ros.record",
-    "dvrk-replay": "dvrk_impedance.ros.replay",
-    "dvrk-gains": "dvrk_impedance.ros.gains",
-    "dvrk-analyze": "dvrk_impedance.experiments.analyze",
-    "dvrk-run": "dvrk_impedance.experiments.runner",
-    "dvrk-teleop": "dvrk_impedance.ros.teleop_node",
-    "dvrk-teleop-sim": "dvrk_impedance.ros.teleop_sim",
-}
-
-
-def executable(name: str) -> list[str]:
-    """Command line of one of the package's executables: the console script next to this
-    Python (bin/, or lib/dvrk_impedance/ as colcon installs it), on PATH, else `python -m`."""
-    for candidate in (
-        Path(sys.prefix) / "bin" / name,
-        Path(sys.prefix) / "lib" / "dvrk_impedance" / name,
-        shutil.which(name),
-    ):
-        if candidate and Path(candidate).exists():
-            return [str(candidate)]
-    return [sys.executable, "-m", MODULES[name]]
 
 
 def _params_file(path: Path, params: dict) -> Path:

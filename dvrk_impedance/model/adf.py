@@ -135,9 +135,7 @@ def _read_body(path: Path, top: dict, key: str, node) -> Body:
     name = node.get("name", key[len("BODY ") :]) if isinstance(node, dict) else None
     if not isinstance(name, str) or not name.strip():
         raise r.error("name", f"expected a non-empty string, got {name!r}")
-    mass = r.number("mass")
-    if mass < 0:
-        raise r.error("mass", f"must be >= 0, got {mass}")
+    mass = r.number("mass", minimum=0.0)
     scale = r.number("scale", 1.0)
     location = r.pose("location")
     inertial = r.pose("inertial offset")
@@ -229,12 +227,8 @@ def _read_joint(path: Path, key: str, node, bodies_by_key: dict[str, Body]) -> J
     effort = r.number("max effort", math.inf) if r.has("max effort") else math.inf
     if effort <= 0:
         raise r.error("max effort", f"must be > 0, got {effort}")
-    armature = r.number("armature", 0.0)
-    if armature < 0:
-        raise r.error("armature", f"must be >= 0, got {armature}")
-    damping = r.number("damping", 0.0)
-    if damping < 0:
-        raise r.error("damping", f"must be >= 0, got {damping}")
+    armature = r.number("armature", 0.0, minimum=0.0)
+    damping = r.number("damping", 0.0, minimum=0.0)
     passive = node.get("passive", False)
     if not isinstance(passive, bool):
         raise r.error("passive", f"expected true or false, got {passive!r}")
@@ -267,19 +261,13 @@ def _controller(path: Path, key: str, node) -> tuple[float, float, float] | None
     if "controller" not in node:
         return None
     sub = Reader(path, f"{key}: controller", node["controller"])
-    gains = tuple(sub.number(k, 0.0) for k in ("P", "I", "D"))
-    for k, g in zip("PID", gains, strict=True):
-        if g < 0:
-            raise sub.error(k, f"must be >= 0, got {g}")
-    return gains
+    return tuple(sub.number(k, 0.0, minimum=0.0) for k in ("P", "I", "D"))
 
 
 def _spring(r: Reader, limits) -> tuple[float, float]:
     """(stiffness, equilibrium point) of a spring joint; the equilibrium defaults to the
     middle of the joint limits (0 without limits), as in AMBF."""
-    stiffness = r.number("stiffness", 0.0)
-    if stiffness < 0:
-        raise r.error("stiffness", f"must be >= 0, got {stiffness}")
+    stiffness = r.number("stiffness", 0.0, minimum=0.0)
     middle = 0.5 * (limits[0] + limits[1]) if all(map(math.isfinite, limits)) else 0.0
     return stiffness, r.number("equilibrium point", middle)
 

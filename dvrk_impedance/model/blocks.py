@@ -53,7 +53,8 @@ class Reader:
     def has(self, key):
         return self.node.get(key) is not None
 
-    def number(self, key, default=None, *, node=None, label=None):
+    def number(self, key, default=None, *, node=None, label=None, minimum=None):
+        """A finite number (default when absent; none: required), at least `minimum`."""
         node = self.node if node is None else node
         label = label or key
         value = node.get(key, default) if isinstance(node, dict) else None
@@ -67,6 +68,8 @@ class Reader:
             raise self.error(label, f"expected a number, got {value!r}")
         if not math.isfinite(value):
             raise self.error(label, f"expected a finite number, got {value!r}")
+        if minimum is not None and value < minimum:
+            raise self.error(label, f"must be >= {minimum:g}, got {value:g}")
         return float(value)
 
     def vector(self, key, names=("x", "y", "z"), default=None):

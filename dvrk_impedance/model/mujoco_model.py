@@ -14,9 +14,11 @@ import math
 import mujoco
 import numpy as np
 import pinocchio as pin
+import yaml
 
 from dvrk_impedance.model import geometry, loops
 from dvrk_impedance.model.mechanism import Description, DescriptionError
+from dvrk_impedance.model.rotations import quaternion_wxyz
 
 # Robot geoms collide with the scene, never with each other (AMBF's "ignore inter-collision").
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 1, 0
@@ -25,12 +27,6 @@ EE_SITE = "ee"
 # Loop closures are hard: a soft closure would let the parallelogram sag under load.
 LOOP_SOLREF = (0.002, 1.0)
 LOOP_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
-
-
-def _quat(R: np.ndarray) -> np.ndarray:
-    """MuJoCo's (w, x, y, z) of a rotation matrix."""
-    x, y, z, w = pin.Quaternion(np.ascontiguousarray(R)).coeffs()
-    return np.array([w, x, y, z])
 
 
 def _full_inertia(inertia: np.ndarray) -> list[float]:
@@ -64,7 +60,7 @@ def _add_shape(body, shape, friction, name):
         type=kind,
         size=size,
         pos=shape.pose[:3, 3],
-        quat=_quat(shape.pose[:3, :3]),
+        quat=quaternion_wxyz(shape.pose[:3, :3]),
         contype=ROBOT_CONTYPE,
         conaffinity=ROBOT_CONAFFINITY,
         friction=[friction, 0.005, 0.0001],
@@ -111,11 +107,15 @@ def _add_bodies(spec: mujoco.MjSpec, d: Description) -> dict:
         bodies = {d.root: spec.worldbody}
     else:
         T = root.location
-        bodies = {d.root: spec.worldbody.add_body(name=d.root, pos=T[:3, 3], quat=_quat(T[:3, :3]))}
+        bodies = {
+            d.root: spec.worldbody.add_body(
+                name=d.root, pos=T[:3, 3], quat=quaternion_wxyz(T[:3, :3])
+            )
+        }
     for j in d.joints:
         T = j.child_in_parent(0.0)
         b = d.bodies[j.child]
-        body = bodies[j.parent].add_body(name=b.name, pos=T[:3, 3], quat=_quat(T[:3, :3]))
+        body = bodies[j.parent].add_body(name=b.name, pos=T[:3, 3], quat=quaternion_wxyz(T[:3, :3]))
         bodies[b.name] = body
         if b.mass > 0:
             body.explicitinertial = True
@@ -146,7 +146,7 @@ def build(d: Description, *, scene=None, timestep: float = 0.001) -> mujoco.MjSp
     bodies = _add_bodies(spec, d)
     ee = d.ee_offset
     bodies[d.ee_body].add_site(
-        name=EE_SITE, pos=ee[:3, 3], quat=_quat(ee[:3, :3]), size=[0.005, 0, 0]
+        name=EE_SITE, pos=ee[:3, 3], quat=quaternion_wxyz(ee[:3, :3]), size=[0.005, 0, 0]
     )
     # Loops: connect constraints at the home anchors. A redundant loop (one the others already
     # close, see mechanism.settle_loops) is left out: with an ADF file's rounded pivots it is
@@ -234,6 +234,21 @@ def _add_body_damping(spec: mujoco.MjSpec, d: Description) -> None:
         joint.damping = damping
 
 
+def load_scene(path: str) -> list[dict]:
+    """Objects of a scene YAML file (`objects:` list of dicts); [] for an empty path."""
+    if not path:
+        return []
+    try:
+        with open(path) as f:
+            doc = yaml.safe_load(f) or {}
+    except OSError as exc:
+        raise ValueError(f"scene {path}: {exc.strerror or exc}") from None
+    objects = doc.get("objects", []) if isinstance(doc, dict) else None
+    if not isinstance(objects, list) or not all(isinstance(o, dict) for o in objects):
+        raise ValueError(f"{path}: 'objects' must be a list of object dicts")
+    return objects
+
+
 def add_scene(spec: mujoco.MjSpec, objects) -> None:
     """Add scene objects: each a dict with `name`, `type` (box), `size` (3,) full extents [m],
     `mass` [kg] (0: static), `position` (3,), `orientation` (r, p, y) [rad], `friction`."""
@@ -241,7 +256,7 @@ def add_scene(spec: mujoco.MjSpec, objects) -> None:
         pos = np.asarray(obj.get("position", (0, 0, 0)), dtype=float)
         R = pin.rpy.rpyToMatrix(*obj.get("orientation", (0, 0, 0)))
         mass = float(obj.get("mass", 0.0))
-        body = spec.worldbody.add_body(name=obj["name"], pos=pos, quat=_quat(R))
+        body = spec.worldbody.add_body(name=obj["name"], pos=pos, quat=quaternion_wxyz(R))
         if mass > 0:
             body.add_freejoint(name=f"{obj['name']}_free")
         half = np.asarray(obj["size"], dtype=float) / 2.0

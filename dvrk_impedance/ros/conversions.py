@@ -11,7 +11,8 @@ import array
 
 import numpy as np
 import pinocchio as pin
-from mujoco import mju_mat2Quat
+
+from dvrk_impedance.model.rotations import quaternion_wxyz
 
 __all__ = [
     "doubles",
@@ -64,12 +65,10 @@ def pose_matrix(pose) -> np.ndarray:
 
 
 def fill_pose(pose, T: np.ndarray) -> None:
-    """(4, 4) -> geometry_msgs/Pose, in place (mju_mat2Quat: the fastest exact conversion)."""
+    """(4, 4) -> geometry_msgs/Pose, in place."""
     p, o = pose.position, pose.orientation
     p.x, p.y, p.z = T[:3, 3].tolist()
-    q = np.zeros(4)
-    mju_mat2Quat(q, np.ascontiguousarray(T[:3, :3]).ravel())
-    o.w, o.x, o.y, o.z = q.tolist()
+    o.w, o.x, o.y, o.z = quaternion_wxyz(T[:3, :3]).tolist()
 
 
 def twist_vector(twist) -> np.ndarray:

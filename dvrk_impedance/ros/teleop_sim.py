@@ -22,7 +22,7 @@ from dvrk_impedance.errors import EXIT_BAD_INPUT, EXIT_FAILED
 
 def commands(args) -> list[tuple[str, list[str]]]:
     """(name, command line) of each process, in start order."""
-    from dvrk_impedance.experiments.runner import executable
+    from dvrk_impedance.executables import executable
 
     def sim(robot: str, arm: str, scene: str) -> list[str]:
         line = [*executable("dvrk-sim"), "--ros-args", "-p", f"robot:={robot}"]

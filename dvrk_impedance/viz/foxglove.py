@@ -17,7 +17,8 @@ from types import SimpleNamespace as Msg
 import numpy as np
 
 from dvrk_impedance.bags import BagWriter, cdr
-from dvrk_impedance.viz.tf import TF_TYPE, LinkFrames, quat_of_matrix, stamp
+from dvrk_impedance.model.rotations import quaternion_xyzw
+from dvrk_impedance.viz.tf import TF_TYPE, LinkFrames, stamp
 from dvrk_impedance.viz.urdf import urdf
 
 __all__ = ["TOPICS", "LATCHED_QOS", "Recorder", "add_topics", "scene_markers", "convert"]
@@ -54,7 +55,7 @@ def scene_markers(scene, poses: dict, t_ns: int, base_frame: str) -> Msg:
         T = poses.get(obj["name"])
         if T is None:
             continue
-        qx, qy, qz, qw = quat_of_matrix(T[:3, :3])
+        qx, qy, qz, qw = quaternion_xyzw(T[:3, :3])
         sx, sy, sz = (float(x) for x in obj["size"])
         r, g, b, a = (float(x) for x in obj.get("rgba", (0.6, 0.4, 0.3, 1.0)))
         markers.append(

@@ -117,7 +117,7 @@ def _robot_of(bag, names: list[str], robot):
 
 
 def _scene_of(bag, objects: list[str], scene) -> list[dict]:
-    from sim_bridge.world import load_scene
+    from dvrk_impedance.model.mujoco_model import load_scene
 
     meta = bag.metadata.get(METADATA, {})
     if scene is None and "scene" in meta:

@@ -19,7 +19,7 @@ import numpy as np
 from dvrk_impedance.bags import cdr
 from dvrk_impedance.viz.urdf import links
 
-__all__ = ["LinkFrames", "stamp", "quat_multiply", "quat_conjugate", "quat_of_matrix"]
+__all__ = ["LinkFrames", "stamp"]
 
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 
@@ -27,35 +27,6 @@ TF_TYPE = "tf2_msgs/msg/TFMessage"
 def stamp(t_ns: int) -> Msg:
     """builtin_interfaces/Time of a time in ns."""
     return Msg(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
-
-
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(..., 4) Hamilton products of (w, x, y, z) quaternions, row by row."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        (
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ),
-        axis=-1,
-    )
-
-
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    out = np.array(q, dtype=float)
-    out[..., 1:] *= -1.0
-    return out
-
-
-def quat_of_matrix(R: np.ndarray) -> tuple[float, float, float, float]:
-    """(x, y, z, w) unit quaternion of a rotation matrix (ROS order)."""
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
-    w, x, y, z = q.tolist()
-    return x, y, z, w
 
 
 def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -10,7 +10,8 @@ stripped, as AMBF does):
 - `<body>/Command` (ambf_msgs/RigidBodyCmd): `joint_cmds` with per-joint `joint_cmds_types`
   (TYPE_FORCE, TYPE_POSITION, TYPE_VELOCITY; position and velocity through the joint PID),
   taken on the root body; `wrench` (TYPE_FORCE `cartesian_cmd_type`), world axes, at the
-  body's centre of mass, on any body.
+  body's centre of mass, on any body, within the simulator's `max_applied_force` and
+  `max_applied_torque`.
 - `World/State` (ambf_msgs/WorldState): sim_step, sim_time, wall_time, dynamic_loop_freq.
 - `World/Command` (ambf_msgs/WorldCmd): step throttling (see sim_bridge.multibody);
   `World/Command/Reset` (std_msgs/Empty): back to the initial state, as AMBF's.
@@ -40,6 +41,7 @@ from sim_bridge.multibody import (
     joint_gains,
     topic_name,
 )
+from sim_bridge.parameters import check_push
 from sim_bridge.world import CommandError
 
 __all__ = ["AmbfAdapter", "DEFAULT_NAMESPACE", "IDLE_PERIOD"]
@@ -81,7 +83,9 @@ class AmbfAdapter:
         self.root = d.root
         self.body_names = [d.root, *(j.child for j in d.joints)]
         self.body_ids = [w.model.body(name).id for name in self.body_names]
-        self.servo = JointServo(w.joint_names, joint_gains(w.robot), w.control_period)
+        self.servo = JointServo(
+            w.joint_names, joint_gains(w.robot), w.control_period, limits=w.robot.joint_limits
+        )
         self.throttle = StepThrottle()
         self.condition = threading.Condition()  # the throttle, shared with the physics thread
         self.start = time.monotonic()
@@ -199,6 +203,7 @@ class AmbfAdapter:
         if not np.all(np.isfinite(wrench)):
             bad = np.flatnonzero(~np.isfinite(wrench)).tolist()
             raise CommandError(f"wrench: non-finite values at indices {bad}", "non-finite")
+        check_push(wrench, *self.sim.push_limits, "wrench")
         return wrench
 
     def _on_world_command(self, msg) -> None:
@@ -253,8 +258,13 @@ class AmbfAdapter:
             apply_body_wrenches(self.world.model, self.world.data, self.wrenches)
 
     def reset(self) -> None:
-        """The world was reset: PID memory cleared, commands kept."""
-        self.servo.restart(self.world.measured_js()[0])
+        """The world was reset: every body's commands dropped (zero effort, no wrench), the
+        watchdogs quiet until the next Command (a wrench that made the world unstable must
+        not do it again after the reset)."""
+        self.servo.drop()
+        self.wrenches.clear()
+        self.commanded_at = dict.fromkeys(self.commanded_at, -np.inf)
+        self._said.clear()
 
     # --- step throttling (realtime loop) ------------------------------------------------
 

@@ -1,13 +1,14 @@
 """The simulator's own topics (not the arm's): /clock (simulated time), /sim/<object>/measured_cp
-for each scene object, /<arm>/sim/applied_wrench (pushes at the tip), /<arm>/sim/reset
-(Trigger) and /<arm>/sim/rate. Rejected sim controls are reported on /<arm>/warning: they are
-test and scenario inputs, not arm commands."""
+for each scene object, /<arm>/sim/applied_wrench (pushes at the tip, within max_applied_force
+and max_applied_torque), /<arm>/sim/reset (Trigger) and /<arm>/sim/rate. Rejected sim
+controls are reported on /<arm>/warning: they are test and scenario inputs, not arm commands."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from dvrk_impedance.ros import conversions as cv
+from sim_bridge.parameters import check_push
 from sim_bridge.world import CommandError
 
 
@@ -80,6 +81,7 @@ class SimControl:
         try:
             with sim.lock:
                 wrench = sim.world.check_wrench(cv.wrench_vector(msg.wrench))
+                check_push(wrench, *sim.push_limits, "wrench")
                 if at > sim.world.time_ns:  # stamped ahead: applied at that simulated time
                     sim.scheduled.append((at, wrench))
                     sim.scheduled.sort(key=lambda item: item[0])
