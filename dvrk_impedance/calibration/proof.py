@@ -7,7 +7,8 @@ that arm, the controller core the file's nominal one. In order:
 
 1. gravity hold with the nominal model at `hold.count` random configurations: it drifts;
 2. the excitation (`excitation.count` configurations, each held `excitation.hold` s) moved
-   with the simulated arm's own move_jp and recorded to a bag;
+   with the simulated arm's own move_jp (`move_velocity` [rad/s], `move_acceleration`
+   [rad/s^2], the dVRK's 1 and 2 by default) and recorded to a bag;
 3. identification from that bag alone (`dvrk-identify`'s path), written as an overlay;
 4. the identified g(q) against the true arm's at `held_out.count` other configurations;
 5. gravity hold again, the controller's model loaded with the identified overlay.
@@ -38,7 +39,14 @@ KEYS = {
     "identify": dict, "held_out": dict, "hold": dict, "check": dict, "quick": dict,
 }  # fmt: skip
 BLOCK_KEYS = {
-    "excitation": {"count": int, "hold": float, "seed": int, "rate": float},
+    "excitation": {
+        "count": int,
+        "hold": float,
+        "seed": int,
+        "rate": float,
+        "move_velocity": float,
+        "move_acceleration": float,
+    },
     "identify": {"velocity_threshold": float, "settle": float, "com_box": float},
     "held_out": {"count": int, "seed": int},
     "hold": {"count": int, "seed": int, "duration": float},
@@ -146,7 +154,11 @@ def run(name_or_path: str, out: Path, *, quick: bool = False, log=print) -> dict
     goals = excitation.configurations(nominal, int(ex["count"]), seed=int(ex.get("seed", 0)))
     log(f"  excitation: {len(goals)} configurations, each held {ex['hold']:g} s (move_jp)")
     world = World(true)
-    arm = Arm(nominal.copy(), control_period=world.control_period, start_enabled=True)
+    arm = Arm(
+        nominal.copy(), control_period=world.control_period, start_enabled=True,
+        move_velocity=ex.get("move_velocity", 1.0),
+        move_acceleration=ex.get("move_acceleration", 2.0),
+    )  # fmt: skip
     bag = work / f"{sc['name']}.mcap"
     excitation.record(
         world, arm, goals, bag, arm_name=arm_name, hold=ex["hold"],

@@ -138,7 +138,9 @@ def base_parameters(W) -> BaseParameters:
     """The independent columns of W (scaled to unit norm first, so units do not choose)."""
     W = np.asarray(W, dtype=float)
     norms = np.linalg.norm(W, axis=0)
-    live = norms > 0
+    # Rounding leaves ~1e-15 in columns gravity never moves (a vertical axis's link): scaled to
+    # unit norm, such noise would pass for an independent column.
+    live = norms > RANK_TOLERANCE * max(float(norms.max(initial=0.0)), 1e-300)
     scaled = np.where(live, W / np.where(live, norms, 1.0), 0.0)
     R, pivots = scipy.linalg.qr(scaled, mode="r", pivoting=True)
     diag = np.abs(np.diag(R))

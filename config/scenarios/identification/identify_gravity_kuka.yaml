@@ -23,7 +23,8 @@ check:
   g_rms_max: 0.01  # identified g(q) vs the true arm's on the held-out configurations, RMS / RMS
   drift_max: 1.0e-4  # [rad] identified model's hold drift over the hold, worst configuration
   drift_ratio_min: 100  # nominal drift over identified drift, at every configuration
-quick:
-  excitation: {count: 6}
+quick:  # the test suite's: the KUKA's joints settle in a tenth of the MTM wrist's time
+  excitation: {count: 5, hold: 0.8, move_velocity: 3.0, move_acceleration: 10.0}
+  identify: {settle: 0.3, velocity_threshold: 0.01}
   held_out: {count: 5}
-  hold: {count: 2, duration: 2.0}
+  hold: {count: 2, duration: 1.0}

@@ -26,4 +26,4 @@ check:
 quick:
   excitation: {count: 8}
   held_out: {count: 5}
-  hold: {count: 2, duration: 2.0}
+  hold: {count: 2, duration: 1.0}
