@@ -58,6 +58,7 @@ class Rig:
         keep("/PSM1/spatial/measured_cf", WrenchStamped)
         keep("/PSM1/jaw/measured_js", JointState)
         keep("/MTMR/spatial/servo_cf", WrenchStamped)
+        keep("/PSM1/servo_cp", PoseStamped)
         keep("/MTMR_PSM1/current_state", String, latched)
         node.create_subscription(
             String, "/MTMR_PSM1/error", lambda m: self.errors.append(m.data), 10
@@ -286,3 +287,24 @@ def stock_client(rig: Rig, seconds: float) -> None:
     # The master's own servo_cp ends a few mm short under gravity: the claim is the puppet's.
     assert np.linalg.norm(p_m1 - p_m0) > 0.8 * np.linalg.norm(delta)
     rig.reaches("PSM1", p_p0 + SCALE * R_REG @ (p_m1 - p_m0), 1e-3)
+
+
+def test_bad_delay_and_damping_bound_are_refused_at_start_naming_them(ros_domain):
+    import os
+    import subprocess
+
+    from ros_testing import console_script
+
+    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain)}
+    for assignment, reason in (
+        ("delay:=-0.1", "delay: expected >= 0 s, got -0.1"),
+        ("delay:=2.5", "delay: expected <= 2 s (upper bound), got 2.5"),
+        ("delay:=.nan", "delay: expected a finite number, got nan"),
+        ("passivity_max_damping:=-1.0", "passivity_max_damping: expected >= 0 N s/m"),
+    ):
+        out = subprocess.run(
+            [*console_script("dvrk-teleop"), "--ros-args", "-p", assignment],
+            capture_output=True, text=True, timeout=60, env=env,
+        )  # fmt: skip
+        assert out.returncode == 2 and reason in out.stderr, (assignment, out.stderr[-2000:])
+        assert "Traceback" not in out.stderr

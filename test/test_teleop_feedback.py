@@ -1,8 +1,10 @@
-"""The teleoperation scenario with force feedback, over real DDS: a scripted hand (a spring-
-damper dragging the MTM's handle down a line, through /MTMR/sim/applied_wrench) moves the
-MTM; the PSM follows at the scale into a static block (config/scenes/psm_box.yaml); the
-feedback wrench on the MTM rises with the PSM's contact force, the MTM slows, and the coupled
-loop stays stable. Both arms are recorded into one bag that one dvrk-analyze run reports.
+"""The teleoperation scenario with force feedback, over real DDS in realtime: a scripted hand
+(a steady push through a damper, on /MTMR/sim/applied_wrench) moves the MTM; the PSM follows
+at the scale into a static block (config/scenes/psm_box.yaml); the feedback wrench on the MTM
+rises with the PSM's contact force, the MTM slows, and the coupled loop stays stable, with
+dvrk-teleop's `delay` added each way (0 and 150 ms; 50 and 300 ms with DVRK_TELEOP_SWEEP=1)
+through its passivity layer, and once more with a busy loop sharing the machine. The
+undelayed run records both arms into one bag that one dvrk-analyze run reports.
 
 Compared: what the PSM simulator measured (spatial/measured_cf) with what the teleop sent the
 MTM (spatial/servo_cf); each simulator's own tip velocity. Figure: $TELEOP_FIGURE if set."""
@@ -12,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -28,6 +31,7 @@ from dvrk_impedance.ros import conversions as cv  # noqa: E402
 SCENE = str(Path(__file__).resolve().parents[1] / "config/scenes/psm_box.yaml")
 HAND_F, HAND_D = 0.5, 10.0  # [N] push down the MTM's -z, [N s/m] the hand's damping
 PUSH = 4.0  # [s]: the free hand's speed is HAND_F / HAND_D = 5 cm/s, contact after ~0.7 s
+FORCE_SCALE, SCALE = 0.1, 0.2  # the teleop's (SCALE its default)
 RECORDED = [
     f"/{arm}/{t}"
     for arm in ("MTMR", "PSM1")
@@ -35,23 +39,33 @@ RECORDED = [
 ] + ["/MTMR/spatial/servo_cf", "/PSM1/servo_cp"]
 
 
-def hand(rig: Rig, seconds: float) -> None:
+def hand(rig: Rig, seconds: float) -> float:
     """The operator's hand on the MTM at 200 Hz: a steady push down (MTM -z) through a
-    damper, f = F e - D v. A spring-held hand target would go unstable over DDS delays on a
-    loaded machine; a damper does not, and a real hand is one."""
+    damper, f = F e - D v, for `seconds` of the MTM simulator's time (its stamps: a loaded
+    simulator runs slower than the wall clock); it keeps pressing after (`release` lets go).
+    A real hand is a damper. Returns the stamp [s] the push began at."""
     from geometry_msgs.msg import WrenchStamped
 
     msg = WrenchStamped()
     msg.header.frame_id = "MTMR_base"
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < seconds:
+    rig.hand_msg = msg
+
+    def stamp() -> float:
+        return cv.stamp_ns(rig.last["/MTMR/measured_cv"].header.stamp) * 1e-9
+
+    t0, deadline = stamp(), time.monotonic() + 5 * seconds
+    while stamp() - t0 < seconds and time.monotonic() < deadline:
         v = cv.twist_vector(rig.last["/MTMR/measured_cv"].twist)[:3]
         f = np.array([0.0, 0.0, -HAND_F]) - HAND_D * v
         cv.fill_wrench(msg.wrench, np.concatenate((f, np.zeros(3))))
         rig.push.publish(msg)
         rig.spin(0.005)
-    cv.fill_wrench(msg.wrench, np.zeros(6))
-    rig.push.publish(msg)
+    return t0
+
+
+def release(rig: Rig) -> None:
+    cv.fill_wrench(rig.hand_msg.wrench, np.zeros(6))
+    rig.push.publish(rig.hand_msg)
 
 
 def series(rig: Rig, topic: str, field) -> tuple[np.ndarray, np.ndarray]:
@@ -74,22 +88,76 @@ def recorder(tmp_path, ros_domain):
     node.stop()
 
 
+class BusyLoop:
+    """A CPU-heavy process sharing the machine: one core's worth of busy loop, bounded in
+    time (it ends by itself after `seconds`) and stopped by the test."""
+
+    def __init__(self, seconds: float = 60.0):
+        code = (
+            f"import time\nend = time.monotonic() + {seconds}\nwhile time.monotonic() < end: pass"
+        )
+        self.proc = subprocess.Popen([sys.executable, "-c", code])
+
+    def stop(self) -> None:
+        self.proc.kill()
+        self.proc.wait(10)
+
+
+def channel_energy(rig: Rig, t_start: float) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps [s], energy [J]) into the channel since t_start, at its two ports, from what
+    the arms measured and were sent (not from the teleop's own observers): the feedback force
+    the MTM was sent (held until the next) against its measured tip velocity; the PSM's
+    measured contact force against the rate of its servo_cp, scaled by force_scale / scale."""
+    t_v, v = series(rig, "/MTMR/measured_cv", lambda m: cv.twist_vector(m.twist)[:3])
+    t_c, f = series(rig, "/MTMR/spatial/servo_cf", lambda m: cv.wrench_vector(m.wrench)[:3])
+    assert t_v.size and t_c.size, "no MTM velocity or feedback received"
+    t_p, p = series(rig, "/PSM1/servo_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
+    t_e, f_e = series(rig, "/PSM1/spatial/measured_cf", lambda m: cv.wrench_vector(m.wrench)[:3])
+
+    def held(t_from, x, t_to):
+        k = np.searchsorted(t_from, t_to, side="right") - 1
+        return np.where((k >= 0)[:, None], x[np.maximum(k, 0)], 0.0)
+
+    keep = t_v > t_start
+    t_v, v = t_v[keep], v[keep]
+    p_mtm = -np.einsum("ij,ij->i", held(t_c, f, t_v), v)
+    e_mtm = np.concatenate(([0.0], np.cumsum(p_mtm[:-1] * np.diff(t_v))))
+    keep = t_p > t_start
+    t_p, p = t_p[keep], p[keep]
+    e_psm = FORCE_SCALE / SCALE * np.einsum("ij,ij->i", held(t_e, f_e, t_p[1:]), np.diff(p, axis=0))
+    e_psm = np.concatenate(([0.0], np.cumsum(e_psm)))
+    return t_v, e_mtm + np.interp(t_v, t_p, e_psm)
+
+
+# (one-way delay [s], a CPU-heavy process alongside): the default runs; DVRK_TELEOP_SWEEP=1
+# adds 50 and 300 ms.
+CASES = [(0.0, False), (0.15, False), (0.15, True)]
+if os.environ.get("DVRK_TELEOP_SWEEP"):
+    CASES += [(0.05, False), (0.3, False), (0.3, True)]
+
+
 @pytest.mark.skipif(
     not os.environ.get("DVRK_TELEOP_FEEDBACK"),
-    reason="opt-in (DVRK_TELEOP_FEEDBACK=1): on the loaded 2-core machine the feedback reached "
-    "the MTM ~0.3 s after the contact and the coupled loop went unstable (contact peaks 30-80 N, "
-    "MTM speed growing to ~1 m/s); it needs an unloaded machine or a passivity layer",
+    reason="opt-in (DVRK_TELEOP_FEEDBACK=1): on the loaded 2-core machine (load 8 on 2 cores, "
+    "simulators at 0.5-0.8x real time) the contact peaked at 14 N (0 ms), 43 N (150 ms) and 58 N "
+    "(150 ms, busy loop) with the passivity layer on: the transport's own latency between the "
+    "teleop node and the arms is outside what its observers see",
 )
-def test_force_feedback_contact_is_felt_and_stable(start_node, peer, recorder):
+@pytest.mark.parametrize("delay, loaded", CASES, ids=[f"{d}s{'-loaded' * b}" for d, b in CASES])
+def test_force_feedback_contact_is_felt_and_stable(start_node, peer, recorder, delay, loaded):
+    """Over DDS in realtime, with `delay` added each way and the passivity layer on (the
+    default): contact felt, MTM never faster than 1.5x the hand's speed, the channel's energy
+    never under -1 mJ, the coupled loop at rest at the end; with a busy loop alongside too."""
     bag = recorder.bag
     rig, procs = start_rig(
         start_node,
         peer,
         scene=SCENE,
         state_rate=100.0,
-        force_scale=0.1,
+        force_scale=FORCE_SCALE,
         max_force=5.0,
         period=0.005,
+        delay=delay,
     )
     rig.procs.append(recorder)
     rig.home_both()
@@ -105,17 +173,24 @@ def test_force_feedback_contact_is_felt_and_stable(start_node, peer, recorder):
     rig.spin(0.3)
     lock.publish(held.orientation)
     rig.spin(0.5)  # gravity compensation on, the MTM free
-    t_start = time.time()  # the realtime simulators stamp with the ROS (system) clock
-    hand(rig, PUSH)
+    busy = BusyLoop() if loaded else None
+    try:
+        t_start = hand(rig, PUSH)  # a stamp: the realtime simulators stamp with the ROS clock
+    finally:
+        if busy is not None:
+            busy.stop()
 
     # One non-finite contact wrench: dropped and reported, never sent to the MTM.
     from geometry_msgs.msg import WrenchStamped
 
     bad = WrenchStamped()
     bad.wrench.force.x = float("nan")
-    rig.fake_cf.publish(bad)
+    for _ in range(10):  # among the simulator's samples (keep-last 10 queues)
+        rig.fake_cf.publish(bad)
+        rig.spin(0.02)
     rig.until(lambda: any("feedback dropped" in e for e in rig.errors), 5.0, "the drop")
     rig.spin(0.2)
+    release(rig)
 
     t_f, f_psm = series(rig, "/PSM1/spatial/measured_cf", lambda m: cv.wrench_vector(m.wrench))
     t_c, f_mtm = series(rig, "/MTMR/spatial/servo_cf", lambda m: cv.wrench_vector(m.wrench))
@@ -125,51 +200,55 @@ def test_force_feedback_contact_is_felt_and_stable(start_node, peer, recorder):
     contact = np.linalg.norm(f_psm[:, :3], axis=1)
     felt = np.interp(t_f, t_c, np.linalg.norm(f_mtm[:, :3], axis=1))
     touching = (t_f > t_start) & (contact > 1.0)
-    t_mp, p_mtm = series(rig, "/MTMR/measured_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
-    t_pp, p_psm = series(rig, "/PSM1/measured_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
-    print(
-        "MTM z from",
-        p_mtm[t_mp > t_start][0],
-        "to",
-        p_mtm[-1],
-        "PSM",
-        p_psm[t_pp > t_start][0],
-        p_psm[-1],
-    )
     assert touching.any(), f"the PSM never met the block (peak {contact.max():.3g} N)"
     t_touch = t_f[touching][0]
-    # The feedback rises with the contact force: 0.2 x, up to the 5 N bound.
     ratio = np.median(felt[touching] / contact[touching])
     corr = np.corrcoef(contact[t_f > t_start], felt[t_f > t_start])[0, 1]
-    # The MTM slows: its speed in contact well under the hand's speed before it.
     speed = np.linalg.norm(v_mtm, axis=1)
     t_end = t_start + PUSH
     before = speed[(t_vm > t_start + 0.3) & (t_vm < t_touch - 0.05)]
     during = speed[(t_vm > t_touch + 0.5) & (t_vm < t_end)]
     # Stable: the tips' kinetic energy (unit mass) decays once the hand stops.
     energy = 0.5 * speed**2 + 0.5 * np.interp(t_vm, t_vp, np.linalg.norm(v_psm, axis=1)) ** 2
-    late = energy[(t_vm > t_end - 0.8) & (t_vm < t_end)]  # still pushing, at rest on it
+    late = energy[(t_vm > t_end - 0.8) & (t_vm < t_end)]  # pressing, at rest on it
     settle = energy[(t_vm > t_touch) & (t_vm < t_touch + 0.8)]
+    t_w, channel = channel_energy(rig, t_start)
+    t_w, channel = t_w[t_w < t_end], channel[t_w < t_end]
+    pushing = (t_vm > t_start) & (t_vm < t_end)
     figures = {
+        "delay_s": delay,
+        "loaded": loaded,
         "peak_contact_n": float(contact.max()),
         "peak_feedback_n": float(felt.max()),
         "feedback_over_contact": float(ratio),
         "correlation": float(corr),
         "mtm_speed_before_m_s": float(np.median(before)),
         "mtm_speed_in_contact_m_s": float(np.median(during)),
+        "mtm_speed_max_m_s": float(speed[pushing].max()),
+        "channel_energy_min_j": float(channel.min()),
         "energy_peak_after_contact": float(energy[t_vm > t_touch].max()),
         "energy_late_max": float(late.max()),
     }
     print(json.dumps(figures, indent=1))
     if os.environ.get("TELEOP_FIGURE"):
-        plot(os.environ["TELEOP_FIGURE"], t_start, t_f, contact, felt, t_vm, speed, energy)
+        figure = Path(os.environ["TELEOP_FIGURE"])
+        figure = figure.with_name(f"{figure.stem}_{delay}s{'_loaded' * loaded}{figure.suffix}")
+        plot(figure, t_start, t_f, contact, felt, t_vm, speed, energy, t_w, channel)
     assert contact.max() > 3.0 and felt.max() > 0.3
-    assert 0.075 < ratio < 0.125 or felt.max() > 4.9
-    assert corr > 0.8
+    # Pressing at rest, the hand's push is what the MTM feels: HAND_F / FORCE_SCALE at the
+    # PSM. Its peak within 1.5x of that (the loops that diverged here peaked at 30-80 N).
+    assert contact.max() < 1.5 * HAND_F / FORCE_SCALE
     assert np.median(before) > 0.6 * HAND_F / HAND_D
+    assert speed[pushing].max() < 1.5 * HAND_F / HAND_D  # never faster than the hand drives it
     assert np.median(during) < 0.5 * np.median(before)
+    assert channel.min() > -1e-3  # [J] the channel made no energy of its own
     assert late.max() < 0.2 * settle.max() + 1e-7
     assert late.max() < 1e-5  # under 4.5 mm/s on both tips: at rest, no oscillation
+    if delay == 0.0:  # the feedback follows the contact (delayed, it lags it by the delay)
+        assert 0.75 * FORCE_SCALE < ratio < 1.25 * FORCE_SCALE or felt.max() > 4.9
+        assert corr > 0.8
+    else:
+        return  # the bag and its analysis are the undelayed run's claim
 
     for node in procs[::-1]:
         assert node.stop() == 0, node.output()
@@ -185,20 +264,23 @@ def test_force_feedback_contact_is_felt_and_stable(start_node, peer, recorder):
     assert set(arms) == {"MTMR", "PSM1"}, report.stdout[:2000]
 
 
-def plot(path, t0, t_f, contact, felt, t_v, speed, energy) -> None:
+def plot(path, t0, t_f, contact, felt, t_v, speed, energy, t_w, channel) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a, b) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    fig, (a, b, c) = plt.subplots(3, 1, sharex=True, figsize=(8, 8))
     a.plot(t_f - t0, contact, label="PSM contact force |measured_cf| [N]")
     a.plot(t_f - t0, felt, label="MTM feedback |servo_cf| [N]")
     a.legend()
     b.plot(t_v - t0, speed * 1e3, label="MTM tip speed [mm/s]")
     b.semilogy(t_v - t0, np.maximum(energy, 1e-12) * 1e6, label="tips' kinetic energy [uJ/kg]")
-    b.set_xlabel("t [s]")
     b.legend()
+    c.plot(t_w - t0, channel * 1e3, label="channel energy at its ports [mJ]")
+    c.axhline(-1.0, color="r", lw=0.6)
+    c.set_xlabel("t [s]")
+    c.legend()
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)

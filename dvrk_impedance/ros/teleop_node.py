@@ -10,7 +10,11 @@ feedback_via:=controller, on /<mtm>/controller/servo_cf (dvrk-controller adds it
 impedance law), /<psm>/jaw/servo_jp (the MTM's /<mtm>/gripper/measured_js angle, within
 jaw_limits, while following), and the teleop's own /<mtm>_<psm>/current_state (String,
 transient local), following (Bool), error and warning (String). Inputs also:
-/<mtm>/gripper/measured_js.
+/<mtm>/gripper/measured_js, /<mtm>/measured_cv (the passivity layer's MTM velocity).
+
+Both directions go through `teleop.channel.TeleopChannel`: `delay` [s] added each way (0 by
+default, to study it), and, with force_feedback, the passivity layer (`passivity`, on by
+default; its MTM damper bounded by `passivity_max_damping`).
 """
 
 from __future__ import annotations
@@ -31,13 +35,14 @@ from dvrk_impedance.teleop import (
     feedback_wrench,
     jaw_command,
 )
+from dvrk_impedance.teleop.channel import TeleopChannel
 from dvrk_impedance.teleop.parameters import PARAMETERS, settings_from
 from dvrk_impedance.topics import controller_servo_cf
 
 
 class TeleopNode:
     def __init__(self, node):
-        from geometry_msgs.msg import PoseStamped, WrenchStamped
+        from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Bool, Empty, String
@@ -48,6 +53,14 @@ class TeleopNode:
         p = declare(node, PARAMETERS)
         self.teleop = Teleop(settings_from(p), p["mtm"], p["psm"])
         self.p = p
+        self.channel = TeleopChannel(
+            delay=float(p["delay"]), passivity=p["passivity"] and p["force_feedback"],
+            max_damping=float(p["passivity_max_damping"]), max_force=float(p["max_force"]),
+            power_scale=float(p["force_scale"]) / self.teleop.s.scale,
+        )  # fmt: skip
+        self.v_mtm = np.zeros(3)  # [m/s] the MTM tip's measured velocity, MTM base
+        self.following = False  # the channel carries commands (reset on every change)
+        self.last_tick: float | None = None
         mtm, psm = f"/{p['mtm']}", f"/{p['psm']}"
         me = f"/{p['mtm']}_{p['psm']}"
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -63,6 +76,7 @@ class TeleopNode:
             sub(PoseStamped, f"{mtm}/measured_cp", lambda m: self._pose(t.mtm, m), qos),
             sub(PoseStamped, f"{psm}/measured_cp", lambda m: self._pose(t.psm, m), qos),
             sub(JointState, f"{psm}/measured_js", self._on_psm_js, qos),
+            sub(TwistStamped, f"{mtm}/measured_cv", self._on_mtm_cv, qos),
             sub(WrenchStamped, f"{psm}/spatial/measured_cf", self._on_cf, qos),
             sub(Bool, "/console/operator_present", self._on_operator, qos),
             sub(Bool, "/console/clutch", self._on_clutch, qos),
@@ -118,7 +132,8 @@ class TeleopNode:
         self.timer = node.create_timer(float(p["period"]), self._tick)
         self.log.info(
             f"teleop {mtm} -> {psm}: scale {t.s.scale:g}, registration "
-            f"{t.s.registration.tolist()}, force_feedback {p['force_feedback']}"
+            f"{t.s.registration.tolist()}, force_feedback {p['force_feedback']}, delay "
+            f"{p['delay']:g} s, passivity {self.channel.passivity}"
         )
 
     # --- inputs -------------------------------------------------------------------------
@@ -154,6 +169,11 @@ class TeleopNode:
             f"measured_cf {w.tolist()}",
         )
 
+    def _on_mtm_cv(self, msg) -> None:
+        v = cv.twist_vector(msg.twist)[:3]
+        if np.all(np.isfinite(v)):
+            self.v_mtm = v
+
     def _on_operator(self, msg) -> None:
         self.teleop.operator_present = bool(msg.data)
 
@@ -168,7 +188,14 @@ class TeleopNode:
 
     def _tick(self) -> None:
         t = self.teleop
-        cmd = t.update(time.monotonic())
+        now = time.monotonic()
+        # The period as it ran (a loaded machine stretches it), within reason for the energy.
+        last, self.last_tick = self.last_tick, now
+        dt = self.p["period"] if last is None else min(max(now - last, 1e-4), 0.1)
+        cmd = t.update(now)
+        if cmd.following != self.following:  # nothing in flight survives a stop or a start
+            self.channel.reset()
+            self.following = cmd.following
         stamp = self.node.get_clock().now().nanoseconds
         if cmd.psm_hold:
             self.pub_hold.publish(self._Empty())
@@ -179,12 +206,15 @@ class TeleopNode:
         if t.state is not TeleopState.FOLLOWING:
             self.jaw_cmd = None
         if cmd.psm_servo_cp is not None:
+            self.channel.send_command(now, cmd.psm_servo_cp)
+        T_cmd = self.channel.command(now, self.cf_psm[:3], dt) if cmd.following else None
+        if T_cmd is not None:
             cv.set_stamp(self.msg_cp.header, stamp)
-            cv.fill_pose(self.msg_cp.pose, cmd.psm_servo_cp)
+            cv.fill_pose(self.msg_cp.pose, T_cmd)
             self.pub_servo_cp.publish(self.msg_cp)
             self._jaw(stamp)
         if self.p["force_feedback"]:
-            self._feedback(t.state, stamp)
+            self._feedback(t.state, stamp, now, dt)
         if cmd.changed:
             self._publish_state()
             if t.state in (TeleopState.STALE, TeleopState.WAITING) and t.reason:
@@ -204,9 +234,10 @@ class TeleopNode:
         self.msg_jaw.position = [self.jaw_cmd]
         self.pub_jaw.publish(self.msg_jaw)
 
-    def _feedback(self, state: TeleopState, stamp: int) -> None:
+    def _feedback(self, state: TeleopState, stamp: int, now: float, dt: float) -> None:
         """While following or clutched, the MTM is wrench-driven: the scaled PSM contact
-        force while following, zero (free to reposition) while clutched."""
+        force while following (through the channel: delayed, made passive), zero (free to
+        reposition) while clutched."""
         if state not in (TeleopState.FOLLOWING, TeleopState.CLUTCHED):
             if self.feeding:  # the MTM keeps the last wrench it got: leave it free, not pushed
                 cv.set_stamp(self.msg_cf.header, stamp)
@@ -230,6 +261,8 @@ class TeleopNode:
             except NonFinite as exc:
                 self.dropped += 1
                 self._say(self.pub_error, f"feedback dropped ({self.dropped} so far): {exc}")
+            self.channel.send_feedback(now, w[:3])
+            w[:3] = self.channel.feedback(now, self.v_mtm, dt)
         cv.set_stamp(self.msg_cf.header, stamp)
         cv.fill_wrench(self.msg_cf.wrench, w)
         self.pub_cf.publish(self.msg_cf)
