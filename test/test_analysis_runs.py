@@ -154,8 +154,7 @@ def test_a_real_arms_bag_gets_what_its_topics_allow(damping_run, tmp_path):
     assert report["tracking"] == sim["tracking"]  # the arm's own setpoint_cp
     assert [e["event"] for e in report["events"]] == ["hold"]  # measured_cf saw no push
     for metric in ("stiffness", "damping_ratio"):
-        assert metric in report["unavailable"], report["unavailable"]
-    assert "released" in report["unavailable"]["damping_ratio"]
+        assert report["unavailable"][metric] == "no push in the bag", report["unavailable"]
 
     report = analyze.analyze(read_bag(pushed))["arms"]["MTMR"]
     push = next(e for e in report["events"] if e["event"] == "push")
@@ -168,7 +167,7 @@ def test_a_real_arms_bag_gets_what_its_topics_allow(damping_run, tmp_path):
     text = subprocess.run([*executable("dvrk-analyze"), str(plain)], capture_output=True,
                           text=True, timeout=60)  # fmt: skip
     assert text.returncode == 0, text.stderr
-    assert "not computed: stiffness: no push held until the arm settled" in text.stdout
+    assert "not computed: stiffness: no push in the bag" in text.stdout
 
 
 def _refused(*args) -> str:

@@ -202,7 +202,6 @@ def _event_lines(event: dict) -> list[str]:
             f"  setpoint steps: {event['count']} from {event['steps'][0]['t_s']:.3f} s, "
             f"{event['arrivals']} reached; first arrival "
             f"{_fmt(event['first_arrival_s'])} s, completion {_fmt(event['completion_time_s'])} s"
-            f" ({event['model']})"
         ]
     if kind == "setpoint ramp":
         return [

@@ -50,7 +50,7 @@ def push_force(tr: Trace) -> tuple[np.ndarray, str | None, str]:
     if tr.sources.get("push"):
         return tr.push, tr.sources["push"], "applied by the simulator"
     if tr.sources.get("contact") and not _scene_contact(tr):
-        return tr.contact, tr.sources["contact"], "the arm's measured_cf (estimated)"
+        return tr.contact, tr.sources["contact"], "estimated by the arm"
     return tr.push, None, "none"
 
 
@@ -216,12 +216,13 @@ def arm_report(tr: Trace, **params: Any) -> dict[str, Any]:
             else "no sim/applied_wrench nor spatial/measured_cf in the bag"
         )
     axes = [a for e in events if e["event"] == "push" for a in e["axes"].values()]
+    no_push = unavailable.get("pushes", "no push in the bag")
     if not any(a.get("stiffness_n_per_m") is not None for a in axes):
-        unavailable["stiffness"] = (
-            "no push held until the arm settled" if topic else "no force record in the bag"
-        )
+        unavailable["stiffness"] = "no push held until the arm settled" if axes else no_push
     if not any("overshoot_ratio" in a for a in axes):
-        unavailable["damping_ratio"] = "no push released in the bag (no free response)"
+        unavailable["damping_ratio"] = (
+            "no push released in the bag (no free response)" if axes else no_push
+        )
     if tr.sources.get("q") is None:
         unavailable["joint_drift"] = "no measured_js in the bag"
     noise = None
