@@ -15,16 +15,22 @@ that fails its criteria.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
-import numpy as np
+# The fit's matrices are small (hundreds of rows, tens of columns): one BLAS thread does them
+# in milliseconds where two, on a machine shared with the simulator, spin for a tenth of a
+# second each (OpenBLAS). Before numpy loads; a caller's own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from dvrk_impedance.bags import BagError
-from dvrk_impedance.calibration import dvrk_gc, fit, samples
-from dvrk_impedance.errors import EXIT_BAD_INPUT, EXIT_FAILED
-from dvrk_impedance.model import overlay
-from dvrk_impedance.model.robot import DescriptionError, default_arm, load
+import numpy as np  # noqa: E402
+
+from dvrk_impedance.bags import BagError  # noqa: E402
+from dvrk_impedance.calibration import dvrk_gc, fit, samples  # noqa: E402
+from dvrk_impedance.errors import EXIT_BAD_INPUT, EXIT_FAILED  # noqa: E402
+from dvrk_impedance.model import overlay  # noqa: E402
+from dvrk_impedance.model.robot import DescriptionError, default_arm, load  # noqa: E402
 
 FORMATS = ("overlay", "dvrk-gc")
 

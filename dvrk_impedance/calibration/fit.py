@@ -106,7 +106,10 @@ def identify(
     rms = np.sqrt(np.mean(samples.tau**2, axis=0))
     sigma = np.maximum(rms, max(1e-2 * float(rms.max()), 1e-9))
     weight = np.tile(1.0 / sigma, N)
-    Ww, tau_w = W * weight[:, None], tau * weight
+    # ||Ww phi - tau_w|| = ||R phi - Q^T tau_w|| (+ a constant) with Ww = Q R: the solver's
+    # every iteration then works on p rows instead of N n.
+    Q_w, Ww = np.linalg.qr(W * weight[:, None])
+    tau_w = Q_w.T @ (tau * weight)
 
     x0 = Y.phi_nominal.reshape(-1, 4).copy()
     x0[:, 1:] /= x0[:, :1]  # nominal centres of mass

@@ -122,7 +122,7 @@ def _distinct(Q, TAU, count, mid):
     """Drop configurations within DISTINCT of an earlier one (the same pose held twice)."""
     keep = []
     for k in range(len(Q)):
-        if all(np.max(np.abs(Q[k] - Q[j])) > DISTINCT for j in keep):
+        if not keep or np.min(np.max(np.abs(Q[keep] - Q[k]), axis=1)) > DISTINCT:
             keep.append(k)
     keep = np.array(keep, dtype=int)
     return Q[keep], TAU[keep], count[keep], mid[keep]
