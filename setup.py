@@ -1,9 +1,14 @@
 """ament_python package: `colcon build` installs executables to lib/dvrk_impedance/;
-pip installs the same entry points as console scripts."""
+pip installs the same entry points as console scripts. Both build the compiled per-period
+core (compiled/, the extension dvrk_impedance._compiled) against the Pinocchio C++ library
+and headers of the `pin` wheel (its cmeel prefix), Eigen's headers from `cmeel-eigen` and
+pybind11: setuptools, because colcon builds an ament_python package through this file."""
 
+import os
+import sys
 from pathlib import Path
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 PACKAGE = "dvrk_impedance"
 HERE = Path(__file__).parent
@@ -27,6 +32,74 @@ EXECUTABLES = [
 ]
 
 
+def compiled_extension() -> Extension:
+    """The C++ core. Stops the build, naming what is missing, when a prerequisite is absent:
+    there is no fallback to the Python reference."""
+    missing = []
+    try:
+        import pybind11
+    except ImportError:
+        missing.append("pybind11")
+    prefixes = [Path(p) / "cmeel.prefix" for p in sys.path]
+    prefix = next((p for p in prefixes if (p / "include" / "pinocchio").is_dir()), None)
+    if prefix is None:
+        missing.append("pin (Pinocchio's C++ headers under cmeel.prefix/include/pinocchio)")
+    elif not (prefix / "include" / "eigen3" / "Eigen").is_dir():
+        missing.append("cmeel-eigen (Eigen's headers under cmeel.prefix/include/eigen3)")
+    if missing:
+        sys.exit(
+            "dvrk_impedance: cannot build the compiled core (compiled/): missing "
+            + ", ".join(missing)
+            + ". Install the pinned set first: pip install -r requirements.lock"
+        )
+    sources = sorted(str(p.relative_to(HERE)) for p in (HERE / "compiled" / "src").glob("*.cpp"))
+    headers = sorted(str(p.relative_to(HERE)) for p in (HERE / "compiled").rglob("*.hpp"))
+    lib = str(prefix / "lib")
+    return Extension(
+        f"{PACKAGE}._compiled",
+        sources=sources,
+        depends=headers,
+        include_dirs=["compiled/include"],
+        # What Pinocchio's CMake config exports (FACTS: without them its joint variant fails).
+        define_macros=[
+            ("BOOST_MPL_LIMIT_LIST_SIZE", "30"),
+            ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
+            ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None),
+            ("BOOST_FUSION_INVOKE_MAX_ARITY", "12"),
+            ("PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION", None),
+        ],
+        library_dirs=[lib],
+        libraries=["pinocchio_default"],
+        runtime_library_dirs=[lib],
+        # Third-party headers as system headers: -Wall -Wextra speak of our code only.
+        extra_compile_args=["-std=c++17", "-O2", "-g0", "-Wall", "-Wextra", "-fvisibility=hidden"]
+        + [
+            f"-isystem{p}"
+            for p in (pybind11.get_include(), prefix / "include", prefix / "include" / "eigen3")
+        ],
+        language="c++",
+    )
+
+
+def _needs_recompile(obj: str, src: str) -> bool:
+    """An object is rebuilt when it is older than its source or any of the core's headers."""
+    if not os.path.exists(obj):
+        return True
+    built = os.path.getmtime(obj)
+    inputs = [src, *map(str, (HERE / "compiled").rglob("*.hpp"))]
+    return any(os.path.getmtime(p) > built for p in inputs)
+
+
+def parallel_compile():
+    """Compile the core's translation units side by side (one per core), each only when it
+    or a header changed."""
+    try:
+        from pybind11.setup_helpers import ParallelCompile
+    except ImportError:
+        return
+    ParallelCompile(default=os.cpu_count() or 1, needs_recompile=_needs_recompile).install()
+
+
 def config_files():
     """data_files entries mirroring config/ under share/<package>/config."""
     groups = {}
@@ -37,6 +110,7 @@ def config_files():
     return sorted(groups.items())
 
 
+parallel_compile()
 setup(
     name=PACKAGE,
     version="0.1.0",
@@ -46,8 +120,11 @@ setup(
         (f"share/{PACKAGE}", ["package.xml"]),
         *config_files(),
     ],
+    # ./dev installs the package (editable) with DVRK_COMPILED_INPLACE=1 and then builds the
+    # core in place itself, incrementally; every other install builds it here.
+    ext_modules=[] if os.environ.get("DVRK_COMPILED_INPLACE") == "1" else [compiled_extension()],
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="dvrk_impedance developers",
     maintainer_email="dev@dvrk-impedance.invalid",
     description="Impedance control for the dVRK MTM and KUKA LBR, MuJoCo simulator, ADF loader",

@@ -1,0 +1,90 @@
+// The control laws (dvrk_impedance.control.laws, .impedance, .task_space) as free functions
+// on a law's parameters and workspace, and the robot terms of the period. Conventions as the
+// reference: base-frame (6,) task vectors [linear; angular], e = x - x_d, F_ext the wrench the
+// environment puts on the robot at the tip.
+#pragma once
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+
+#include "dvrk/limits.hpp"
+#include "dvrk/robot_terms.hpp"
+
+namespace dvrk {
+
+// Desired tip motion in the base frame: pose, twist, acceleration.
+struct CartesianTarget {
+  Mat4 oMd = Mat4::Identity();
+  Vec6 v_d = Vec6::Zero();
+  Vec6 a_d = Vec6::Zero();
+};
+
+// tau = g(q)
+struct GravityLaw {
+  TorqueLimits limits;
+};
+
+// JointPD: tau = Kp (q_d - q) + Kd (v_d - v) [+ g]; computed torque: tau = M (a_d + Kp e +
+// Kd e_dot) + C v [+ g]. The joint target is a hold (v_d = a_d = 0).
+struct JointLaw {
+  bool computed_torque = false;
+  bool use_gravity_compensation = true;
+  GainFilter stiffness, damping;
+  TorqueLimits limits;
+};
+
+// The paper's stiff Cartesian PD baseline: tau = -J^T (Kp e + Kd e_dot) - D_q v [+ g].
+struct PDBaselineLaw {
+  bool use_gravity_compensation = true;
+  GainFilter stiffness, damping, joint_damping;
+  TorqueLimits limits;
+  Vec6 e = Vec6::Zero();
+};
+
+// Cartesian impedance with inertia shaping (CartesianImpedance's docstring has the law).
+struct ImpedanceLaw {
+  // configuration (pushed from the reference's set_gains)
+  GainFilter stiffness, damping, damping_ratio, inertia, nullspace_stiffness, nullspace_damping;
+  bool use_ratio = true;    // damping from damping_ratio, else given
+  bool shaped = false;      // M_d given (the inertia filter), else M_d = Lambda
+  bool modal = false;       // damping_design "modal"
+  bool use_gravity_compensation = true;
+  bool use_feedforward = true;
+  double max_task_inertia = 1e3;
+  Vec q_null;               // empty: the first q
+  TorqueLimits limits;
+  // derived from the applied gains (refresh_impedance)
+  Vec6 K = Vec6::Zero(), D = Vec6::Zero(), inertia_inv = Vec6::Zero(), c_ratio = Vec6::Zero();
+  Mat6 Z2 = Mat6::Zero();
+  bool damping_from_lambda = false;
+  bool null_on = false;
+  // outputs of the last period
+  Vec6 ne = Vec6::Zero(), ne_dot = Vec6::Zero(), F = Vec6::Zero();
+  Mat6 Lambda = Mat6::Identity(), modal_D = Mat6::Zero();
+  bool capped = false;
+  // workspace
+  Mat kkt, rhs, X;
+  Eigen::LDLT<Mat> ldlt;
+  Eigen::LLT<Mat> llt_M;
+  Eigen::LLT<Mat6> llt_A;
+  Eigen::SelfAdjointEigenSolver<Mat6> eig, eig_modal;
+  Vec b, s;
+  Vec6 r = Vec6::Zero();
+};
+
+// Per-period constants from the applied gains (after a change or a filter step).
+void refresh_impedance(ImpedanceLaw& law, int n);
+
+// Size the workspace for n joints (once, before the first period).
+void init_impedance(ImpedanceLaw& law, int n);
+
+// One period of each law: tau (n,) [N m] for (q, v) with the period's robot terms, limited.
+void gravity_torque(GravityLaw& law, const Terms& terms, double dt, Vec& tau);
+void joint_torque(JointLaw& law, const Terms& terms, const Vec& q, const Vec& v,
+                  const Vec& q_hold, double dt, Vec& tau);
+void pd_baseline_torque(PDBaselineLaw& law, const Terms& terms, const Vec& v,
+                        const CartesianTarget& target, double dt, Vec& tau);
+void impedance_torque(ImpedanceLaw& law, const Terms& terms, const Vec& q, const Vec& v,
+                      const CartesianTarget& target, const Vec6* F_ext, double dt, Vec& tau);
+
+}  // namespace dvrk

@@ -1,0 +1,184 @@
+// The Python module dvrk_impedance._compiled: converts and forwards, nothing else.
+#include <pybind11/eigen.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include "dvrk/controller.hpp"
+
+namespace py = pybind11;
+using namespace dvrk;
+
+using JointTuple = std::tuple<int, bool, Vec3, Mat4, double, Vec3, Eigen::Matrix3d, std::string>;
+using FrameTuple = std::pair<int, Mat4>;
+
+namespace {
+
+RobotModel robot_model(const std::vector<JointTuple>& joints, const Vec& armature,
+                       const Vec3& gravity, const FrameTuple& ee,
+                       const std::vector<std::pair<FrameTuple, FrameTuple>>& loop_frames,
+                       const std::string& coupling, const Eigen::VectorXi& ia,
+                       const Eigen::VectorXi& ip, const Mat& P, const Vec& c, const Vec& spring_k,
+                       const Vec& spring_q_eq, const Vec& q_full_start, const Vec& effort_limits,
+                       const std::string& name) {
+  RobotSpec spec;
+  for (const auto& [parent, prismatic, axis, placement, mass, com, inertia, joint] : joints) {
+    spec.joints.push_back({parent, prismatic, axis, placement, mass, com, inertia, joint});
+  }
+  spec.armature = armature;
+  spec.gravity = gravity;
+  spec.ee = {ee.first, ee.second};
+  for (const auto& [a, b] : loop_frames) {
+    spec.loop_frames.emplace_back(FrameSpec{a.first, a.second}, FrameSpec{b.first, b.second});
+  }
+  if (coupling == "serial") {
+    spec.coupling = Coupling::serial;
+  } else if (coupling == "affine") {
+    spec.coupling = Coupling::affine;
+  } else if (coupling == "solved") {
+    spec.coupling = Coupling::solved;
+  } else {
+    throw std::invalid_argument("coupling: expected serial, affine or solved, got " + coupling);
+  }
+  spec.ia = ia;
+  spec.ip = ip;
+  spec.P = P;
+  spec.c = c;
+  spec.spring_k = spring_k;
+  spec.spring_q_eq = spring_q_eq;
+  spec.q_full_start = q_full_start;
+  spec.effort_limits = effort_limits;
+  spec.name = name;
+  return make_robot_model(spec);
+}
+
+using VecRef = Eigen::Ref<const Vec>;
+
+}  // namespace
+
+PYBIND11_MODULE(_compiled, m) {
+  m.doc() = "The compiled per-period core: robot terms, laws, trajectories, the controller.";
+  py::register_exception<NonFiniteTorque>(m, "NonFiniteTorque", PyExc_FloatingPointError);
+
+  py::class_<RobotModel>(m, "RobotModel")
+      .def_readonly("nv", &RobotModel::nv)
+      .def_readonly("nq_full", &RobotModel::nq_full)
+      .def_readonly("name", &RobotModel::name);
+  m.def("robot_model", &robot_model);
+
+  py::class_<RobotData>(m, "RobotData")
+      .def_property_readonly("g", [](const RobotData& d) { return d.terms.g; })
+      .def_property_readonly("M", [](const RobotData& d) { return d.terms.M; })
+      .def_property_readonly("h", [](const RobotData& d) { return d.terms.h; })
+      .def_property_readonly("c", [](const RobotData& d) { return d.terms.c; })
+      .def_property_readonly("oMee", [](const RobotData& d) { return d.terms.oMee; })
+      .def_property_readonly("J", [](const RobotData& d) { return d.terms.J; })
+      .def_property_readonly("Jdot_v", [](const RobotData& d) { return d.terms.Jdot_v; })
+      .def_readonly("q_full", &RobotData::q_full);
+  m.def("robot_data", &make_robot_data);
+  m.def("compute_terms", [](const RobotModel& model, RobotData& data, VecRef q, VecRef v) {
+    compute_terms(model, data, q, v);
+  });
+  m.def("compute_gravity",
+        [](const RobotModel& model, RobotData& data, VecRef q) { compute_gravity(model, data, q); });
+
+  py::class_<GainFilter>(m, "GainFilter")
+      .def_readwrite("value", &GainFilter::value)
+      .def_readwrite("target", &GainFilter::target)
+      .def_readwrite("time_constant", &GainFilter::time_constant)
+      .def_readwrite("settled", &GainFilter::settled)
+      .def_readwrite("present", &GainFilter::present);
+  py::class_<TorqueLimits>(m, "TorqueLimits")
+      .def_readwrite("max_rate", &TorqueLimits::max_rate)
+      .def_readwrite("prev", &TorqueLimits::prev)
+      .def_readwrite("has_prev", &TorqueLimits::has_prev);
+
+  py::class_<GravityLaw>(m, "GravityLaw").def_readwrite("limits", &GravityLaw::limits);
+  py::class_<JointLaw>(m, "JointLaw")
+      .def_readwrite("use_gravity_compensation", &JointLaw::use_gravity_compensation)
+      .def_readwrite("stiffness", &JointLaw::stiffness)
+      .def_readwrite("damping", &JointLaw::damping)
+      .def_readwrite("limits", &JointLaw::limits);
+  py::class_<PDBaselineLaw>(m, "PDBaselineLaw")
+      .def_readwrite("use_gravity_compensation", &PDBaselineLaw::use_gravity_compensation)
+      .def_readwrite("stiffness", &PDBaselineLaw::stiffness)
+      .def_readwrite("damping", &PDBaselineLaw::damping)
+      .def_readwrite("joint_damping", &PDBaselineLaw::joint_damping)
+      .def_readwrite("limits", &PDBaselineLaw::limits)
+      .def_readonly("e", &PDBaselineLaw::e);
+  py::class_<ImpedanceLaw>(m, "ImpedanceLaw")
+      .def_readwrite("stiffness", &ImpedanceLaw::stiffness)
+      .def_readwrite("damping", &ImpedanceLaw::damping)
+      .def_readwrite("damping_ratio", &ImpedanceLaw::damping_ratio)
+      .def_readwrite("inertia", &ImpedanceLaw::inertia)
+      .def_readwrite("nullspace_stiffness", &ImpedanceLaw::nullspace_stiffness)
+      .def_readwrite("nullspace_damping", &ImpedanceLaw::nullspace_damping)
+      .def_readwrite("use_ratio", &ImpedanceLaw::use_ratio)
+      .def_readwrite("shaped", &ImpedanceLaw::shaped)
+      .def_readwrite("modal", &ImpedanceLaw::modal)
+      .def_readwrite("use_gravity_compensation", &ImpedanceLaw::use_gravity_compensation)
+      .def_readwrite("use_feedforward", &ImpedanceLaw::use_feedforward)
+      .def_readwrite("max_task_inertia", &ImpedanceLaw::max_task_inertia)
+      .def_readwrite("q_null", &ImpedanceLaw::q_null)
+      .def_readwrite("limits", &ImpedanceLaw::limits)
+      .def_readonly("F", &ImpedanceLaw::F)
+      .def_readonly("Lambda", &ImpedanceLaw::Lambda)
+      .def_readonly("ne", &ImpedanceLaw::ne)
+      .def_readonly("ne_dot", &ImpedanceLaw::ne_dot)
+      .def_readonly("D", &ImpedanceLaw::D)
+      .def_readonly("modal_D", &ImpedanceLaw::modal_D)
+      .def_readonly("capped", &ImpedanceLaw::capped);
+  m.def("refresh_impedance", &refresh_impedance);
+
+  py::enum_<Mode>(m, "Mode")
+      .value("gravity", Mode::gravity)
+      .value("joint_pd", Mode::joint_pd)
+      .value("computed_torque", Mode::computed_torque)
+      .value("impedance", Mode::impedance)
+      .value("pd_baseline", Mode::pd_baseline);
+  py::enum_<TrajectoryKind>(m, "TrajectoryKind")
+      .value("hold", TrajectoryKind::hold)
+      .value("line", TrajectoryKind::line)
+      .value("circle", TrajectoryKind::circle);
+  py::class_<TrajectorySpec>(m, "TrajectorySpec")
+      .def_readwrite("kind", &TrajectorySpec::kind)
+      .def_readwrite("direction", &TrajectorySpec::direction)
+      .def_readwrite("normal", &TrajectorySpec::normal)
+      .def_readwrite("extent", &TrajectorySpec::extent)
+      .def_readwrite("speed", &TrajectorySpec::speed)
+      .def_readwrite("accel", &TrajectorySpec::accel)
+      .def_readwrite("radius", &TrajectorySpec::radius)
+      .def_readwrite("loops", &TrajectorySpec::loops);
+
+  py::class_<Controller>(m, "Controller")
+      .def_readwrite("mode", &Controller::mode)
+      .def_readwrite("gravity", &Controller::gravity)
+      .def_readwrite("joint_pd", &Controller::joint_pd)
+      .def_readwrite("computed_torque", &Controller::computed_torque)
+      .def_readwrite("impedance", &Controller::impedance)
+      .def_readwrite("pd_baseline", &Controller::pd_baseline)
+      .def_readwrite("trajectory_spec", &Controller::trajectory_spec)
+      .def_readwrite("trajectory_delay", &Controller::trajectory_delay)
+      .def_readwrite("use_measured_wrench", &Controller::use_measured_wrench)
+      .def_readwrite("has_trajectory", &Controller::has_trajectory)
+      .def_readwrite("has_t0", &Controller::has_t0)
+      .def_readwrite("has_target", &Controller::has_target)
+      .def_readwrite("has_joint_hold", &Controller::has_joint_hold)
+      .def_readwrite("has_F_ext", &Controller::has_F_ext)
+      .def_readwrite("F_ext", &Controller::F_ext)
+      .def_readwrite("has_servo_cf", &Controller::has_servo_cf)
+      .def_readwrite("servo_cf", &Controller::servo_cf)
+      .def_property_readonly("oMd", [](const Controller& c) { return c.target.oMd; })
+      .def_property_readonly("v_d", [](const Controller& c) { return c.target.v_d; })
+      .def_property_readonly("a_d", [](const Controller& c) { return c.target.a_d; })
+      .def_readonly("data", &Controller::data)
+      .def("hold", [](Controller& c, const Mat4& oMd) {
+        c.trajectory = make_hold(oMd);
+        c.has_trajectory = true;
+        c.has_t0 = false;
+      })
+      .def("update", [](Controller& c, double t, VecRef q, VecRef v, double dt) {
+        update_controller(c, t, q, v, dt);
+        return c.tau;
+      });
+  m.def("controller", &make_controller);
+}

@@ -1,0 +1,210 @@
+#include "dvrk/laws.hpp"
+
+#include <pinocchio/spatial.hpp>
+
+namespace dvrk {
+
+namespace {
+
+void step_filters(std::initializer_list<GainFilter*> filters, double dt, bool* moved = nullptr) {
+  for (GainFilter* f : filters) {
+    if (f->present && !f->settled) {
+      update_gain_filter(*f, dt);
+      if (moved) *moved = true;
+    }
+  }
+}
+
+// Rotation vector of R_a R_b^T (3,) [rad].
+Vec3 log3_of(const Eigen::Matrix3d& Ra, const Eigen::Matrix3d& Rb) {
+  const Eigen::Matrix3d R = Ra * Rb.transpose();
+  return pinocchio::log3(R);
+}
+
+// TaskInertia.__call__: Lambda from Cholesky factors, eigenvalues capped near a singularity;
+// leaves llt_A holding the factor of Lambda^-1. Returns M^-1 J^T.
+Mat cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
+  law.llt_M.compute(M);
+  Mat MinvJT = law.llt_M.solve(J.transpose());
+  const Mat6 A = J * MinvJT;
+  law.llt_A.compute(A);
+  if (law.llt_A.info() == Eigen::Success) {
+    law.Lambda = law.llt_A.solve(Mat6::Identity());
+    if (law.Lambda.diagonal().sum() <= law.max_task_inertia) {
+      law.capped = false;
+      return MinvJT;
+    }
+  }
+  law.capped = true;
+  law.eig.compute(0.5 * (A + A.transpose()));
+  const Vec6 w = law.eig.eigenvalues().cwiseMax(1.0 / law.max_task_inertia);
+  const Mat6& V = law.eig.eigenvectors();
+  law.llt_A.compute((V * w.asDiagonal()) * V.transpose());
+  law.Lambda = (V * w.cwiseInverse().asDiagonal()) * V.transpose();
+  return MinvJT;
+}
+
+// TaskInertia.solve: Lambda and f = Lambda (J M^-1 b - r) from one LDL^T of the KKT matrix,
+// or by the Cholesky form (factor, or when the KKT form hits the cap).
+Vec6 solve_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J, bool factor) {
+  const int n = static_cast<int>(M.rows());
+  if (!factor) {
+    law.kkt.topLeftCorner(n, n) = M;
+    law.kkt.bottomLeftCorner(6, n) = J;
+    law.rhs.col(0).head(n) = law.b;
+    law.rhs.col(0).tail<6>() = law.r;
+    law.ldlt.compute(law.kkt);
+    law.X = law.ldlt.solve(law.rhs);
+    law.Lambda = law.X.bottomRightCorner<6, 6>();
+    const Vec6 d = law.Lambda.diagonal();
+    if (d.minCoeff() > 0.0 && d.sum() <= law.max_task_inertia) {
+      law.capped = false;
+      return law.X.col(0).tail<6>();
+    }
+  }
+  const Mat MinvJT = cholesky_task_inertia(law, M, J);
+  Vec6 f = MinvJT.transpose() * law.b;
+  f -= law.r;
+  return law.Lambda * f;
+}
+
+// D giving zeta in every mode of (Lambda, K): task_space.modal_damping_from_factor.
+void modal_damping(ImpedanceLaw& law) {
+  const Mat6 L = law.llt_A.matrixL();
+  law.eig_modal.compute(L.transpose() * (law.K.asDiagonal() * L));
+  const Mat6 G = law.Lambda * (L * law.eig_modal.eigenvectors());
+  const Vec6 root = law.eig_modal.eigenvalues().cwiseMax(0.0).cwiseSqrt();
+  law.modal_D = (G * root.asDiagonal()) * G.transpose();
+  law.modal_D.array() *= law.Z2.array();
+}
+
+}  // namespace
+
+void init_impedance(ImpedanceLaw& law, int n) {
+  law.kkt = Mat::Zero(n + 6, n + 6);
+  law.rhs = Mat::Zero(n + 6, 7);
+  law.rhs.bottomRightCorner<6, 6>() = -Mat6::Identity();
+  law.X = Mat::Zero(n + 6, 7);
+  law.ldlt = Eigen::LDLT<Mat>(n + 6);
+  law.llt_M = Eigen::LLT<Mat>(n);
+  law.b = Vec::Zero(n);
+  law.s = Vec::Zero(n);
+}
+
+void refresh_impedance(ImpedanceLaw& law, int n) {
+  law.K = law.stiffness.value;
+  law.inertia_inv = law.shaped ? Vec6(law.inertia.value.cwiseInverse()) : Vec6::Zero();
+  law.damping_from_lambda = false;
+  if (!law.use_ratio) {
+    law.D = law.damping.value;
+  } else if (law.shaped) {
+    law.D = 2.0 * law.damping_ratio.value.array() *
+            (law.inertia.value.array() * law.K.array()).sqrt();
+  } else {
+    law.damping_from_lambda = true;
+    const Vec6 z = law.damping_ratio.value;
+    law.c_ratio = 4.0 * z.array() * z.array() * law.K.array();
+    law.Z2 = 2.0 * (z * z.transpose()).array().sqrt();
+  }
+  const Vec& Kn = law.nullspace_stiffness.value;
+  const Vec& Dn = law.nullspace_damping.value;
+  law.null_on = n > 6 && ((Kn.array() != 0.0).any() || (Dn.array() != 0.0).any());
+}
+
+void gravity_torque(GravityLaw& law, const Terms& terms, double dt, Vec& tau) {
+  tau = terms.g;
+  apply_torque_limits(law.limits, tau, dt);
+}
+
+void joint_torque(JointLaw& law, const Terms& terms, const Vec& q, const Vec& v,
+                  const Vec& q_hold, double dt, Vec& tau) {
+  step_filters({&law.stiffness, &law.damping}, dt);
+  if (law.computed_torque) {
+    Vec a = law.stiffness.value.cwiseProduct(q_hold - q);
+    a += law.damping.value.cwiseProduct(-v);
+    tau.noalias() = terms.M * a;
+    tau += terms.c;
+  } else {
+    tau = law.stiffness.value.cwiseProduct(q_hold - q);
+    tau += law.damping.value.cwiseProduct(-v);
+  }
+  if (law.use_gravity_compensation) tau += terms.g;
+  apply_torque_limits(law.limits, tau, dt);
+}
+
+void pd_baseline_torque(PDBaselineLaw& law, const Terms& terms, const Vec& v,
+                        const CartesianTarget& target, double dt, Vec& tau) {
+  step_filters({&law.stiffness, &law.damping, &law.joint_damping}, dt);
+  const Mat& J = terms.J;
+  law.e.head<3>() = terms.oMee.topRightCorner<3, 1>() - target.oMd.topRightCorner<3, 1>();
+  law.e.tail<3>() = log3_of(terms.oMee.topLeftCorner<3, 3>(), target.oMd.topLeftCorner<3, 3>());
+  Vec6 e_dot = J * v;
+  e_dot -= target.v_d;
+  Vec6 F = law.stiffness.value.cwiseProduct(law.e);
+  F += law.damping.value.cwiseProduct(e_dot);
+  F = -F;
+  tau.noalias() = J.transpose() * F;
+  if ((law.joint_damping.target.array() != 0.0).any()) {
+    tau -= law.joint_damping.value.cwiseProduct(v);
+  }
+  if (law.use_gravity_compensation) tau += terms.g;
+  apply_torque_limits(law.limits, tau, dt);
+}
+
+void impedance_torque(ImpedanceLaw& law, const Terms& terms, const Vec& q, const Vec& v,
+                      const CartesianTarget& target, const Vec6* F_ext, double dt, Vec& tau) {
+  const int n = static_cast<int>(q.size());
+  bool moved = false;
+  step_filters({&law.stiffness, &law.damping, &law.damping_ratio, &law.inertia,
+                &law.nullspace_stiffness, &law.nullspace_damping},
+               dt, &moved);
+  if (moved) refresh_impedance(law, n);
+  const Mat& J = terms.J;
+  // -e = [p_d - p; log3(R_d R^T)], -e_dot = v_d - J v
+  law.ne.head<3>() = target.oMd.topRightCorner<3, 1>() - terms.oMee.topRightCorner<3, 1>();
+  law.ne.tail<3>() = log3_of(target.oMd.topLeftCorner<3, 3>(), terms.oMee.topLeftCorner<3, 3>());
+  law.ne_dot.noalias() = J * v;
+  law.ne_dot = target.v_d - law.ne_dot;
+  if (law.q_null.size() != n) law.q_null = q;
+  // s: the joint torque added to J^T F (posture tau_0, gravity); b, r: what the task force
+  // cancels (C v - tau_0 and Jdot v - a_d; feed-forward).
+  law.s.setZero();
+  law.b.setZero();
+  law.r.setZero();
+  if (law.null_on) {
+    const Vec tau0 = law.nullspace_stiffness.value.cwiseProduct(law.q_null - q) -
+                     law.nullspace_damping.value.cwiseProduct(v);
+    law.s += tau0;
+    law.b -= tau0;
+  }
+  if (law.use_gravity_compensation) law.s += terms.g;
+  if (law.use_feedforward) {
+    law.b += terms.c;
+    law.r = terms.Jdot_v - target.a_d;
+  }
+  Vec6 W_y = law.K.cwiseProduct(law.ne);  // K (-e) + D (-e_dot), D diagonal
+  if (law.shaped) {
+    W_y += law.D.cwiseProduct(law.ne_dot);
+    if (F_ext) W_y += *F_ext;
+    law.r -= W_y.cwiseProduct(law.inertia_inv);
+    law.F = solve_task_inertia(law, terms.M, J, false);
+    if (F_ext) law.F -= *F_ext;
+  } else if (law.damping_from_lambda && law.modal) {
+    law.F = solve_task_inertia(law, terms.M, J, true);
+    modal_damping(law);
+    law.F += W_y;
+    law.F += law.modal_D * law.ne_dot;
+  } else {
+    law.F = solve_task_inertia(law, terms.M, J, false);
+    if (law.damping_from_lambda) {
+      law.D = (law.Lambda.diagonal().array() * law.c_ratio.array()).sqrt();
+    }
+    W_y += law.D.cwiseProduct(law.ne_dot);
+    law.F += W_y;
+  }
+  tau.noalias() = J.transpose() * law.F;
+  tau += law.s;
+  apply_torque_limits(law.limits, tau, dt);
+}
+
+}  // namespace dvrk

@@ -1,0 +1,315 @@
+// The one translation unit that instantiates Pinocchio's algorithms (see robot_terms.hpp).
+#include "dvrk/robot_terms.hpp"
+
+#include <Eigen/QR>
+#include <cmath>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/multibody.hpp>
+#include <stdexcept>
+
+namespace dvrk {
+
+namespace pin = pinocchio;
+
+namespace {
+constexpr double kPredictStep = 0.01;     // loops.PREDICT_STEP [rad or m]
+constexpr double kSolveStep = 0.1;        // largest actuated change per Newton stage
+constexpr int kNewtonIterations = 30;
+constexpr double kNewtonTolerance = 1e-13;  // [m]
+constexpr double kClosedTolerance = 1e-9;   // [m]
+const auto LWA = pin::LOCAL_WORLD_ALIGNED;
+
+pin::SE3 se3(const Mat4& T) { return pin::SE3(T.topLeftCorner<3, 3>(), T.topRightCorner<3, 1>()); }
+}  // namespace
+
+struct RobotModelImpl {
+  pin::Model model;
+  Coupling coupling = Coupling::serial;
+  pin::FrameIndex ee = 0;
+  std::vector<std::pair<pin::FrameIndex, pin::FrameIndex>> loops;
+  Eigen::VectorXi ia, ip;
+  Mat P;
+  Vec c, spring_k, spring_q_eq, q_full_start;
+  bool springs = false;
+  int n = 0;
+};
+
+struct RobotDataImpl {
+  explicit RobotDataImpl(const RobotModelImpl& m)
+      : data(m.model),
+        cod(3 * static_cast<int>(m.loops.size()), static_cast<int>(m.ip.size())),
+        last_full(m.q_full_start),
+        S(m.coupling == Coupling::affine ? m.P : Mat::Zero(m.model.nv, m.n)),
+        Jc(3 * m.loops.size(), m.model.nv),
+        r(3 * m.loops.size()),
+        Jframe(6, m.model.nv),
+        v_full(Vec::Zero(m.model.nv)),
+        bias(Vec::Zero(m.model.nv)),
+        zero(Vec::Zero(m.model.nv)) {}
+  pin::Data data;
+  Eigen::CompleteOrthogonalDecomposition<Mat> cod;
+  Vec last_full;
+  Mat S;             // v_full = S v
+  bool has_S = false;  // S is the map at last_full (solved loops)
+  Mat Jc;            // constraint Jacobian at the last solve
+  Vec r;             // loop residuals at the last solve
+  Mat Jp_pinv;
+  Mat Jframe;
+  Vec v_full, bias, zero;
+};
+
+RobotModel make_robot_model(const RobotSpec& spec) {
+  auto impl = std::make_shared<RobotModelImpl>();
+  pin::Model& model = impl->model;
+  model.name = spec.name;
+  model.gravity = pin::Motion(spec.gravity, Vec3::Zero());
+  for (const JointSpec& j : spec.joints) {
+    pin::JointIndex id;
+    if (j.prismatic) {
+      id = model.addJoint(j.parent, pin::JointModelPrismaticUnaligned(j.axis), se3(j.placement), j.name);
+    } else {
+      id = model.addJoint(j.parent, pin::JointModelRevoluteUnaligned(j.axis), se3(j.placement), j.name);
+    }
+    if (j.mass > 0.0) {
+      model.appendBodyToJoint(id, pin::Inertia(j.mass, j.com, j.inertia), pin::SE3::Identity());
+    }
+  }
+  if (spec.armature.size() != model.nv) {
+    throw std::invalid_argument("armature: expected one value per tree joint");
+  }
+  model.armature = spec.armature;
+  auto add_frame = [&](const std::string& name, const FrameSpec& f) {
+    return model.addFrame(pin::Frame(name, static_cast<pin::JointIndex>(f.joint), se3(f.placement),
+                                     pin::OP_FRAME));
+  };
+  impl->ee = add_frame("ee", spec.ee);
+  for (std::size_t k = 0; k < spec.loop_frames.size(); ++k) {
+    impl->loops.emplace_back(add_frame("loop" + std::to_string(k) + "_a", spec.loop_frames[k].first),
+                             add_frame("loop" + std::to_string(k) + "_b", spec.loop_frames[k].second));
+  }
+  impl->coupling = spec.coupling;
+  impl->n = static_cast<int>(spec.effort_limits.size());
+  if (spec.coupling == Coupling::serial) {
+    if (model.nq != impl->n) throw std::invalid_argument("serial robot: nq_full != n");
+    impl->ia = Eigen::VectorXi::LinSpaced(impl->n, 0, impl->n - 1);
+  } else {
+    impl->ia = spec.ia;
+    impl->ip = spec.ip;
+  }
+  impl->P = spec.P;
+  impl->c = spec.c;
+  impl->spring_k = spec.spring_k.size() ? spec.spring_k : Vec::Zero(model.nq);
+  impl->spring_q_eq = spec.spring_q_eq.size() ? spec.spring_q_eq : Vec::Zero(model.nq);
+  impl->springs = (impl->spring_k.array() > 0.0).any();
+  impl->q_full_start = spec.q_full_start.size() ? spec.q_full_start : Vec::Zero(model.nq);
+  if (spec.coupling == Coupling::affine &&
+      (impl->P.rows() != model.nq || impl->P.cols() != impl->n || impl->c.size() != model.nq)) {
+    throw std::invalid_argument("affine coupling: expected P (nq_full, n) and c (nq_full,)");
+  }
+  RobotModel out;
+  out.nv = impl->n;
+  out.nq_full = model.nq;
+  out.effort_limits = spec.effort_limits;
+  out.name = spec.name;
+  out.impl = impl;
+  return out;
+}
+
+RobotData make_robot_data(const RobotModel& model) {
+  const RobotModelImpl& m = *model.impl;
+  RobotData out;
+  out.impl = std::make_shared<RobotDataImpl>(m);
+  const int n = m.n;
+  Terms& t = out.terms;
+  t.g = t.h = t.c = Vec::Zero(n);
+  t.M = Mat::Zero(n, n);
+  t.J = Mat::Zero(6, n);
+  out.q_full = m.q_full_start;
+  return out;
+}
+
+namespace {
+
+// Loop residuals and their Jacobian at q_full into d.r, d.Jc (Closure.constraint).
+void constraint(const RobotModelImpl& m, RobotDataImpl& d, const Vec& q_full) {
+  pin::computeJointJacobians(m.model, d.data, q_full);
+  pin::updateFramePlacements(m.model, d.data);
+  for (std::size_t k = 0; k < m.loops.size(); ++k) {
+    const auto [a, b] = m.loops[k];
+    const int row = 3 * static_cast<int>(k);
+    d.r.segment<3>(row) = d.data.oMf[a].translation() - d.data.oMf[b].translation();
+    d.Jframe.setZero();
+    pin::getFrameJacobian(m.model, d.data, a, LWA, d.Jframe);
+    d.Jc.middleRows<3>(row) = d.Jframe.topRows<3>();
+    d.Jframe.setZero();
+    pin::getFrameJacobian(m.model, d.data, b, LWA, d.Jframe);
+    d.Jc.middleRows<3>(row) -= d.Jframe.topRows<3>();
+  }
+}
+
+Mat passive_columns(const Mat& Jc, const Eigen::VectorXi& index) {
+  Mat out(Jc.rows(), index.size());
+  for (int k = 0; k < index.size(); ++k) out.col(k) = Jc.col(index[k]);
+  return out;
+}
+
+// Gauss-Newton on the passive joints (Closure._newton); d.r, d.Jc at the result.
+void newton(const RobotModelImpl& m, RobotDataImpl& d, Vec& q_full) {
+  for (int it = 0; it < kNewtonIterations; ++it) {
+    constraint(m, d, q_full);
+    if (d.r.dot(d.r) < kNewtonTolerance * kNewtonTolerance) return;
+    d.cod.compute(passive_columns(d.Jc, m.ip));
+    const Vec step = d.cod.solve(d.r);
+    for (int k = 0; k < m.ip.size(); ++k) q_full[m.ip[k]] -= step[k];
+  }
+  constraint(m, d, q_full);
+}
+
+double worst_residual(const Vec& r) {
+  double worst = 0.0;
+  for (int k = 0; k + 2 < r.size(); k += 3) worst = std::max(worst, r.segment<3>(k).norm());
+  return worst;
+}
+
+// Closure.coupling: the loops closed at q (warm start along the last tangent), S and the
+// passive joints' pseudo-inverse at the solution, into d.
+void solve_coupling(const RobotModelImpl& m, RobotDataImpl& d, const Vec& q) {
+  Vec start = d.last_full;
+  Vec dq(m.n);
+  for (int i = 0; i < m.n; ++i) dq[i] = q[i] - start[m.ia[i]];
+  if (d.has_S && dq.cwiseAbs().maxCoeff() < kPredictStep) start += d.S * dq;
+  Vec q0(m.n);
+  for (int i = 0; i < m.n; ++i) q0[i] = start[m.ia[i]];
+  double span = 0.0;
+  for (int i = 0; i < m.n; ++i) span = std::max(span, std::abs(q[i] - q0[i]));
+  const int steps = std::max(1, static_cast<int>(std::ceil(span / kSolveStep)));
+  Vec q_full = start;
+  for (int k = 1; k <= steps; ++k) {
+    for (int i = 0; i < m.n; ++i) q_full[m.ia[i]] = q0[i] + (q[i] - q0[i]) * k / steps;
+    newton(m, d, q_full);
+  }
+  const double residual = worst_residual(d.r);
+  if (residual > kClosedTolerance) {
+    throw std::runtime_error(m.model.name + ": loop closure did not converge (residual " +
+                             std::to_string(residual) + " m)");
+  }
+  d.last_full = q_full;
+  d.S.setZero();
+  for (int i = 0; i < m.n; ++i) d.S(m.ia[i], i) = 1.0;
+  d.cod.compute(passive_columns(d.Jc, m.ip));
+  d.Jp_pinv = d.cod.pseudoInverse();
+  const Mat Sp = -d.Jp_pinv * passive_columns(d.Jc, m.ia);
+  for (int k = 0; k < m.ip.size(); ++k) d.S.row(m.ip[k]) = Sp.row(k);
+  d.has_S = true;
+}
+
+// a_full = S a + bias keeps the loops closed (Closure._acceleration_bias).
+void acceleration_bias(const RobotModelImpl& m, RobotDataImpl& d, const Vec& q_full) {
+  pin::forwardKinematics(m.model, d.data, q_full, d.v_full, d.zero);
+  Vec jcdot_v(3 * m.loops.size());
+  for (std::size_t k = 0; k < m.loops.size(); ++k) {
+    const auto [a, b] = m.loops[k];
+    jcdot_v.segment<3>(3 * k) =
+        pin::getFrameClassicalAcceleration(m.model, d.data, a, LWA).linear() -
+        pin::getFrameClassicalAcceleration(m.model, d.data, b, LWA).linear();
+  }
+  const Vec bp = -d.Jp_pinv * jcdot_v;
+  d.bias.setZero();
+  for (int k = 0; k < m.ip.size(); ++k) d.bias[m.ip[k]] = bp[k];
+}
+
+// q_full (and v_full, bias) of actuated (q, v); d.S valid for the non-serial couplings.
+void couple(const RobotModelImpl& m, RobotData& out, const Vec& q, const Vec* v) {
+  RobotDataImpl& d = *out.impl;
+  switch (m.coupling) {
+    case Coupling::serial:
+      out.q_full = q;
+      if (v) d.v_full = *v;
+      break;
+    case Coupling::affine:
+      out.q_full.noalias() = m.P * q;
+      out.q_full += m.c;
+      if (v) d.v_full.noalias() = m.P * *v;
+      break;
+    case Coupling::solved:
+      solve_coupling(m, d, q);
+      out.q_full = d.last_full;
+      if (v) {
+        d.v_full.noalias() = d.S * *v;
+        acceleration_bias(m, d, out.q_full);
+      }
+      break;
+  }
+}
+
+void subtract_springs(const RobotModelImpl& m, const RobotData& out, bool projected, Vec& tau) {
+  const Vec full = -(m.spring_k.array() * (out.q_full - m.spring_q_eq).array()).matrix();
+  if (projected) {
+    tau -= out.impl->S.transpose() * full;
+  } else {
+    tau -= full;
+  }
+}
+
+}  // namespace
+
+void compute_terms(const RobotModel& model, RobotData& out, const Vec& q, const Vec& v) {
+  const RobotModelImpl& m = *model.impl;
+  RobotDataImpl& d = *out.impl;
+  pin::Data& data = d.data;
+  Terms& t = out.terms;
+  couple(m, out, q, &v);
+  const bool projected = m.coupling != Coupling::serial;
+  const Vec& a = m.coupling == Coupling::solved ? d.bias : d.zero;
+  // As the reference: forward kinematics with the bias acceleration (Jdot v at the tip),
+  // then the world-convention CRBA, which leaves the joint Jacobians in data.J as well.
+  pin::forwardKinematics(m.model, data, out.q_full, d.v_full, a);
+  t.oMee = pin::updateFramePlacement(m.model, data, m.ee).toHomogeneousMatrix();
+  t.Jdot_v = pin::getFrameClassicalAcceleration(m.model, data, m.ee, LWA).toVector();
+  pin::crba(m.model, data, out.q_full, pin::Convention::WORLD);
+  data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
+  d.Jframe.setZero();
+  pin::getFrameJacobian(m.model, data, m.ee, LWA, d.Jframe);
+  const Vec& nle = pin::nonLinearEffects(m.model, data, out.q_full, d.v_full);
+  if (projected) {
+    const Mat& S = d.S;
+    t.J.noalias() = d.Jframe * S;
+    if (m.coupling == Coupling::solved) {
+      t.h.noalias() = S.transpose() * (nle + data.M * d.bias);
+    } else {
+      t.h.noalias() = S.transpose() * nle;
+    }
+    t.M.noalias() = S.transpose() * data.M * S;
+    t.g.noalias() = S.transpose() * pin::computeGeneralizedGravity(m.model, data, out.q_full);
+  } else {
+    t.J = d.Jframe;
+    t.h = nle;
+    t.M = data.M;
+    t.g = pin::computeGeneralizedGravity(m.model, data, out.q_full);
+  }
+  if (m.springs) {
+    subtract_springs(m, out, projected, t.g);
+    subtract_springs(m, out, projected, t.h);
+  }
+  t.c = t.h - t.g;
+}
+
+void compute_gravity(const RobotModel& model, RobotData& out, const Vec& q) {
+  const RobotModelImpl& m = *model.impl;
+  RobotDataImpl& d = *out.impl;
+  couple(m, out, q, nullptr);
+  const Vec& g_full = pin::computeGeneralizedGravity(m.model, d.data, out.q_full);
+  const bool projected = m.coupling != Coupling::serial;
+  if (projected) {
+    out.terms.g.noalias() = d.S.transpose() * g_full;
+  } else {
+    out.terms.g = g_full;
+  }
+  if (m.springs) subtract_springs(m, out, projected, out.terms.g);
+}
+
+}  // namespace dvrk
