@@ -13,7 +13,7 @@ from conftest import AMBF_ROBOTS
 from dvrk_impedance.bags import BagWriter
 from dvrk_impedance.bags.cdr import Template
 from dvrk_impedance.calibration import cli, dvrk_gc, fit, loading, proof, samples
-from dvrk_impedance.calibration.regressor import GravityRegressor, limits_box
+from dvrk_impedance.calibration.regressor import GravityRegressor, base_parameters, limits_box
 from dvrk_impedance.control.core import Controller
 from dvrk_impedance.model import load, mujoco_model, overlay
 from dvrk_impedance.model.mechanism import DescriptionError
@@ -79,6 +79,17 @@ def test_regressor_times_nominal_parameters_is_pinocchios_gravity(name):
     for q in random_q(robot, 5, 3):
         expected = robot.gravity(q) + robot.spring_torque(q)
         assert np.allclose(Y(q) @ Y.phi_nominal, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["mtm", "kuka", "psm"])
+def test_base_parameter_count_is_the_regressors_numerical_rank(name):
+    """Pivoted QR's count against the SVD's (numpy's matrix_rank) of the same stacked
+    regressor; columns only rounding makes nonzero (a vertical axis's link) count for neither."""
+    robot = load(name)
+    Y = GravityRegressor(robot)
+    W = Y.stack(random_q(robot, 30, 7))
+    assert base_parameters(W).rank == np.linalg.matrix_rank(W)
+    assert Y.structural_rank()[0] == np.linalg.matrix_rank(W)
 
 
 def test_regressor_through_a_loop_solved_each_call():

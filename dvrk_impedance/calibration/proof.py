@@ -247,6 +247,9 @@ def torque_figure(q, tau, nominal, identified, held, g_true, path: Path) -> Path
             ax.scatter(measured[:, k], predicted[:, k], s=12, c=color, marker=marker, label=label)
             values += [measured[:, k], predicted[:, k]]
         lo, hi = float(np.min(np.concatenate(values))), float(np.max(np.concatenate(values)))
+        if max(abs(lo), abs(hi)) < 1e-6:
+            ax.text(0.5, 0.9, "no gravity torque on this joint", transform=ax.transAxes,
+                    ha="center", fontsize=8)  # fmt: skip
         ax.plot([lo, hi], [lo, hi], "k--", lw=0.8, label="predicted = measured")
         ax.set_title(nominal.joint_names[k])
         ax.set_xlabel("measured / true torque [N m]")
