@@ -14,7 +14,7 @@ from dvrk_impedance.bags import BagWriter
 from dvrk_impedance.bags.cdr import Template
 from dvrk_impedance.calibration import cli, dvrk_gc, fit, loading, proof, samples
 from dvrk_impedance.calibration.regressor import GravityRegressor, base_parameters, limits_box
-from dvrk_impedance.control.core import Controller
+from dvrk_impedance.control.core import SPECS, Controller
 from dvrk_impedance.model import load, mujoco_model, overlay
 from dvrk_impedance.model.mechanism import DescriptionError
 
@@ -228,8 +228,10 @@ def test_dvrk_gc_file_round_trip_drives_the_controller(mtm, true_overlay, tmp_pa
     model = dvrk_gc.read(gc)
     assert model.version == 2 and model.pos.shape == (40,)
     robot = loading.load("mtm", str(gc))
-    controller = Controller(robot, {"robot": "mtm", "mode": "gravity", "overlay": str(gc),
-                                    "max_torque_rate": 0.0})  # fmt: skip
+    params = {"robot": "mtm", "mode": "gravity", "overlay": str(gc), "max_torque_rate": 0.0}
+    if "engine" in SPECS:  # the compiled periods take g from the description, not the gc file
+        params["engine"] = "python"
+    controller = Controller(robot, params)
     for q in random_q(mtm, 5, 11):
         assert np.allclose(controller.update(0.0, q, np.zeros(7)), true.gravity(q), atol=1e-9)
     # the direction blend: positive and negative parameters by the sign of the velocity

@@ -57,6 +57,12 @@ class ControllerNode(Node):
         values = {"robot": robot_param}
         values.update(declare(self, PARAMETERS[1:], robot_key(robot_param)))
         self.robot = calibration.load(robot_param, values["overlay"])
+        if (
+            getattr(self.robot, "gc", None) is not None
+            and values.get("engine", "python") != "python"
+        ):
+            # The compiled periods take g from the description's model, not the gc file's.
+            raise ValueError("overlay: a gc-MTMx.json gravity model runs with engine:=python")
         self.arm = values["arm"] or default_arm(robot_param, self.robot)
         self.controller = Controller(self.robot, values)
         self.joint_names = self.robot.joint_names
