@@ -69,10 +69,28 @@ class Controller:
         self.t0 = None  # time of the trajectory's start [s]
         self.joint_hold = None
         self.tau = np.zeros(self.n)
-        self.target = None
+        self._target = None
         self._F_ext = None
         self._servo_cf = None  # (6,) spatial wrench added at the tip (servo_cf), or None
+        self._periods = None  # the compiled core's twin (engine "compiled"), see control.compiled
+        if values.get("engine", "compiled") == "compiled":
+            from dvrk_impedance.control.compiled import CompiledPeriods
+
+            self._periods = CompiledPeriods(robot)
         self.configure(values, initial=True)
+
+    @property
+    def engine(self) -> str:
+        """Where the periods run: "compiled" (the C++ core) or "python" (the reference)."""
+        return "python" if self._periods is None else "compiled"
+
+    @property
+    def target(self) -> CartesianTarget | None:
+        """The last period's target (base frame), None before the first period."""
+        if self._periods is None:
+            return self._target
+        target = self._periods.target()
+        return None if target is None else CartesianTarget(*target)
 
     # --- configuration --------------------------------------------------------------------
 
@@ -149,6 +167,8 @@ class Controller:
                 raise ValueError(f"{name}: read-only (set it at start-up)")
         checked = check_all(PARAMETERS, changes, {"joints": self.n})
         values = {**self.params, **checked}
+        if self._periods is not None and not initial:
+            self._periods.pull(self)  # the filters and limiter as the compiled periods left them
         changed = {k for k in checked if initial or checked[k] != self.params.get(k)}
         kinds = {SPECS[k].rebuilds for k in changed}
         if initial or LAWS in kinds:
@@ -166,6 +186,14 @@ class Controller:
             self.joint_hold = None
         if initial or TRAJECTORY in kinds:
             self.target_generator = None  # rebuilt from the current target at the next cycle
+        if self._periods is not None:
+            if initial or TRAJECTORY in kinds:
+                self._make_trajectory(np.eye(4))  # refused here, not in a compiled period
+            self._periods.push(
+                self,
+                restart_trajectory=initial or TRAJECTORY in kinds,
+                reset_joint_hold=MODE in kinds and not initial,
+            )
 
     # --- targets --------------------------------------------------------------------------
 
@@ -191,17 +219,23 @@ class Controller:
             raise ValueError(f"servo_cp: expected a finite (4, 4) pose, got {oMd!r}")
         self.target_generator = trajectory.Hold(oMd)
         self.t0 = None
+        if self._periods is not None:
+            self._periods.hold(oMd)
 
     def restart_target(self) -> None:
         """Start the trajectory again from the next measured pose (e.g. the arm's clock went
         back: a simulator reset)."""
-        self.target = None
+        self._target = None
         self.target_generator = None
+        if self._periods is not None:
+            self._periods.restart_target()
 
     def set_measured_wrench(self, wrench) -> None:
         """Latest measured wrench (6,) [N; N m] at the tip in the base frame. The simulator
         reports the contact force the robot exerts; the law wants the one it receives."""
         self._F_ext = -np.asarray(wrench, dtype=float)
+        if self._periods is not None:
+            self._periods.set_measured_wrench(self._F_ext)
 
     def servo_cf(self, wrench) -> None:
         """Add a wrench (6,) [N; N m], base axes at the tip, to every cycle's torque
@@ -212,6 +246,8 @@ class Controller:
         if w.shape != (6,) or not np.all(np.isfinite(w)):
             raise ValueError(f"servo_cf: expected 6 finite values [N; N m], got {w.tolist()}")
         self._servo_cf = w.copy() if w.any() else None
+        if self._periods is not None:
+            self._periods.servo_cf(self._servo_cf)
 
     # --- one cycle ------------------------------------------------------------------------
 
@@ -220,16 +256,19 @@ class Controller:
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
         dt = self.dt if dt is None else dt
+        if self._periods is not None:
+            self.tau = tau = self._periods.update(t, q, v, dt)
+            return tau
         mode = self.params["mode"]
         law = self.laws[mode]
         terms = self.robot.compute(q, v)
         if self.target_generator is None:
-            start = self.target.oMd if self.target is not None else terms.oMee.copy()
+            start = self._target.oMd if self._target is not None else terms.oMee.copy()
             self.target_generator = self._make_trajectory(start)
             self.t0 = t
         if self.t0 is None:
             self.t0 = t
-        self.target = self.target_generator(t - self.t0 - self.params["trajectory_delay"])
+        self._target = self.target_generator(t - self.t0 - self.params["trajectory_delay"])
         if mode == "gravity":
             tau = law.torque(q, v, dt=dt, terms=terms)
         elif mode in ("joint_pd", "computed_torque"):
@@ -238,7 +277,7 @@ class Controller:
             tau = law.torque(q, v, self.joint_hold, dt=dt, terms=terms)
         else:
             F_ext = self._F_ext if self.params["use_measured_wrench"] else None
-            tau = law.torque(q, v, self.target, F_ext, dt=dt, terms=terms)
+            tau = law.torque(q, v, self._target, F_ext, dt=dt, terms=terms)
         if self._servo_cf is not None:
             tau = tau + terms.J.T @ self._servo_cf
         self.tau = tau

@@ -21,6 +21,7 @@ from dvrk_impedance.parameter_spec import Spec, Type, markdown_table, params_tem
 
 MODES = ("gravity", "joint_pd", "computed_torque", "impedance", "pd_baseline")
 TRAJECTORIES = ("hold", "line", "circle")
+ENGINES = ("compiled", "python")
 DAMPING_DESIGNS = ("diagonal", "modal")
 ROBOTS = ("mtm", "kuka")  # shipped descriptions with their own defaults
 
@@ -51,6 +52,9 @@ PARAMETERS = (
          "enable and home the arm (operating_state / state_command) and command it only while "
          "ENABLED; also sets the arm's use_gravity_compensation to the opposite of ours",
          read_only=True),
+    Spec("engine", Type.STRING, "compiled",
+         "where the periods run: compiled (the C++ core) or python (the reference)",
+         choices=ENGINES, read_only=True),
     Spec("mode", Type.STRING, "gravity", "control law", choices=MODES, rebuilds=MODE),
     Spec("stiffness", Type.DOUBLE_ARRAY, [200.0, 200.0, 200.0, 0.2, 0.2, 0.2],
          "impedance stiffness K, base frame", _TASK, 0.0, MAX_STIFFNESS, length=6,

@@ -58,7 +58,7 @@ def compiled_model(robot: Robot):
     cached = robot.__dict__.get("_compiled_model")
     if cached is not None:
         return cached
-    model, closure, n = robot.model, robot.closure, robot.nv
+    model, closure = robot.model, robot.closure
     nq = robot.nq_full
     empty_i = np.zeros(0, dtype=np.int32)
     if closure is None:
@@ -67,7 +67,9 @@ def compiled_model(robot: Robot):
     else:
         coupling = "affine" if closure.P is not None else "solved"
         ia, ip = closure.ia.astype(np.int32), closure.ip.astype(np.int32)
-        loop_frames = [(_frame(closure.model, a), _frame(closure.model, b)) for a, b in closure.frames]
+        loop_frames = [
+            (_frame(closure.model, a), _frame(closure.model, b)) for a, b in closure.frames
+        ]
         P = closure.P if closure.P is not None else np.zeros((0, 0))
         c = closure.c if closure.c is not None else np.zeros(0)
         start = closure.q_full0

@@ -1,0 +1,191 @@
+"""The compiled core (dvrk_impedance._compiled) against the Python reference it was written
+from: every per-period term on the same input, every law's torque on the same state, and whole
+scenario runs (world + controller, in-process) through both engines, message for message.
+A tampered compiled gain must make the run comparison fail."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import AMBF_ROBOTS
+
+from dvrk_impedance.bags import read_bag
+from dvrk_impedance.control.core import Controller
+from dvrk_impedance.experiments import scenarios
+from dvrk_impedance.experiments.inprocess import run_inprocess
+from dvrk_impedance.model.robot import load
+from dvrk_impedance.model.robot_terms import compute_terms
+
+TERMS = ("g", "M", "h", "c", "oMee", "J", "Jdot_v")
+TERM_RTOL = 1e-12  # per term, relative to the term's largest entry
+RUN_RTOL = 1e-9  # whole runs, relative to each field's largest value (at least 1 SI unit)
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(a)), 1e-300))
+
+
+def _states(robot, count, seed=0):
+    """Random states within a radian of home and the limits, moving in small steps (the solved
+    loops warm-start from the last call, as in a control loop)."""
+    rng = np.random.default_rng(seed)
+    lo = np.maximum(robot.joint_limits[:, 0], robot.home - 1.0)
+    hi = np.minimum(robot.joint_limits[:, 1], robot.home + 1.0)
+    q = rng.uniform(lo, hi)
+    for _ in range(count):
+        q = np.clip(q + rng.normal(scale=0.02, size=robot.nv), lo, hi)
+        yield q, rng.normal(size=robot.nv)
+
+
+def _ambf_files():
+    return sorted(AMBF_ROBOTS.glob("*.yaml")) if AMBF_ROBOTS.is_dir() else []
+
+
+@pytest.mark.parametrize("name", ["mtm", "kuka", "psm"])
+def test_terms_agree_with_the_reference(name):
+    robot, data = load(name), None
+    for q, v in _states(robot, 30):
+        ref = robot.compute(q, v)
+        data = compute_terms(robot, q, v, data)
+        for key in TERMS:
+            assert _rel(getattr(ref, key), getattr(data, key)) <= TERM_RTOL, (name, key, q)
+
+
+def test_terms_agree_on_ambf_files_with_solved_loops():
+    files = _ambf_files()
+    if not files:
+        pytest.skip(f"AMBF robot files not found under {AMBF_ROBOTS}")
+    solved = 0
+    for path in files:
+        robot, data = load(path), None
+        solved += robot.closure is not None and robot.closure.P is None
+        for q, v in _states(robot, 15, seed=1):
+            ref = robot.compute(q, v)
+            data = compute_terms(robot, q, v, data)
+            for key in TERMS:
+                assert _rel(getattr(ref, key), getattr(data, key)) <= TERM_RTOL, (path.name, key)
+    assert solved >= 1  # the loops solved each call (not parallelograms) were among them
+
+
+LAWS = [
+    ("mtm", {"mode": "impedance"}),
+    ("mtm", {"mode": "impedance", "damping_design": "modal"}),
+    (
+        "mtm",
+        {"mode": "impedance", "inertia": [2, 2, 2, 0.05, 0.05, 0.05], "use_measured_wrench": True},
+    ),  # fmt: skip
+    (
+        "mtm",
+        {
+            "mode": "impedance",
+            "damping": [20, 20, 20, 0.1, 0.1, 0.1],
+            "use_feedforward": False,
+            "use_gravity_compensation": False,
+        },
+    ),  # fmt: skip
+    (
+        "kuka",
+        {
+            "mode": "impedance",
+            "nullspace_stiffness": 5.0,
+            "nullspace_damping": 1.0,
+            "trajectory": "circle",
+            "trajectory_radius": 0.03,
+        },
+    ),  # fmt: skip
+    ("mtm", {"mode": "impedance", "trajectory": "line", "trajectory_speed": 0.1}),
+    ("mtm", {"mode": "pd_baseline"}),
+    ("mtm", {"mode": "joint_pd"}),
+    ("kuka", {"mode": "computed_torque"}),
+    ("kuka", {"mode": "gravity"}),
+]
+
+
+def _pair(robot_name, params):
+    robot = load(robot_name)
+    return robot, [Controller(robot.copy(), dict(params, robot=robot_name, engine=e))
+                   for e in ("python", "compiled")]  # fmt: skip
+
+
+@pytest.mark.parametrize(("robot_name", "params"), LAWS)
+def test_each_law_gives_the_reference_torque(robot_name, params):
+    """Same states, same targets, same wrenches, a gain change through the filters halfway:
+    every period's torque and target equal the reference's to 1e-12."""
+    robot, controllers = _pair(robot_name, params)
+    rng = np.random.default_rng(3)
+    for k, (q, v) in enumerate(_states(robot, 60, seed=2)):
+        wrench = rng.normal(size=6)
+        taus = []
+        for c in controllers:
+            if k == 20:
+                c.configure({"stiffness": [300.0, 250.0, 350.0, 0.3, 0.3, 0.3]})
+            if k == 40:
+                c.servo_cf([0.5, -0.2, 0.1, 0.0, 0.0, 0.0])
+            c.set_measured_wrench(wrench)
+            taus.append(c.update(1e-3 * k, q, v, dt=1e-3).copy())
+        assert _rel(taus[0], taus[1]) <= TERM_RTOL, (k, taus)
+        oMd = [c.target.oMd for c in controllers]
+        assert _rel(oMd[0], oMd[1]) <= TERM_RTOL, k
+
+
+def _with_engine(run, engine, duration):
+    run.controller = {**run.controller, "engine": engine}
+    run.duration = min(run.duration, duration)
+    run.events = [e for e in run.events if float(e["at"]) < run.duration]
+    return run
+
+
+def _bags_differ(a: Path, b: Path) -> str | None:
+    """The first difference of two bags (topics, stamps, any numeric field beyond RUN_RTOL
+    of its largest value, or of 1 SI unit for a field that stays near zero: a held arm's
+    velocities of 1e-10 m/s differ in their last digits), or None."""
+    x, y = read_bag(a), read_bag(b)
+    if sorted(x.topics) != sorted(y.topics):
+        return f"topics {sorted(x.topics)} != {sorted(y.topics)}"
+    for topic in x.topics:
+        p, q = x.topic(topic).fields, y.topic(topic).fields
+        if "stamp" in p and not np.array_equal(p["stamp"], q["stamp"]):
+            return f"{topic}: stamps differ"
+        for field, value in p.items():
+            other = q[field]
+            if isinstance(value, np.ndarray) and value.dtype.kind == "f" and value.size:
+                scale = max(float(np.max(np.abs(value))), 1.0)
+                if not np.allclose(value, other, rtol=0.0, atol=RUN_RTOL * scale):
+                    return f"{topic}.{field}: {np.max(np.abs(value - other)) / scale:.2e}"
+    return None
+
+
+def _scenario_runs():
+    for path in scenarios.scenario_paths():
+        scenario = scenarios.plan(path, quick=True)
+        run = scenario.runs[0]
+        if run.teleop is None:
+            yield pytest.param(path, id=path.stem)
+
+
+@pytest.mark.parametrize("path", list(_scenario_runs()))
+def test_every_scenario_records_the_same_bag_on_both_engines(path, tmp_path):
+    """World + controller stepped in-process, 0.6 s of each scenario's first (quick) run."""
+    bags = {}
+    for engine in ("python", "compiled"):
+        run = _with_engine(scenarios.plan(path, quick=True).runs[0], engine, 0.6)
+        bags[engine] = tmp_path / f"{engine}.mcap"
+        run_inprocess(run, bags[engine])
+    assert _bags_differ(bags["python"], bags["compiled"]) is None
+
+
+def test_a_tampered_compiled_gain_is_caught(tmp_path):
+    """The run comparison has the power to see a wrong compiled law: the compiled twin's
+    stiffness 10 % off (behind the reference's back) makes the bags differ."""
+    robot, (ref, compiled) = _pair("mtm", {"mode": "impedance", "trajectory": "line"})
+    stiffness = compiled._periods.core.impedance.stiffness
+    stiffness.value = 1.1 * np.asarray(stiffness.value)
+    from dvrk_impedance.control import compiled as compiled_module
+
+    compiled_module._compiled.refresh_impedance(compiled._periods.core.impedance, robot.nv)
+    q, v = robot.home.copy(), np.zeros(robot.nv)
+    for c in (ref, compiled):
+        c.update(0.0, q, v, dt=1e-3)  # the target: the pose at q
+    taus = [c.update(1e-3, q + 0.01, v, dt=1e-3) for c in (ref, compiled)]
+    assert _rel(taus[0], taus[1]) > 1e-3
