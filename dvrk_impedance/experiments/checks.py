@@ -67,11 +67,15 @@ def check_tracking(scenario, runs, traces):
     return ok, {"rms_max_m": c["rms_max"], "max_max_m": c["max_max"]}, rows
 
 
-def _push(tr: Trace, axis: int, band: float, steady: float = metrics.DEFAULT_STEADY) -> dict:
-    """The run's first push, on ``axis``, measured as dvrk-analyze measures it (the push the
-    simulator applied, :func:`.events.push_on_axis`); None when no push was recorded."""
+def _push(run, tr: Trace, axis: int, band: float, steady: float = metrics.DEFAULT_STEADY):
+    """The run's first push, on ``axis``, measured as dvrk-analyze measures it
+    (:func:`.events.push_on_axis`): when the simulator recorded it, as it applied it; else as
+    the scenario scheduled it; None without either."""
     force, _, _ = events.push_force(tr)
     found = events.pushes(tr, force, metrics.DEFAULT_FORCE_MIN)
+    if not found and _push_times(run):
+        t_on, t_off = (_push_times(run) + [None])[:2]
+        found = [(t_on, t_off, float(tr.time[-1]))]
     return events.push_on_axis(tr, force, found[0], axis, band, steady) if found else None
 
 
@@ -89,7 +93,7 @@ def check_disturbance(scenario, runs, traces):
     c = scenario.check
     rows, ok = [], True
     for run, tr in zip(runs, traces, strict=True):
-        row = _pulse_row(_push(tr, _axis(c), c["band"]))
+        row = _pulse_row(_push(run, tr, _axis(c), c["band"]))
         settled = row["settling_time_s"]
         ok &= (row["overshoot_ratio"] or 0.0) < c["overshoot_max"]
         ok &= settled is not None and settled <= c["settling_max"]
@@ -113,7 +117,9 @@ def check_stiffness(scenario, runs, traces):
     rows, ok, products = [], True, []
     for run, tr in zip(runs, traces, strict=True):
         K = _claimed_stiffness(run, axis)
-        response = _push(tr, axis, metrics.DEFAULT_BAND, c.get("steady", metrics.DEFAULT_STEADY))
+        response = _push(
+            run, tr, axis, metrics.DEFAULT_BAND, c.get("steady", metrics.DEFAULT_STEADY)
+        )
         response = response or {"force_n": math.nan}
         # The static deflection from where the tip rested before the push (None: not settled).
         deflection = response.get("static_deflection_m") or math.nan
@@ -144,7 +150,7 @@ def check_damping(scenario, runs, traces):
     robot = load(runs[0].robot)
     rows, ok = [], True
     for run, tr in zip(runs, traces, strict=True):
-        response = _push(tr, axis, c["band"])
+        response = _push(run, tr, axis, c["band"])
         measured = _pulse_row(response)
         theory = predicted_pulse(robot, run, tr, axis, c["band"])
         expected = theory["full"]["overshoot_ratio"]
@@ -180,7 +186,9 @@ def check_selective(scenario, runs, traces):
     rows, ok = [], True
     for run, tr in zip(runs, traces, strict=True):
         _, t_off = _push_times(run)[:2]
-        responses = [_push(tr, k, c["band"]) or {"peak_deviation_m": math.nan} for k in range(3)]
+        responses = [
+            _push(run, tr, k, c["band"]) or {"peak_deviation_m": math.nan} for k in range(3)
+        ]
         peaks = np.array([r["peak_deviation_m"] for r in responses])
         later = _window(tr, t_off + c["return_time"], t_off + c["return_time"] + 0.05)
         xy_back = float(np.nanmax(np.abs(tr.error[later][:, :2])))
