@@ -46,6 +46,11 @@ def compiled_extension() -> Extension:
         missing.append("pin (Pinocchio's C++ headers under cmeel.prefix/include/pinocchio)")
     elif not (prefix / "include" / "eigen3" / "Eigen").is_dir():
         missing.append("cmeel-eigen (Eigen's headers under cmeel.prefix/include/eigen3)")
+    mujoco_dirs = [Path(p) / "mujoco" for p in sys.path]
+    mujoco_dir = next((p for p in mujoco_dirs if (p / "include" / "mujoco").is_dir()), None)
+    libmujoco = sorted(mujoco_dir.glob("libmujoco.so.*")) if mujoco_dir else []
+    if not libmujoco:
+        missing.append("mujoco (its C API: mujoco/include/mujoco and libmujoco.so.<version>)")
     if missing:
         sys.exit(
             "dvrk_impedance: cannot build the compiled core (compiled/): missing "
@@ -70,12 +75,19 @@ def compiled_extension() -> Extension:
         ],
         library_dirs=[lib],
         libraries=["pinocchio_default"],
-        runtime_library_dirs=[lib],
+        # MuJoCo's library by its file name (the wheel has no libmujoco.so link).
+        extra_objects=[str(libmujoco[-1])],
+        runtime_library_dirs=[lib, str(mujoco_dir)],
         # Third-party headers as system headers: -Wall -Wextra speak of our code only.
         extra_compile_args=["-std=c++17", "-O2", "-g0", "-Wall", "-Wextra", "-fvisibility=hidden"]
         + [
             f"-isystem{p}"
-            for p in (pybind11.get_include(), prefix / "include", prefix / "include" / "eigen3")
+            for p in (
+                pybind11.get_include(),
+                prefix / "include",
+                prefix / "include" / "eigen3",
+                mujoco_dir / "include",
+            )
         ],
         language="c++",
     )

@@ -276,10 +276,43 @@ class World:
         self.steps += 1
         # One dot product each: NaN and Inf propagate, and it is far cheaper than abs().max().
         if not (d.qpos @ d.qpos + d.qvel @ d.qvel < MAX_VALUE * MAX_VALUE):
-            self.instability = self._describe_instability()
-            self.reset()
+            self.went_unstable()
             return False
         return True
+
+    def went_unstable(self) -> None:
+        """Say what went unstable (`instability`) and reset to the initial state."""
+        self.instability = self._describe_instability()
+        self.reset()
+
+    # --- the compiled step (dvrk_impedance._compiled: World's addresses and state) ------
+
+    def compiled_layout(self) -> tuple:
+        """The arguments of `_compiled.world_layout`: this world's MuJoCo model and data (by
+        address: the compiled step acts on them), its indices and its base pose."""
+        m = self.model
+        return (
+            m._address, self.data._address, self.n_substeps, self.period_ns, self._site,
+            self._ee_body, self._qadr.astype(np.int32), self._dadr.astype(np.int32),
+            self._act.astype(np.int32), list(self._object_bodies),
+            self._distal_geom.tolist(), self._can_touch, self._R_wb, self._p_wb,
+            self.effort_limits,
+        )  # fmt: skip
+
+    def compiled_state(self, state) -> None:
+        """Copy what this world keeps between steps into a `_compiled.WorldState`."""
+        state.steps = self.steps
+        state.wrench, state.wrench_on = self._wrench, self._wrench_on
+        state.force_w, state.torque_w = self._force_w, self._torque_w
+        state.has_cf = self._cf_w is not None
+        state.cf_w = np.zeros(6) if self._cf_w is None else self._cf_w
+
+    def adopt_compiled_state(self, state) -> None:
+        """Take back what compiled steps left in a `_compiled.WorldState`."""
+        self.steps = int(state.steps)
+        self._wrench, self._wrench_on = np.array(state.wrench), bool(state.wrench_on)
+        self._force_w, self._torque_w = np.array(state.force_w), np.array(state.torque_w)
+        self._cf_w = np.array(state.cf_w) if state.has_cf else None
 
     def _describe_instability(self) -> str:
         d = self.data

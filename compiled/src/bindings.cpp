@@ -4,6 +4,7 @@
 #include <pybind11/stl.h>
 
 #include "dvrk/controller.hpp"
+#include "dvrk/run.hpp"
 
 namespace py = pybind11;
 using namespace dvrk;
@@ -52,6 +53,38 @@ RobotModel robot_model(const std::vector<JointTuple>& joints, const Vec& armatur
 }
 
 using VecRef = Eigen::Ref<const Vec>;
+
+WorldLayout world_layout(std::uintptr_t model, std::uintptr_t data, int n_substeps,
+                         long long period_ns, int site, int ee_body, const Eigen::VectorXi& qadr,
+                         const Eigen::VectorXi& dadr, const Eigen::VectorXi& act,
+                         const std::vector<int>& object_bodies, const std::vector<bool>& distal,
+                         bool can_touch, const Eigen::Matrix3d& R_wb, const Vec3& p_wb,
+                         const Vec& effort_limits) {
+  WorldLayout w;
+  w.m = reinterpret_cast<const mjModel*>(model);
+  w.d = reinterpret_cast<mjData*>(data);
+  w.n_substeps = n_substeps;
+  w.period_ns = period_ns;
+  w.site = site;
+  w.ee_body = ee_body;
+  w.qadr = qadr;
+  w.dadr = dadr;
+  w.act = act;
+  w.object_bodies = object_bodies;
+  w.distal_geom.assign(distal.begin(), distal.end());
+  w.can_touch = can_touch;
+  w.R_wb = R_wb;
+  w.p_wb = p_wb;
+  w.effort_limits = effort_limits;
+  return w;
+}
+
+MessageTemplate message_template(py::bytes bytes, int stamp_offset,
+                                 const std::vector<std::pair<int, int>>& runs, int channel,
+                                 std::uint32_t sequence) {
+  const std::string raw = bytes;
+  return MessageTemplate{{raw.begin(), raw.end()}, stamp_offset, runs, channel, sequence};
+}
 
 }  // namespace
 
@@ -181,4 +214,69 @@ PYBIND11_MODULE(_compiled, m) {
         return c.tau;
       });
   m.def("controller", &make_controller);
+
+  py::class_<WorldLayout>(m, "WorldLayout");
+  m.def("world_layout", &world_layout);
+  py::class_<WorldState>(m, "WorldState")
+      .def(py::init<>())
+      .def_readwrite("steps", &WorldState::steps)
+      .def_readwrite("wrench", &WorldState::wrench)
+      .def_readwrite("wrench_on", &WorldState::wrench_on)
+      .def_readwrite("force_w", &WorldState::force_w)
+      .def_readwrite("torque_w", &WorldState::torque_w)
+      .def_readwrite("has_cf", &WorldState::has_cf)
+      .def_readwrite("cf_w", &WorldState::cf_w);
+
+  py::class_<MessageTemplate>(m, "MessageTemplate")
+      .def_readonly("channel", &MessageTemplate::channel)
+      .def_readonly("sequence", &MessageTemplate::sequence);
+  m.def("message_template", &message_template);
+  py::class_<Run>(m, "Run")
+      .def(py::init<>())
+      .def("set_topics",
+           [](Run& r, const MessageTemplate& cp, const MessageTemplate& cv, const MessageTemplate& cf,
+              const std::vector<MessageTemplate>& objects, const MessageTemplate& js,
+              const MessageTemplate& jf, const MessageTemplate& setpoint,
+              const MessageTemplate& wrench) {
+             r.topics = RunTopics{cp, cv, cf, js, jf, setpoint, wrench, objects};
+           })
+      .def("topics",
+           [](const Run& r) {
+             std::vector<const MessageTemplate*> out = {
+                 &r.topics.measured_cp, &r.topics.measured_cv, &r.topics.measured_cf};
+             for (const auto& t : r.topics.objects) out.push_back(&t);
+             for (const auto* t : {&r.topics.measured_js, &r.topics.servo_jf,
+                                   &r.topics.setpoint_cp, &r.topics.applied_wrench}) {
+               out.push_back(t);
+             }
+             std::vector<std::pair<int, std::uint32_t>> counts;
+             for (const auto* t : out) counts.emplace_back(t->channel, t->sequence);
+             return counts;
+           })
+      .def("add_push",
+           [](Run& r, long long at_ns, const Vec6& wrench) { r.pushes.push_back({at_ns, wrench}); })
+      .def("set_waypoints",
+           [](Run& r, const std::vector<Vec3>& offsets, double band, double delay, long long left) {
+             r.waypoints.active = true;
+             r.waypoints.offsets = offsets;
+             r.waypoints.band = band;
+             r.waypoints.delay = delay;
+             r.waypoints.left = left;
+           })
+      .def_readwrite("end_ns", &Run::end_ns)
+      .def_readwrite("nominal_dt", &Run::nominal_dt)
+      .def("take_records",
+           [](Run& r) {
+             Recording& rec = r.recording;
+             py::bytes blob(reinterpret_cast<const char*>(rec.records.data()), rec.records.size());
+             auto out = py::make_tuple(blob, rec.channel, rec.log_time, rec.offset);
+             rec.clear();
+             return out;
+           });
+
+  py::enum_<RunStatus>(m, "RunStatus")
+      .value("paused", RunStatus::paused)
+      .value("done", RunStatus::done)
+      .value("unstable", RunStatus::unstable);
+  m.def("run_periods", &run_periods, py::call_guard<py::gil_scoped_release>());
 }

@@ -366,6 +366,14 @@ class Template:
             np.frombuffer(self._bytes, dtype="<f8", count=n, offset=offset + pos)
             for pos, n in buffer.doubles_at
         ]
+        # Where the compiled core writes the stamp and the runs (bytes, offsets, counts).
+        self.stamp_offset = offset
+        self.run_offsets = [(offset + pos, n) for pos, n in buffer.doubles_at]
+
+    @property
+    def layout(self) -> bytes:
+        """The message's bytes as last filled (the compiled core rewrites stamp and runs)."""
+        return bytes(self._bytes)
 
     def fill(self, t_ns: int, *runs) -> bytes:
         """The message at time `t_ns` [ns] with these float64 runs."""

@@ -158,6 +158,17 @@ class McapStream:
         if len(chunk) > self._chunk_size:
             self.close_chunk()
 
+    def add_records(self, records: bytes, channels, log_times, offsets) -> None:
+        """Append Message records made elsewhere (the compiled core's period recording):
+        `records` back to back, each record's channel id, log time and offset in `records`."""
+        chunk, index = self._chunk, self._index
+        base = len(chunk)
+        for channel_id, log_time, offset in zip(channels, log_times, offsets, strict=True):
+            index[channel_id].extend((log_time, base + offset))
+        chunk += records
+        if len(chunk) > self._chunk_size:
+            self.close_chunk()
+
     def close_chunk(self) -> None:
         """Compress and write the chunk in progress with its message indexes (none: no-op)."""
         index = self._index

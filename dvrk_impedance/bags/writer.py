@@ -209,6 +209,24 @@ class BagWriter:
         if log_time_ns >= self._chunk_due:
             self._chunk_span_reached(log_time_ns)
 
+    def write_records(self, records: bytes, channels, log_times, offsets) -> None:
+        """Append MCAP Message records made by the compiled core (`_compiled.Run`): the
+        records back to back, and per record its channel id, log time [ns] and offset."""
+        self._check_open()
+        if not len(channels):
+            return
+        by_channel = {state.channel_id: state for state in self._topics.values()}
+        for channel_id in channels:
+            by_channel[channel_id].count += 1
+        self._mcap.add_records(records, channels, log_times, offsets)
+        last = max(log_times)
+        if last >= self._chunk_due:
+            self._chunk_span_reached(last)
+
+    def channel_id(self, topic: str) -> int:
+        """The MCAP channel id of an added topic."""
+        return self._topics[topic].channel_id
+
     def _chunk_span_reached(self, log_time_ns: int) -> None:
         # due chunk_span after the last message already in the file, not after the first of
         # this chunk: what a kill loses then stays under chunk_span even across a stall

@@ -85,6 +85,12 @@ class Controller:
         return "python" if self._periods is None else "compiled"
 
     @property
+    def compiled_core(self):
+        """The compiled controller (`_compiled.Controller`) the periods run in, or None: for
+        loops that run whole periods in the core (the in-process engine)."""
+        return None if self._periods is None else self._periods.core
+
+    @property
     def target(self) -> CartesianTarget | None:
         """The last period's target (base frame), None before the first period."""
         if self._periods is None:

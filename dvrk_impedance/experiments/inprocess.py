@@ -139,6 +139,16 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
         frames = Recorder(bag, world, base_frame=frame)
         bag.add_metadata("dvrk_impedance", {"robot": run.robot, "scene": run.scene, "arm": run.arm})
 
+        def configure(t_ns):
+            while gains and t_ns >= round(float(gains[0]["at"]) * 1e9):
+                changes = gains.pop(0)["set"]
+                controller.configure({k: typed(k, x) if typed else x for k, x in changes.items()})
+
+        if controller.engine == "compiled":
+            compiled = _compiled_run(bag, world, controller, topics, template, pushes, run)
+            _run_compiled(compiled, bag, world, controller, frames, gains, configure, run)
+            return dict(bag.message_counts)
+
         def write(topic, t_ns, *runs, stamp_ns=None):
             data = template[topic].fill(t_ns if stamp_ns is None else stamp_ns, *runs)
             bag.write(topic, data, t_ns)
@@ -162,9 +172,7 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
             if waypoints is not None:
                 waypoints.advance(t_ns * 1e-9, oMtip, controller)
             # The controller node's answer, stamped like the state it answers.
-            while gains and t_ns >= round(float(gains[0]["at"]) * 1e9):
-                changes = gains.pop(0)["set"]
-                controller.configure({k: typed(k, x) if typed else x for k, x in changes.items()})
+            configure(t_ns)
             dt = controller.dt
             if last_ns is not None and t_ns > last_ns:
                 dt = (t_ns - last_ns) * 1e-9
@@ -182,3 +190,59 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
             if not world.step():
                 raise RuntimeError(f"run {run.label}: {world.instability}")
         return dict(bag.message_counts)
+
+
+def _compiled_run(bag, world, controller, topics, template, pushes, run):
+    """The compiled core's `Run`: the same templates, channels, pushes and waypoints."""
+    from dvrk_impedance.model.robot_terms import _compiled
+
+    def message(topic):
+        t = template[topic]
+        channel = bag.channel_id(topic)
+        return _compiled.message_template(t.layout, t.stamp_offset, t.run_offsets, channel, 0)
+
+    ns = f"/{run.arm}"
+    compiled = _compiled.Run()
+    state = (f"{ns}/measured_cp", f"{ns}/measured_cv", f"{ns}/spatial/measured_cf")
+    answer = (f"{ns}/measured_js", f"{ns}/servo_jf", controller_setpoint_cp(run.arm),
+              f"{ns}/sim/applied_wrench")  # fmt: skip
+    compiled.set_topics(
+        *map(message, state),
+        [message(f"/sim/{name}/measured_cp") for name in world.objects],
+        *map(message, answer),
+    )
+    for at, wrench in pushes:
+        compiled.add_push(at, wrench)
+    if run.waypoints:
+        w = _Waypoints(run.waypoints)
+        compiled.set_waypoints([o for o in w.offsets], w.band, w.delay, w.left)
+    compiled.end_ns = round(run.duration * 1e9)
+    compiled.nominal_dt = controller.dt
+    return compiled
+
+
+def _run_compiled(compiled, bag, world, controller, frames, gains, configure, run) -> None:
+    """Periods in the compiled core (GIL released), paused where Python has work: the frames
+    (/tf) when due and the `set` events; the records go to the bag after each call."""
+    from dvrk_impedance.model.robot_terms import _compiled
+
+    layout = _compiled.world_layout(*world.compiled_layout())
+    state = _compiled.WorldState()
+    world.compiled_state(state)
+    core = controller.compiled_core
+    pause_ns = 0
+    while True:
+        status = _compiled.run_periods(layout, state, core, compiled, pause_ns)
+        bag.write_records(*compiled.take_records())
+        world.adopt_compiled_state(state)
+        if status == _compiled.RunStatus.unstable:
+            world.went_unstable()
+            raise RuntimeError(f"run {run.label}: {world.instability}")
+        t_ns = world.time_ns
+        frames.record(t_ns)
+        if status == _compiled.RunStatus.done:
+            return
+        configure(t_ns)
+        pause_ns = frames.next_ns
+        if gains:
+            pause_ns = min(pause_ns, round(float(gains[0]["at"]) * 1e9))

@@ -1,0 +1,98 @@
+"""The compiled core against the Python reference, measured in the same run.
+
+    .venv/bin/python bench/compiled.py [--rounds 5] [--cycles 3000] [--duration 2.0]
+
+1. Per control period on the MTM (6D impedance, M_d = Lambda, diagonal damping): the robot
+   terms and the law, `Controller.update` as the nodes call it, engine "python" against
+   engine "compiled" on the same states (target: <= 3 us; >= 8x the Python path).
+2. The in-process engine with bags: `disturbance_mtm`'s first run (world + controller + MCAP
+   writing), real-time factor = simulated / wall time, both engines (target >= 50x, >= 8x).
+
+Prints each figure's median over the rounds with the load average beside it: run it on a
+quiet machine (uptime's load under 0.5, nothing else running), one core is enough.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dvrk_impedance.control.core import Controller
+from dvrk_impedance.experiments import scenarios
+from dvrk_impedance.experiments.inprocess import run_inprocess
+from dvrk_impedance.model.robot import load
+
+POSE = [0.1, 0.2, 0.1, 0.2, 0.3, 0.1, 0.2]  # an MTM working pose [rad]
+
+
+def load_average() -> str:
+    return "load {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
+
+
+def period_us(engine: str, cycles: int) -> float:
+    """Median [us] of one Controller.update on states moving around the pose."""
+    robot = load("mtm")
+    c = Controller(robot, {"robot": "mtm", "mode": "impedance", "engine": engine})
+    rng = np.random.default_rng(0)
+    q0 = np.array(POSE)
+    states = [(q0 + 0.05 * rng.standard_normal(7), 0.1 * rng.standard_normal(7))
+              for _ in range(cycles)]  # fmt: skip
+    c.update(0.0, q0, np.zeros(7), dt=1e-3)
+    times = np.empty(cycles)
+    clock = time.perf_counter_ns
+    for k, (q, v) in enumerate(states):
+        t0 = clock()
+        c.update(1e-3 * (k + 1), q, v, dt=1e-3)
+        times[k] = clock() - t0
+    return float(np.median(times)) * 1e-3
+
+
+def inprocess_factor(engine: str, duration: float) -> float:
+    """Real-time factor of one in-process run of disturbance_mtm (bag written)."""
+    run = scenarios.plan("disturbance_mtm").runs[0]
+    run.duration = duration
+    run.events = [e for e in run.events if float(e["at"]) < duration]
+    run.controller = {**run.controller, "engine": engine}
+    with tempfile.TemporaryDirectory() as folder:
+        t0 = time.perf_counter()
+        run_inprocess(run, Path(folder) / "run.mcap")
+        return duration / (time.perf_counter() - t0)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--cycles", type=int, default=3000)
+    parser.add_argument("--duration", type=float, default=2.0, help="simulated s per run")
+    args = parser.parse_args(argv)
+    print(f"before: {load_average()}")
+    figures = {}
+    for r in range(args.rounds):
+        for engine in ("python", "compiled"):
+            figures.setdefault(("period", engine), []).append(period_us(engine, args.cycles))
+            figures.setdefault(("inprocess", engine), []).append(
+                inprocess_factor(engine, args.duration)
+            )
+        print(f"round {r + 1}/{args.rounds}: {load_average()}")
+    med = {k: statistics.median(v) for k, v in figures.items()}
+    py, cc = med[("period", "python")], med[("period", "compiled")]
+    print(f"MTM 6D impedance period (terms + law), median of {args.rounds} medians:")
+    print(f"  python {py:.2f} us, compiled {cc:.2f} us, ratio {py / cc:.1f}x  "
+          f"(target <= 3 us, >= 8x)  [{load_average()}]")  # fmt: skip
+    py, cc = med[("inprocess", "python")], med[("inprocess", "compiled")]
+    print(
+        f"in-process engine with bags, disturbance_mtm {args.duration} s, median of {args.rounds}:"
+    )
+    print(f"  python {py:.1f}x, compiled {cc:.1f}x real time, ratio {cc / py:.1f}x  "
+          f"(target >= 50x, >= 8x)  [{load_average()}]")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
