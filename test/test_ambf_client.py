@@ -10,11 +10,8 @@ import time
 import numpy as np
 import pytest
 
-pytest.importorskip("rclpy")
-pytest.importorskip("ambf_msgs", reason="ambf_msgs not built (./dev builds interfaces/)")
-
-from ambf_client import Client  # noqa: E402  (as AMBF scripts import it)
-from dvrk_impedance.model import load  # noqa: E402
+from ambf_client import Client  # as AMBF scripts import it
+from dvrk_impedance.model import load
 
 AMBF = {"interfaces": "[crtk, ambf]", "start_enabled": True}  # effort-driven arm, no brakes
 # 10,000 toggles (each a DDS round trip to the simulator and back); fewer for a quick local run.

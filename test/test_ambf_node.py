@@ -10,15 +10,11 @@ import time
 
 import numpy as np
 import pytest
+from ambf_msgs.msg import RigidBodyCmd, RigidBodyState, WorldCmd, WorldState
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
 
-pytest.importorskip("rclpy")
-pytest.importorskip("ambf_msgs", reason="ambf_msgs not built (./dev builds interfaces/)")
-
-from ambf_msgs.msg import RigidBodyCmd, RigidBodyState, WorldCmd, WorldState  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-
-from dvrk_impedance.model import load  # noqa: E402
+from dvrk_impedance.model import load
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 NS = "/ambf/env/"

@@ -20,15 +20,12 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosidl_parser import definition
 
-rclpy = pytest.importorskip("rclpy")
-
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
-from rosidl_parser import definition  # noqa: E402
-
-from dvrk_impedance.bags import message_definition  # noqa: E402
+from dvrk_impedance.bags import message_definition
 
 ROOT = Path(__file__).resolve().parents[1]
 INTERFACES = ROOT / "interfaces"

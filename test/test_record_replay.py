@@ -12,20 +12,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 from conftest import new_domain
+from geometry_msgs.msg import PoseStamped
+from rclpy.context import Context
+from rclpy.duration import Duration
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
-rclpy = pytest.importorskip("rclpy")
-from geometry_msgs.msg import PoseStamped  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from rclpy.duration import Duration  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rclpy.serialization import serialize_message  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
-
-from dvrk_impedance.bags import BagWriter, read_bag  # noqa: E402
-from dvrk_impedance.experiments.runner import executable  # noqa: E402
+from dvrk_impedance.bags import BagWriter, read_bag
+from dvrk_impedance.experiments.runner import executable
 
 RECORD = executable("dvrk-record")
 REPLAY = executable("dvrk-replay")

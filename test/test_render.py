@@ -4,17 +4,15 @@ from __future__ import annotations
 
 from types import SimpleNamespace as Msg
 
+import av
 import numpy as np
 import pytest
 from world_bags import joint_state, record
 
 from dvrk_impedance.bags import BagWriter, cdr, read_bag
 from dvrk_impedance.model.robot import load
-from dvrk_impedance.viz import playback
+from dvrk_impedance.viz import playback, render
 from dvrk_impedance.viz.events import keyframes
-
-av = pytest.importorskip("av", reason="PyAV (requirements.lock) encodes the MP4")
-render = pytest.importorskip("dvrk_impedance.viz.render")
 
 MOVE_UNTIL, DURATION, FPS = 0.6, 1.8, 10.0
 SIZE = (160, 120)

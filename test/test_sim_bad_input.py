@@ -7,18 +7,13 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import pytest
-
-pytest.importorskip("rclpy")
-pytest.importorskip("ambf_msgs", reason="ambf_msgs not built (./dev builds interfaces/)")
-
-from ambf_msgs.msg import RigidBodyCmd, RigidBodyState  # noqa: E402
-from crtk_msgs.msg import OperatingState, StringStamped  # noqa: E402
-from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Empty, String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
+from ambf_msgs.msg import RigidBodyCmd, RigidBodyState
+from crtk_msgs.msg import OperatingState, StringStamped
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Empty, String
+from std_srvs.srv import Trigger
 
 QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(

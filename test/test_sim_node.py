@@ -17,20 +17,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 from conftest import new_domain
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+from std_srvs.srv import Trigger
 
-rclpy = pytest.importorskip("rclpy")
-
-from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64, String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-
-from dvrk_impedance.experiments.runner import executable  # noqa: E402
-from dvrk_impedance.model.robot import load  # noqa: E402
+from dvrk_impedance.experiments.runner import executable
+from dvrk_impedance.model.robot import load
 
 KUKA_BENT = "[0.0, 0.6, 0.0, -1.6, 0.0, 0.95, 0.0]"  # gravity acts (home is upright)
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

@@ -9,14 +9,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import pytest
+from ros_testing import said
 
-pytest.importorskip("crtk_msgs.msg", reason="crtk_msgs not built (interfaces/build .venv)")
-
-from ros_testing import said  # noqa: E402
-
-from dvrk_impedance.ros import conversions as cv  # noqa: E402
-from dvrk_impedance.teleop import DVRK_REGISTRATION  # noqa: E402
+from dvrk_impedance.ros import conversions as cv
+from dvrk_impedance.teleop import DVRK_REGISTRATION
 
 R_REG = np.array(DVRK_REGISTRATION)
 SCALE = 0.2

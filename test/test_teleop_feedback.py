@@ -20,13 +20,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_testing import NodeProcess, console_script
+from test_teleop import Rig, start_rig
 
-pytest.importorskip("crtk_msgs.msg", reason="crtk_msgs not built (interfaces/build .venv)")
-
-from ros_testing import NodeProcess, console_script  # noqa: E402
-from test_teleop import Rig, start_rig  # noqa: E402
-
-from dvrk_impedance.ros import conversions as cv  # noqa: E402
+from dvrk_impedance.ros import conversions as cv
 
 SCENE = str(Path(__file__).resolve().parents[1] / "config/scenes/psm_box.yaml")
 HAND_F, HAND_D = 0.5, 10.0  # [N] push down the MTM's -z, [N s/m] the hand's damping

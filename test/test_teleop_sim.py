@@ -9,11 +9,7 @@ import signal
 import subprocess
 import time
 
-import pytest
-
-pytest.importorskip("crtk_msgs.msg", reason="crtk_msgs not built (interfaces/build .venv)")
-
-from ros_testing import console_script  # noqa: E402
+from ros_testing import console_script
 
 
 def test_one_command_starts_both_arms_homes_them_and_records_one_bag(tmp_path, ros_domain):
