@@ -5,6 +5,15 @@ from pathlib import Path
 
 import pytest
 
+# CI's skip gate (--allowed-skips) and the --durations default: hooks pytest finds by name here.
+from skip_gate import (  # noqa: F401
+    pytest_addoption,
+    pytest_configure,
+    pytest_make_collect_report,
+    pytest_runtest_makereport,
+    pytest_terminal_summary,
+)
+
 # The real AMBF files (../shared beside the clone, or $DVRK_SHARED): the tests that need them skip
 # with this path as their reason when it is absent.
 SHARED = Path(os.environ.get("DVRK_SHARED") or Path(__file__).resolve().parents[2] / "shared")
