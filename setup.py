@@ -29,6 +29,7 @@ EXECUTABLES = [
     ("teleop", "dvrk-teleop", "dvrk_impedance.ros.teleop_node:main"),
     ("teleop_sim", "dvrk-teleop-sim", "dvrk_impedance.ros.teleop_sim:main"),
     ("identify", "dvrk-identify", "dvrk_impedance.calibration.cli:main"),
+    ("pedal", "dvrk-pedal", "dvrk_impedance.ros.pedal:main"),
 ]
 
 

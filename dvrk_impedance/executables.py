@@ -20,6 +20,7 @@ MODULES = {
     "dvrk-run": "dvrk_impedance.experiments.runner",
     "dvrk-teleop": "dvrk_impedance.ros.teleop_node",
     "dvrk-teleop-sim": "dvrk_impedance.ros.teleop_sim",
+    "dvrk-pedal": "dvrk_impedance.ros.pedal",
 }
 
 

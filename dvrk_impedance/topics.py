@@ -27,6 +27,12 @@ def controller_servo_cf(arm: str) -> str:
     return f"/{arm}/controller/servo_cf"
 
 
+def controller_servo_ci(arm: str) -> str:
+    """The dVRK's Cartesian impedance (crtk_msgs/CartesianImpedance) setting the controller's
+    seed law: K_d, D_d per axis, the target, the feed-forward wrench."""
+    return f"/{arm}/controller/servo_ci"
+
+
 def desired_pose(topics: Container[str], arm: str) -> str | None:
     """The topic of a bag holding the desired tip pose of `arm`: our controller's, else the
     arm's own setpoint (a bag recorded on a real dVRK arm); None when neither is there."""

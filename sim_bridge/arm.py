@@ -8,37 +8,30 @@ the arm to its home pose along a joint move (is_busy while it moves and settles,
 within HOME_TOLERANCE of home). Commands are refused (`Refused`, the message says why) unless
 the arm is enabled, and homed for motion.
 
-Command modes follow the last command received: joint position (servo_jp, servo_jv, servo_cp,
-servo_cv, move_jp, move_cp and hold all end in a joint setpoint tracked by the joint PID plus
-the arm's gravity compensation), effort (servo_jf: tau as given; servo_cf: tau = J^T w), both
-plus gravity compensation when `use_gravity_compensation` is true, and free (gravity
-compensation only). Messages for the outside world go to `outbox` as (kind, payload):
-("state", None) after every state change, ("goal_reached", bool), ("error", text).
+Command modes follow the last command received: joint position (servo_jp, servo_jr, servo_jv,
+servo_cp, servo_cv, move_jp, move_jr, move_cp and hold all end in a joint setpoint tracked by
+the joint PID plus the arm's gravity compensation), effort (servo_jf: tau as given; servo_cf:
+tau = J^T w), both plus gravity compensation when `use_gravity_compensation` is true,
+impedance (servo_ci, `dvrk_impedance.servo_ci`: tau = J^T w(x, x_dot) over the gravity
+compensation, as the dVRK's MTM) and free (gravity compensation only). The moves' speed and
+acceleration are scaled by the trajectory ratio (trajectory_j/set_ratio, in (0, 1]). A PSM's
+jaw is its own device (`sim_bridge.jaw`). Messages for the outside world go to `outbox` as
+(kind, payload): ("state", None) after every state change, ("goal_reached", bool),
+("error", text), ("ratio", r) when the trajectory ratio changes.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 
 import numpy as np
 
+from dvrk_impedance.servo_ci import ImpedanceGoal
+from sim_bridge.jaw import JawCommands, find_jaw
+from sim_bridge.joint_gains import default_gains
 from sim_bridge.motion import JointMove, Unreachable, dls, inverse_kinematics, wrench_torque
+from sim_bridge.states import STATE_COMMANDS, Mode, Refused, State
 
-# dVRK MTM joint PID gains (FACTS), used for an arm with the MTM's joints.
-MTM_JOINTS = (
-    "outer_yaw",
-    "shoulder_pitch",
-    "elbow_pitch",
-    "wrist_platform",
-    "wrist_pitch",
-    "wrist_yaw",
-    "wrist_roll",
-)
-MTM_P = (100.0, 80.0, 80.0, 3.0, 1.0, 0.4, 0.15)  # [N m/rad]
-MTM_D = (10.0, 5.0, 5.0, 0.35, 0.028, 0.015, 0.005)  # [N m s/rad]
-OTHER_BANDWIDTH = 2 * np.pi * 8.0  # [rad/s] other arms: critically damped at 8 Hz at home
-JAW = "jaw"  # a PSM's jaw joint: commanded apart, on jaw/servo_jp (as the dVRK's)
 LIMIT_MARGIN = 0.02  # [rad or m] measured beyond a joint limit by this much: FAULT
 # Homed means at home, as on the dVRK: after the move the arm holds home until every joint is
 # this close, then says is_homed (the MTM wrist's soft gains still lag ~0.02 rad at the move's
@@ -47,38 +40,7 @@ HOME_TOLERANCE = 0.01  # [rad or m]
 HOME_SETTLE = 2.0  # [s]
 
 
-class State(enum.StrEnum):
-    DISABLED = "DISABLED"
-    ENABLED = "ENABLED"
-    PAUSED = "PAUSED"
-    FAULT = "FAULT"
-
-
-class Mode(enum.Enum):
-    BRAKE = "brake"  # disabled / fault: hold where the arm stopped
-    POSITION = "position"  # joint setpoint (servo_jp/jv/cp/cv, hold)
-    MOVE = "move"  # a joint move (move_jp/cp, home)
-    EFFORT = "effort"  # servo_jf
-    WRENCH = "wrench"  # servo_cf
-    FREE = "free"  # gravity compensation only
-
-
-class Refused(ValueError):
-    """A command the arm does not apply; the message says why. The last command stays."""
-
-
-STATE_COMMANDS = ("enable", "disable", "home", "unhome", "pause", "resume")
-
-
-def default_gains(robot) -> tuple[np.ndarray, np.ndarray]:
-    """(p, d) joint PID gains: the dVRK's for the MTM, else critically damped at 8 Hz."""
-    if tuple(robot.joint_names) == MTM_JOINTS:
-        return np.array(MTM_P), np.array(MTM_D)
-    m = np.diag(robot.mass_matrix(robot.home))
-    return m * OTHER_BANDWIDTH**2, 2.0 * m * OTHER_BANDWIDTH
-
-
-class Arm:
+class Arm(JawCommands):
     """robot: dvrk_impedance.model.robot.Robot (its own copy); q in its joint order."""
 
     def __init__(
@@ -106,8 +68,7 @@ class Arm:
         self.tracking_limit = tracking_limit
         self.limits = robot.joint_limits
         self.start_enabled = start_enabled
-        names = list(robot.joint_names)
-        self.jaw = names.index(JAW) if JAW in names else None  # a PSM's jaw joint
+        self.jaw = find_jaw(robot)  # a PSM's jaw device, else None
         self.outbox: list[tuple[str, object]] = []
         self.reset(robot.home if home is None else home)
 
@@ -130,7 +91,9 @@ class Arm:
         self.use_gravity_compensation = False
         self.cf_orientation_absolute = False
         self.locked_orientation: np.ndarray | None = None
-        self.jaw_goal: float | None = None  # jaw/servo_jp, held under Cartesian commands
+        self.impedance: ImpedanceGoal | None = None  # servo_ci
+        if self.jaw is not None:
+            self.jaw.reset()
         self.q, self.v = q.copy(), np.zeros(self.n)
         self.outbox.append(("state", None))
 
@@ -224,23 +187,38 @@ class Arm:
         v = np.zeros(self.n) if v is None or not len(v) else self._joints("servo_jp velocity", v)
         self._end_move(reached=False)
         self.mode, self.q_d, self.v_d, self.twist = Mode.POSITION, q, v, None
-        self.jaw_goal = None
 
-    def jaw_servo_jp(self, angle: float) -> None:
-        """The jaw's setpoint [rad] (the dVRK's jaw/servo_jp), within its limits; the arm's
-        Cartesian commands keep it, a joint command of the whole arm replaces it."""
-        self._require("jaw/servo_jp", motion=True)
-        if self.jaw is None:
-            raise Refused(f"jaw/servo_jp refused: {self.robot.name} has no joint named {JAW!r}")
-        angle = float(angle)
-        lo, hi = self.limits[self.jaw]
-        if not (math.isfinite(angle) and lo <= angle <= hi):
-            raise Refused(f"jaw/servo_jp refused: {angle:.4g} outside [{lo:.4g}, {hi:.4g}]")
-        if self.mode is not Mode.POSITION:
-            self._end_move(reached=False)
-            self._hold(self.q)
-        self.jaw_goal = angle
-        self.q_d[self.jaw], self.v_d[self.jaw] = angle, 0.0
+    def servo_jr(self, dq) -> None:
+        """Relative joint setpoint dq (n,) [rad]: added to the current setpoint (the measured
+        joints when the arm tracks none), as the dVRK's servo_jr."""
+        self._require("servo_jr", motion=True)
+        q = self._relative("servo_jr", dq)
+        self._end_move(reached=False)
+        self.mode, self.q_d, self.v_d, self.twist = Mode.POSITION, q, np.zeros(self.n), None
+
+    def _relative(self, verb: str, dq) -> np.ndarray:
+        """The setpoint plus dq, refused (naming the joints) outside the limits."""
+        dq = self._joints(verb, dq)
+        base = self.q_d if self.mode in (Mode.POSITION, Mode.MOVE) else self.q
+        if self.move is not None and verb == "move_jr":  # the dVRK: added to the running goal
+            base = self.move.q0 + self.move.delta
+        q = base + dq
+        self._within_limits(verb, q)
+        return q
+
+    def trajectory_j_set_ratio(self, ratio: float) -> None:
+        """The fraction (0, 1] of move_velocity and move_acceleration the next moves use."""
+        r = float(ratio)
+        if not (math.isfinite(r) and 0.0 < r <= 1.0):
+            raise Refused(f"trajectory_j/set_ratio refused: data {ratio!r} outside (0, 1]")
+        self.velocity_ratio = self.acceleration_ratio = r
+        self.outbox.append(("ratio", self.ratio))
+
+    @property
+    def ratio(self) -> float:
+        """The trajectory ratio (trajectory_j/ratio): 0 when the velocity and acceleration
+        ratios differ (set apart by the parameters), as the dVRK's."""
+        return self.velocity_ratio if self.velocity_ratio == self.acceleration_ratio else 0.0
 
     def servo_jv(self, v) -> None:
         """Joint velocity (n,) [rad/s]: the setpoint integrates it (within the limits)."""
@@ -261,10 +239,10 @@ class Arm:
         """Tip pose (4, 4): inverse kinematics from the current setpoint, then tracked."""
         self._require("servo_cp", motion=True)
         q = self._solve("servo_cp", T_d)
-        self._end_move(reached=False)
+        self._end_move(reached=False, keep_jaw=True)
         self.mode, self.q_d, self.v_d, self.twist = Mode.POSITION, q, np.zeros(self.n), None
-        if self.jaw_goal is not None:
-            self.q_d[self.jaw] = self.jaw_goal
+        if self.jaw is not None and self.jaw.goal is not None:
+            self.q_d[self.jaw.k] = self.jaw.goal
 
     def servo_cv(self, twist) -> None:
         """Tip twist (6,) [m/s; rad/s], base axes: integrated through the Jacobian."""
@@ -272,7 +250,7 @@ class Arm:
         twist = np.asarray(twist, dtype=float)
         if twist.shape != (6,) or not np.all(np.isfinite(twist)):
             raise Refused(f"servo_cv refused: twist must be 6 finite values, got {twist}")
-        self._end_move(reached=False)
+        self._end_move(reached=False, keep_jaw=True)
         if self.mode is not Mode.POSITION:
             self.q_d = self.q.copy()
         self.mode, self.twist = Mode.POSITION, twist
@@ -287,6 +265,13 @@ class Arm:
         self._end_move(reached=False)
         self.mode, self.wrench, self.wrench_body = Mode.WRENCH, wrench, body
 
+    def servo_ci(self, impedance: ImpedanceGoal) -> None:
+        """The dVRK's Cartesian impedance (validated gains): tau = J^T w(x, x_dot) plus the
+        arm's gravity compensation, every period."""
+        self._require("servo_ci", motion=False)
+        self._end_move(reached=False)
+        self.mode, self.impedance = Mode.IMPEDANCE, impedance
+
     def move_jp(self, q) -> None:
         """Joint goal (n,) [rad], interpolated with the velocity and acceleration limits."""
         self._require("move_jp", motion=True)
@@ -294,7 +279,14 @@ class Arm:
         self._within_limits("move_jp", q)
         self._check_idle("move_jp")
         self._start_move(q)
-        self.jaw_goal = None
+
+    def move_jr(self, dq) -> None:
+        """Relative joint goal dq (n,) [rad]: the setpoint plus dq, or, while a move runs, its
+        goal plus dq (from where the setpoint is), as the dVRK's move_jr."""
+        self._require("move_jr", motion=True)
+        q = self._relative("move_jr", dq)
+        self.move = None  # a running move is replaced, not interrupted (no goal_reached)
+        self._start_move(q)
 
     def move_cp(self, T_d) -> None:
         """Tip goal (4, 4): its inverse kinematics, then a joint move (as the dVRK does)."""
@@ -340,6 +332,7 @@ class Arm:
         self.mode, self.q_d, self.v_d, self.twist = Mode.POSITION, q.copy(), np.zeros(self.n), None
 
     def _start_move(self, goal: np.ndarray) -> None:
+        self._release_jaw()
         start = self.q_d if self.mode in (Mode.POSITION, Mode.MOVE) else self.q
         self.move = JointMove(
             start,
@@ -365,7 +358,9 @@ class Arm:
                 f"{HOME_SETTLE:g} s after the move (tolerance {HOME_TOLERANCE:g})"
             )
 
-    def _end_move(self, *, reached: bool) -> None:
+    def _end_move(self, *, reached: bool, keep_jaw: bool = False) -> None:
+        if not keep_jaw:
+            self._release_jaw()
         if self.move is None:
             return
         self.move, self.is_busy = None, False
@@ -400,13 +395,23 @@ class Arm:
             self.q_d = np.clip(self.q_d + self.v_d * self.dt, *self.limits.T)
         elif mode is Mode.POSITION and self.v_d.any():  # servo_jv
             self.q_d = np.clip(self.q_d + self.v_d * self.dt, *self.limits.T)
+        jaw = self.jaw
+        if mode is Mode.POSITION and jaw is not None and (jaw.moving or jaw.effort is not None):
+            self._jaw_period(q, v)
         if mode is Mode.BRAKE:
             return self.p * (self.q_brake - q) - self.d * v + self.robot.gravity(q)
         if mode in (Mode.POSITION, Mode.MOVE):
             self._check_position(q)
             if self.mode is Mode.BRAKE:  # just faulted
                 return self.p * (self.q_brake - q) - self.d * v + self.robot.gravity(q)
-            return self.p * (self.q_d - q) + self.d * (self.v_d - v) + self.robot.gravity(q)
+            tau = self.p * (self.q_d - q) + self.d * (self.v_d - v) + self.robot.gravity(q)
+            if jaw is not None and jaw.effort is not None:
+                tau[jaw.k] += jaw.effort
+            return tau
+        if mode is Mode.IMPEDANCE:
+            w = self.impedance.wrench(self.robot.forward_kinematics(q), self.robot.jacobian(q) @ v)
+            tau = wrench_torque(self.robot, q, v, w, False, self.locked_orientation)
+            return tau + self.robot.gravity(q)
         if mode is Mode.WRENCH:
             body = self.wrench_body and not self.cf_orientation_absolute
             tau = wrench_torque(self.robot, q, v, self.wrench, body, self.locked_orientation)
@@ -423,6 +428,8 @@ class Arm:
         worst = int(np.argmax(error))
         lo, hi = self.limits.T
         outside = np.flatnonzero((q < lo - LIMIT_MARGIN) | (q > hi + LIMIT_MARGIN))
+        if self.jaw is not None and self.jaw.effort is not None:  # a jaw/servo_jf holds on
+            outside = outside[outside != self.jaw.k]  # at its stop, as the effort modes do
         if outside.size:
             k = int(outside[0])
             self._fault(f"joint {self.robot.joint_names[k]} at {q[k]:.4g} beyond its limits")

@@ -61,7 +61,8 @@ PARAMETERS = (
         "N m s/rad", minimum=0.0),
     _positive("move_velocity", 1.0, "move_* joint speed", "rad/s", 100.0),
     _positive("move_acceleration", 2.0, "move_* joint acceleration", "rad/s^2", 1000.0),
-    _ratio("move_velocity_ratio", "fraction of move_velocity used"),
+    _ratio("move_velocity_ratio",
+           "fraction of move_velocity used (trajectory_j/set_ratio sets both ratios)"),
     _ratio("move_acceleration_ratio", "fraction of move_acceleration used"),
     _positive("tracking_error_limit", 0.3,
               "position modes: a joint this far from its setpoint faults the arm", "rad", 10.0),
@@ -168,3 +169,5 @@ def apply_dynamic(arm, values: dict) -> None:
     checked = {n: BY_NAME[n].check(v) for n, v in values.items() if n in DYNAMIC}
     for name, value in checked.items():
         setattr(arm, DYNAMIC[name], value)
+    if checked:
+        arm.outbox.append(("ratio", arm.ratio))  # trajectory_j/ratio follows

@@ -8,7 +8,9 @@ lockstep matches on the stamp), and publishes /<arm>/controller/setpoint_cp (the
 pose) and /<arm>/error, /<arm>/warning. Reads /<arm>/spatial/measured_cf (external wrench;
 subscribed only while use_measured_wrench), /<arm>/controller/servo_cp (a new pose to hold) and
 /<arm>/controller/servo_cf (a wrench added at the tip on top of the law: the teleoperation's
-force feedback). Parameters are
+force feedback) and /<arm>/controller/servo_ci (crtk_msgs/CartesianImpedance, the dVRK's own
+vocabulary: the impedance law's stiffness and damping per axis, its target and a feed-forward
+wrench; what the law cannot express is refused on /<arm>/error). Parameters are
 the table of `dvrk_impedance.control.parameters.PARAMETERS` (`dvrk-controller --help` lists them,
 `--params-template [ROBOT]` prints a params file of their defaults); changes are validated
 atomically (a rejected change says why) and take effect at the next cycle, gains through a
@@ -44,7 +46,12 @@ from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.ros import conversions as cv
 from dvrk_impedance.ros.common import spin
 from dvrk_impedance.ros.declare import declare
-from dvrk_impedance.topics import controller_servo_cf, controller_servo_cp, controller_setpoint_cp
+from dvrk_impedance.topics import (
+    controller_servo_cf,
+    controller_servo_ci,
+    controller_servo_cp,
+    controller_setpoint_cp,
+)
 
 STALE_CHECK_PERIOD = 0.01  # [s, wall]
 HANDSHAKE_PERIOD = 0.2  # [s, wall] between enable / home requests until the arm is ready
@@ -87,6 +94,7 @@ class ControllerNode(Node):
         self.create_subscription(
             WrenchStamped, controller_servo_cf(self.arm), self._on_servo_cf, qos
         )
+        self._subscribe_servo_ci(qos)
         self.servo_jf = self.create_publisher(JointState, f"{ns}/servo_jf", qos)
         self.create_timer(
             STALE_CHECK_PERIOD, self._check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME)
@@ -213,6 +221,38 @@ class ControllerNode(Node):
             self.controller.servo_cf(cv.wrench_vector(msg.wrench))
         except ValueError as exc:
             self.report_warning(f"{controller_servo_cf(self.arm)} dropped: {exc}")
+
+    def _subscribe_servo_ci(self, qos) -> None:
+        try:
+            from crtk_msgs.msg import CartesianImpedance
+        except ImportError:
+            self.get_logger().warning("crtk_msgs is not installed: controller/servo_ci is off")
+            return
+        topic = controller_servo_ci(self.arm)
+        self.create_subscription(CartesianImpedance, topic, self._on_servo_ci, qos)
+
+    def _on_servo_ci(self, msg):
+        """The seed law's K_d, D_d, target and feed-forward from a servo_ci, all or nothing."""
+        from rclpy.parameter import Parameter
+
+        from dvrk_impedance.servo_ci import ImpedanceGoal, seed_law
+
+        topic = controller_servo_ci(self.arm)
+        try:
+            changes, target, bias = seed_law(ImpedanceGoal(**cv.cartesian_impedance(msg)))
+        except ValueError as exc:
+            self.report_error(f"{topic} refused: {exc}; nothing applied")
+            return
+        # As parameters (through Controller.configure): dvrk-gains shows what servo_ci set.
+        result = self.set_parameters_atomically([Parameter(k, value=v) for k, v in changes.items()])
+        if not result.successful:
+            self.report_error(f"{topic} refused: {result.reason}; nothing applied")
+            return
+        self.controller.servo_cp(target)
+        self.controller.servo_cf(bias)
+        self.get_logger().info(
+            f"{topic}: stiffness {changes['stiffness']}, damping {changes['damping']}"
+        )
 
     def _order(self, names):
         """Index from measured_js order to ours; None when already ours (the usual case)."""

@@ -2,7 +2,8 @@
 stamps and Float64MultiArray matrices. Messages are filled in place (no per-period shells).
 
 Conventions: a pose is a (4, 4) homogeneous matrix; a twist (6,) [linear m/s; angular rad/s];
-a wrench (6,) [force N; torque N m]; a stamp an integer count of nanoseconds.
+a wrench (6,) [force N; torque N m]; a stamp an integer count of nanoseconds; a
+crtk_msgs/CartesianImpedance the keyword arguments of `dvrk_impedance.servo_ci.ImpedanceGoal`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import pinocchio as pin
 from dvrk_impedance.model.rotations import quaternion_wxyz
 
 __all__ = [
+    "cartesian_impedance",
     "doubles",
     "fill_joint_state",
     "fill_matrix",
@@ -23,6 +25,7 @@ __all__ = [
     "fill_wrench",
     "matrix",
     "pose_matrix",
+    "rotation_matrix",
     "set_stamp",
     "stamp_ns",
     "twist_vector",
@@ -51,17 +54,51 @@ def doubles(x) -> array.array:
 def pose_matrix(pose) -> np.ndarray:
     """geometry_msgs/Pose -> (4, 4). Raises ValueError for non-finite values or a quaternion
     that is not (close to) unit length: a pose command must say what it means."""
-    p, o = pose.position, pose.orientation
-    values = np.array([p.x, p.y, p.z, o.w, o.x, o.y, o.z])
+    p = pose.position
+    values = np.array([p.x, p.y, p.z])
     if not np.all(np.isfinite(values)):
         raise ValueError(f"pose has non-finite values {values.tolist()}")
-    norm = float(np.linalg.norm(values[3:]))
-    if abs(norm - 1.0) > 1e-3:
-        raise ValueError(f"pose orientation is not a unit quaternion (norm {norm:.6g})")
     T = np.eye(4)
-    T[:3, :3] = pin.Quaternion(o.w, o.x, o.y, o.z).normalized().toRotationMatrix()
-    T[:3, 3] = values[:3]
+    T[:3, :3] = rotation_matrix(pose.orientation, "pose orientation")
+    T[:3, 3] = values
     return T
+
+
+def rotation_matrix(q, name: str = "orientation") -> np.ndarray:
+    """geometry_msgs/Quaternion -> (3, 3). ValueError naming `name` for non-finite values or
+    a quaternion that is not (close to) unit length."""
+    values = np.array([q.w, q.x, q.y, q.z])
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"{name} has non-finite values {values.tolist()}")
+    norm = float(np.linalg.norm(values))
+    if abs(norm - 1.0) > 1e-3:
+        raise ValueError(f"{name} is not a unit quaternion (norm {norm:.6g})")
+    return pin.Quaternion(*values).normalized().toRotationMatrix()
+
+
+def _vector3(v) -> list[float]:
+    return [v.x, v.y, v.z]
+
+
+def cartesian_impedance(msg) -> dict:
+    """crtk_msgs/CartesianImpedance -> {R_force, p_force, R_torque: (3, 3), (3,), (3, 3);
+    position, orientation: (2, 4, 3) [side (negative, positive), term (p, d, bias, deadband),
+    axis]}. ValueError naming the field of a bad quaternion (the gains are checked by
+    `dvrk_impedance.servo_ci.ImpedanceGoal`)."""
+
+    def gains(negative, positive):
+        return np.array(
+            [[_vector3(getattr(h, t)) for t in ("p", "d", "bias", "deadband")]
+             for h in (negative, positive)]
+        )  # fmt: skip
+
+    return {
+        "R_force": rotation_matrix(msg.force_orientation, "force_orientation"),
+        "p_force": np.array(_vector3(msg.force_position)),
+        "R_torque": rotation_matrix(msg.torque_orientation, "torque_orientation"),
+        "position": gains(msg.position_negative, msg.position_positive),
+        "orientation": gains(msg.orientation_negative, msg.orientation_positive),
+    }
 
 
 def fill_pose(pose, T: np.ndarray) -> None:

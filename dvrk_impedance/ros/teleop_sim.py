@@ -1,11 +1,13 @@
 """dvrk-teleop-sim: the two-arm set-up in one command. Two `dvrk-sim` processes in realtime
 mode (/MTMR and /PSM1, each stamping with the ROS clock, as two real arms would), the
-`dvrk-teleop` between them, optionally `dvrk-record` on both namespaces; with --home both
-arms are enabled and homed. Ctrl-C stops everything (SIGINT to each, in reverse order).
+`dvrk-teleop` between them, the console's foot pedals (`dvrk-pedal --serve`: the dVRK's
+/footpedals/* topics up for its scripts), optionally `dvrk-record` on both namespaces; with
+--home both arms are enabled and homed. Ctrl-C stops everything (SIGINT to each, in reverse
+order).
 
     dvrk-teleop-sim --home --psm-scene config/scenes/psm_box.yaml --record bags/teleop.mcap
     # then: operator present, and the MTM moves the PSM
-    #   (std_msgs/Bool on /console/operator_present, /console/clutch)
+    dvrk-pedal operatorpresent press     # also std_msgs/Bool on /console/operator_present
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ def commands(args) -> list[tuple[str, list[str]]]:
     for item in args.param:
         teleop += ["-p", item]
     procs = [
+        ("pedals", [*executable("dvrk-pedal"), "--serve"]),
         ("mtm", sim("mtm", args.mtm, args.mtm_scene)),
         ("psm", sim("psm", args.psm, args.psm_scene)),
         ("teleop", teleop + ["-p", f"mtm:={args.mtm}", "-p", f"psm:={args.psm}"]),

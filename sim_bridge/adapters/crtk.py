@@ -5,8 +5,9 @@ Measurements are stamped as `sim.stamp_ns` says; topics nobody listens to are sk
 (`sim.listening`); measured_js is always published, and last, so the rest of a state precedes
 it (in lockstep it is the state a controller answers). setpoint_js / setpoint_cp are the
 arm's own setpoint, published while the arm tracks one (not while effort-driven: then the
-controller owns the setpoint). crtk_msgs (operating_state, state_command, the kinematics
-services) is optional at import: without it those are off, with a warning.
+controller owns the setpoint). trajectory_j/ratio is latched, published at start and on every
+change. crtk_msgs (operating_state, state_command, servo_ci, the kinematics services) is
+optional at import: without it those are off, with a warning.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from dvrk_impedance.ros import conversions as cv
+from dvrk_impedance.servo_ci import ImpedanceGoal
 from sim_bridge.adapters.crtk_state import StatePublisher
 from sim_bridge.arm import Refused
 from sim_bridge.motion import Unreachable, inverse_kinematics
@@ -30,8 +32,8 @@ class CrtkAdapter(StatePublisher):
             import crtk_msgs.msg  # noqa: F401
         except ImportError:
             sim.log.warning(
-                "crtk_msgs is not installed: operating_state, state_command and the "
-                "kinematics services are off"
+                "crtk_msgs is not installed: operating_state, state_command, servo_ci and "
+                "the kinematics services are off"
             )
             return
         self._crtk()
@@ -47,8 +49,11 @@ class CrtkAdapter(StatePublisher):
         sim.recorded(f"{ns}/servo_jf", "sensor_msgs/msg/JointState")
         handlers = [
             (JointState, "servo_jp", self._on_servo_jp),
+            (JointState, "servo_jr", lambda m: self._positions("servo_jr", core.servo_jr, m)),
             (JointState, "servo_jv", self._on_servo_jv),
-            (JointState, "move_jp", self._on_move_jp),
+            (JointState, "move_jp", lambda m: self._positions("move_jp", core.move_jp, m)),
+            (JointState, "move_jr", lambda m: self._positions("move_jr", core.move_jr, m)),
+            (Float64, "trajectory_j/set_ratio", self._on_set_ratio),
             (PoseStamped, "servo_cp", lambda m: self._pose("servo_cp", core.servo_cp, m)),
             (PoseStamped, "move_cp", lambda m: self._pose("move_cp", core.move_cp, m)),
             (TwistStamped, "servo_cv", self._on_servo_cv),
@@ -65,34 +70,44 @@ class CrtkAdapter(StatePublisher):
             ),
             (Bool, "body/set_cf_orientation_absolute", self._on_cf_absolute),
             (Float64, "sim/gripper", self._on_gripper),
-            (JointState, "jaw/servo_jp", self._on_jaw_servo_jp),
+            (JointState, "jaw/servo_jp", lambda m: self._jaw("servo_jp", m, m.position)),
+            (JointState, "jaw/move_jp", lambda m: self._jaw("move_jp", m, m.position)),
+            (JointState, "jaw/servo_jf", lambda m: self._jaw("servo_jf", m, m.effort)),
         ]
+        if core.jaw is not None:  # the dVRK's PSM
+            handlers.append((Bool, "emulate_tool_present", self._on_tool_present))
         self._subs = [
             node.create_subscription(msg_type, f"{ns}/{topic}", handler, qos)
             for msg_type, topic, handler in handlers
         ]
+        self.pub_ratio = node.create_publisher(Float64, f"{ns}/trajectory_j/ratio", _latched())
+        self._Float64 = Float64
+        self.publish_ratio(core.ratio)
 
     def _crtk(self) -> None:
+        from crtk_msgs.msg import CartesianImpedance as CartesianImpedanceMsg
         from crtk_msgs.msg import OperatingState, StringStamped
         from crtk_msgs.srv import QueryForwardKinematics, QueryInverseKinematics
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         node, ns = self.sim.node, self.sim.ns
-        latched = QoSProfile(
-            depth=1,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
-        self.pub_state = node.create_publisher(OperatingState, f"{ns}/operating_state", latched)
+        self.pub_state = node.create_publisher(OperatingState, f"{ns}/operating_state", _latched())
         self.msg_state = OperatingState()
         self.sub_state = node.create_subscription(
             StringStamped, f"{ns}/state_command", self._on_state_command, self.sim.qos
         )
-        # The dVRK's names: query_cp (and local/query_cp, no base frame here) and
-        # inverse_kinematics.
+        self.sub_ci = node.create_subscription(
+            CartesianImpedanceMsg, f"{ns}/servo_ci", self._on_servo_ci, self.sim.qos
+        )
+        # The dVRK's names: query_cp (and local/query_cp, no base frame here), and crtk's
+        # client names, forward_kinematics and local/forward_kinematics; inverse_kinematics.
         self.srv_fk = [
             node.create_service(QueryForwardKinematics, f"{ns}/{name}", self._on_query_cp)
-            for name in ("query_cp", "local/query_cp")
+            for name in (
+                "query_cp",
+                "local/query_cp",
+                "forward_kinematics",
+                "local/forward_kinematics",
+            )
         ]
         self.srv_ik = node.create_service(
             QueryInverseKinematics, f"{ns}/inverse_kinematics", self._on_inverse_kinematics
@@ -124,24 +139,42 @@ class CrtkAdapter(StatePublisher):
         if q is not None and (v is not None or not len(msg.velocity)):
             self.sim.command("servo_jp", self.sim.core.servo_jp, q, v)
 
-    def _on_jaw_servo_jp(self, msg) -> None:
-        if len(msg.position) != 1:
+    def _positions(self, verb: str, apply, msg) -> None:
+        """A joint command of positions (absolute or relative) by name or in joint order."""
+        q = self._joints(verb, msg, msg.position)
+        if q is not None:
+            self.sim.command(verb, apply, q)
+
+    def _jaw(self, verb: str, msg, values) -> None:
+        """jaw/servo_jp, jaw/move_jp (position) or jaw/servo_jf (effort): one value, the jaw."""
+        if msg.name and list(msg.name) != ["jaw"]:
             self.sim.error(
-                f"jaw/servo_jp refused: expected 1 position, got {len(msg.position)}",
-                "refused:jaw/servo_jp",
+                f"jaw/{verb} refused: name {list(msg.name)}, expected ['jaw'] or none",
+                f"refused:jaw/{verb}:name",
             )
             return
-        self.sim.command("jaw/servo_jp", self.sim.core.jaw_servo_jp, msg.position[0])
+        self.sim.command(f"jaw/{verb}", getattr(self.sim.core, f"jaw_{verb}"), list(values))
+
+    def _on_set_ratio(self, msg) -> None:
+        self.sim.command("trajectory_j/set_ratio", self.sim.core.trajectory_j_set_ratio, msg.data)
+
+    def _on_tool_present(self, msg) -> None:
+        self.sim.command("emulate_tool_present", self.sim.core.emulate_tool_present, bool(msg.data))
+
+    def _on_servo_ci(self, msg) -> None:
+        if not self._frame_ok("servo_ci", msg):
+            return
+        try:
+            gains = ImpedanceGoal(**cv.cartesian_impedance(msg))
+        except ValueError as exc:
+            self.sim.error(f"servo_ci refused: {exc}; nothing applied", "refused:servo_ci")
+            return
+        self.sim.command("servo_ci", self.sim.core.servo_ci, gains)
 
     def _on_servo_jv(self, msg) -> None:
         v = self._joints("servo_jv", msg, msg.velocity)
         if v is not None:
             self.sim.command("servo_jv", self.sim.core.servo_jv, v)
-
-    def _on_move_jp(self, msg) -> None:
-        q = self._joints("move_jp", msg, msg.position)
-        if q is not None:
-            self.sim.command("move_jp", self.sim.core.move_jp, q)
 
     def _frame_ok(self, verb: str, msg) -> bool:
         if msg.header.frame_id in ("", self.sim.frame_id):
@@ -237,12 +270,26 @@ class CrtkAdapter(StatePublisher):
     # --- reports from the arm -----------------------------------------------------------
 
     def on_arm(self, outbox) -> None:
-        """What the arm said: state changes (operating_state), goals (goal_reached)."""
+        """What the arm said: state changes (operating_state), goals (goal_reached), the
+        trajectory ratio (trajectory_j/ratio)."""
         for kind, payload in outbox:
             if kind == "goal_reached":
                 self.publish_goal_reached(payload)
+            elif kind == "ratio":
+                self.publish_ratio(payload)
         if any(kind == "state" for kind, _ in outbox):
             self.publish_operating_state()
+
+    def publish_ratio(self, ratio: float) -> None:
+        self.pub_ratio.publish(self._Float64(data=float(ratio)))
+
+
+def _latched():
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
 
 
 __all__ = ["CrtkAdapter", "Refused"]

@@ -56,9 +56,10 @@ class StatePublisher:
         )
         if self.has_gripper:
             topics["gripper/measured_js"] = JointState
-        self.jaw = sim.core.jaw  # a PSM's jaw: also alone on jaw/measured_js, as the dVRK's
+        # A PSM's jaw: also alone on jaw/measured_js and jaw/setpoint_js, as the dVRK's.
+        self.jaw = None if sim.core.jaw is None else sim.core.jaw.k
         if self.jaw is not None:
-            topics["jaw/measured_js"] = JointState
+            topics["jaw/measured_js"] = topics["jaw/setpoint_js"] = JointState
         self.pubs = {t: node.create_publisher(m, f"{ns}/{t}", qos) for t, m in topics.items()}
         self.msgs = {t: m() for t, m in topics.items() if m is not Bool}
         for msg in self.msgs.values():
@@ -69,7 +70,7 @@ class StatePublisher:
         if self.has_gripper:
             self.msgs["gripper/measured_js"].name = ["gripper"]
         if self.jaw is not None:
-            self.msgs["jaw/measured_js"].name = ["jaw"]
+            self.msgs["jaw/measured_js"].name = self.msgs["jaw/setpoint_js"].name = ["jaw"]
         self.pub_js = self.pubs["measured_js"]
         self._generation, self._topics = -1, set()
         for topic, pub in self.pubs.items():
@@ -100,6 +101,8 @@ class StatePublisher:
                 s["setpoint_cp"] = core.robot.forward_kinematics(setpoint[0])
             if want("body/jacobian", "spatial/jacobian"):
                 s["J"] = core.robot.jacobian(s["js"][0])
+            if self.jaw is not None and want("jaw/setpoint_js"):
+                s["jaw_setpoint"] = core.jaw_setpoint_js()
         return s
 
     def _listened(self) -> set[str]:
@@ -149,6 +152,9 @@ class StatePublisher:
             k = self.jaw
             cv.fill_joint_state(msgs["jaw/measured_js"], *(x[k : k + 1] for x in s["js"]))
             self._publish("jaw/measured_js")
+        if s.get("jaw_setpoint") is not None:
+            cv.fill_joint_state(msgs["jaw/setpoint_js"], *s["jaw_setpoint"])
+            self._publish("jaw/setpoint_js")
         js = msgs["measured_js"]
         cv.set_stamp(js.header, stamp)
         cv.fill_joint_state(js, *s["js"])
