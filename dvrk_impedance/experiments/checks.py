@@ -19,10 +19,13 @@ from dvrk_impedance.model.robot import default_arm, load
 
 
 def trace_run(run, bag_path) -> Trace:
-    """A run's trace; a teleop run's has its PSM's (`peer`) and the MTM's feedback force."""
+    """A run's trace over its `duration` (what the run simulated, on any engine); a teleop
+    run's has its PSM's (`peer`) and the MTM's feedback force."""
     if run.teleop is None:
-        return read_trace(bag_path, run.arm)
-    return read_teleop_trace(bag_path, run.arm, default_arm(run.teleop.get("psm", "psm")))
+        tr = read_trace(bag_path, run.arm)
+    else:
+        tr = read_teleop_trace(bag_path, run.arm, default_arm(run.teleop.get("psm", "psm")))
+    return tr.span(run.duration)
 
 
 def resisting_force(robot, q: np.ndarray, tau: np.ndarray) -> np.ndarray:

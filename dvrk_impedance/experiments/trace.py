@@ -10,7 +10,7 @@ signal whose topic the bag lacks is NaN (forces: zero) and its ``sources`` entry
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -52,6 +52,19 @@ class Trace:
     def time(self) -> np.ndarray:
         """Time since the first state [s]."""
         return self.t - self.t[0]
+
+    def span(self, duration: float) -> Trace:
+        """The samples stamped within the run's simulated `duration` [s] (stamps from 0): what
+        the run simulated, without what the DDS engine's simulator went on recording until it
+        was stopped. A verdict is a function of the simulated run alone, on every engine."""
+        keep = self.t <= duration + 1e-9
+        signals = ("t", "q", "tau", "tip", "target", "push", "contact", "tip_velocity", "feedback")
+        return replace(
+            self,
+            **{k: None if getattr(self, k) is None else getattr(self, k)[keep] for k in signals},
+            objects={name: x[keep] for name, x in self.objects.items()},
+            peer=None if self.peer is None else self.peer.span(duration),
+        )
 
 
 def sorted_by_stamp(data: Any, key: str) -> tuple[np.ndarray, np.ndarray]:
