@@ -1,6 +1,6 @@
 """Control laws against rigid-body simulation (no ROS).
 
-Robots: `control_arms` (the shipped descriptions, or Pinocchio stand-ins).
+Robots: `control_arms` (the shipped descriptions).
 """
 
 from __future__ import annotations
@@ -98,8 +98,6 @@ def test_step_response_modal_multi_axis(arm):
     The per-axis rule D_ii = 2 sqrt(Lambda_ii K_ii) ignores the coupling of Lambda (MTM y/z
     inertia correlation ~-0.7) and overshoots this step by ~5% on the MTM description.
     """
-    if not arm.real:
-        pytest.skip("the sample stand-in's Lambda couples translation and rotation strongly")
     robot, q0 = arm.robot, arm.q0
     oMd = robot.forward_kinematics(q0).copy()
     oMd[:3, 3] += STEP
@@ -119,10 +117,23 @@ def test_modal_damping_decouples(arm):
     w2, Q = _generalized_eigh(np.diag(arm.K), Lam)  # Q^T Lam Q = I, Q^T K Q = diag(w2)
     np.testing.assert_allclose(Q.T @ D @ Q, np.diag(2 * 0.7 * np.sqrt(w2)), atol=1e-8)
     np.testing.assert_allclose(D, D.T, atol=1e-10)
-    # The law uses the same D (modal design, M_d = Lambda).
-    law = CartesianImpedance(robot, arm.K, damping_ratio=0.7, damping_design="modal")
-    law.torque(q0, np.zeros(robot.nv), hold_target(robot, q0))
-    np.testing.assert_allclose(law.damping, D, rtol=1e-8, atol=1e-10)
+    # The law's damping, measured on its torques: the task force F = Lambda J M^-1 tau (what
+    # the tip feels; nullspace torques give none) of a tip velocity, by central differences
+    # (the velocity-squared terms cancel), is decoupled in the same modes, 2 zeta w each.
+    law = CartesianImpedance(
+        robot, arm.K, damping_ratio=0.7, damping_design="modal", use_gravity_compensation=False
+    )
+    target = hold_target(robot, q0)
+    M, J = robot.mass_matrix(q0), robot.jacobian(q0)
+    eps = 1e-4  # [m/s, rad/s]
+    D_measured = np.empty((6, 6))
+    for i in range(6):
+        v = np.linalg.pinv(J) @ (eps * np.eye(6)[i])
+        dtau = law.torque(q0, v, target) - law.torque(q0, -v, target)
+        D_measured[:, i] = -Lam @ J @ np.linalg.solve(M, dtau) / (2 * eps)
+    np.testing.assert_allclose(
+        Q.T @ D_measured @ Q, np.diag(2 * 0.7 * np.sqrt(w2)), rtol=1e-5, atol=1e-6 * w2.max()
+    )
 
 
 def _generalized_eigh(K, Lam):
@@ -303,12 +314,41 @@ def test_joint_pd_and_computed_torque_track(arm):
         v += 1e-3 * np.linalg.solve(terms.M, ct.torque(q, v, tgt, terms=terms) - terms.h)
         q += 1e-3 * v
     np.testing.assert_allclose(q, q_d, atol=1e-4)
-    Kp = 0.2 * np.minimum(robot.effort_limits, 100.0)  # [N m/rad], well inside the limits
-    pd = JointPD(robot, stiffness=Kp, damping=1.0)
-    expected = Kp * (q_d - q0) + robot.gravity(q0)
-    np.testing.assert_allclose(pd.torque(q0, np.zeros(n), tgt), expected, rtol=1e-12)
-    pd_nog = JointPD(robot, stiffness=Kp, damping=1.0, use_gravity_compensation=False)
-    np.testing.assert_allclose(pd_nog.torque(q0, np.zeros(n), tgt), Kp * (q_d - q0))
+
+
+def _rest(robot, law, q0, target, tau_ext, *, T=1.5, dt=1e-3):
+    """Where the arm comes to rest under `law` and a constant applied joint torque tau_ext
+    (n,) [N m]: M a = tau + tau_ext - h integrated, returns (q, v) at T [s]."""
+    q, v = q0.copy(), np.zeros(robot.nv)
+    for _ in range(int(round(T / dt))):
+        terms = robot.compute(q, v)
+        tau = law.torque(q, v, target, dt=dt, terms=terms)
+        v += dt * np.linalg.solve(terms.M, tau + tau_ext - terms.h)
+        q += dt * v
+    return q, v
+
+
+def test_joint_pd_stiffness_is_applied_torque_over_deflection(arm):
+    """JointPD as a joint spring: an applied torque tau_ext deflects each joint by
+    tau_ext / Kp at rest (gravity compensated, so gravity adds nothing); without gravity
+    compensation the spring alone carries the arm's weight: Kp (q_d - q) = g(q) at rest."""
+    robot, q0 = arm.robot, arm.q0
+    m = np.diag(robot.mass_matrix(q0))
+    omega = 20.0  # [rad/s] per joint, on the joint's own inertia
+    Kp, Kd = m * omega**2, 2.0 * m * omega  # [N m/rad], [N m s/rad]
+    deflection = 0.01 * np.where(np.arange(robot.nv) % 2, -1.0, 1.0)  # [rad]
+    tau_ext = Kp * deflection
+    target = JointTarget(q0)
+    pd = JointPD(robot, stiffness=Kp, damping=Kd)
+    q, v = _rest(robot, pd, q0, target, tau_ext)
+    assert np.abs(v).max() < 1e-5, "not at rest"
+    np.testing.assert_allclose(q - q0, deflection, rtol=1e-3, atol=1e-7)
+    pd_nog = JointPD(robot, stiffness=Kp, damping=Kd, use_gravity_compensation=False)
+    q, v = _rest(robot, pd_nog, q0, target, np.zeros(robot.nv))
+    assert np.abs(v).max() < 1e-5, "not at rest"
+    sag = q0 - q
+    assert np.abs(sag).max() > 1e-3, "gravity should make it sag"  # the check can fail
+    np.testing.assert_allclose(Kp * sag, robot.compute(q, 0 * v).g, rtol=1e-3, atol=1e-6)
 
 
 # --------------------------------------------------------------------------------------------
