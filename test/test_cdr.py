@@ -73,6 +73,8 @@ def test_serialize_equals_the_dds_wire_bytes(peer, make):
     peer.spin_until(lambda: len(received) == len(sent), 10, "the messages")
     for msg, wire in zip(sent, received, strict=True):
         assert cdr.serialize(msg) == wire
-    # And strict readers take them.
+    # And a strict reader takes them: rosbags' own decoder and encoder give the bytes back.
     typestore = get_typestore(Stores.ROS2_JAZZY)
-    typestore.deserialize_cdr(cdr.serialize(sent[0]), cdr.message_type(sent[0]))
+    for msg in sent:
+        data, msg_type = cdr.serialize(msg), cdr.message_type(msg)
+        assert typestore.serialize_cdr(typestore.deserialize_cdr(data, msg_type), msg_type) == data

@@ -16,9 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
-from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReader, AnyReaderError
 from test_bags import (
     _messages_per_chunk,
     joint_state_cdr,
@@ -227,10 +228,12 @@ def _digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _fails_or_reads_nothing(read) -> bool:
+def _fails_or_reads_nothing(read, error: type[Exception]) -> bool:
+    """The reader gets no message out of the file, or refuses it with `error`, its own
+    exception for a damaged file (any other exception is a broken test and propagates)."""
     try:
         return read() == 0
-    except Exception:
+    except error:
         return True
 
 
@@ -248,9 +251,11 @@ def test_cut_bag_is_rewritten_for_every_reader(cut_bag, tmp_path):
     recovered = list(iter_raw_messages(cut_bag))
     assert read_bag(cut_bag).truncated and 0 < len(recovered) < N + N // 10
     # the problem being solved: the other readers get nothing out of the cut file
-    assert _fails_or_reads_nothing(lambda: _count_mcap(cut_bag))
-    assert _fails_or_reads_nothing(lambda: sum(1 for _ in read_ros2_messages(str(cut_bag))))
-    assert _fails_or_reads_nothing(lambda: _count_rosbags(cut_bag))
+    assert _fails_or_reads_nothing(lambda: _count_mcap(cut_bag), McapError)
+    assert _fails_or_reads_nothing(
+        lambda: sum(1 for _ in read_ros2_messages(str(cut_bag))), McapError
+    )
+    assert _fails_or_reads_nothing(lambda: _count_rosbags(cut_bag), AnyReaderError)
     before = _digest(cut_bag)
     out = tmp_path / "fixed.mcap"
     done = subprocess.run([*REINDEX, str(cut_bag), "-o", str(out)], capture_output=True, text=True)
