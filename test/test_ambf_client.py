@@ -14,8 +14,10 @@ from ambf_client import Client  # as AMBF scripts import it
 from dvrk_impedance.model import load
 
 AMBF = {"interfaces": "[crtk, ambf]", "start_enabled": True}  # effort-driven arm, no brakes
-# 10,000 toggles (each a DDS round trip to the simulator and back); fewer for a quick local run.
-TOGGLES = int(os.environ.get("DVRK_AMBF_TOGGLES", "10000"))
+# 500 toggles (each a DDS round trip to the simulator and back): the exact count and the
+# identical runs are what this checks; the 10,000 (its speed) are bench/ambf.py's (--toggles
+# 10000), DVRK_AMBF_TOGGLES=10000 runs them here.
+TOGGLES = int(os.environ.get("DVRK_AMBF_TOGGLES", "500"))
 SECOND = min(500, 5 * TOGGLES)  # steps of the second, single-step run (a multiple of 5)
 
 
