@@ -167,7 +167,8 @@ DYNAMIC = {"move_velocity_ratio": "velocity_ratio", "move_acceleration_ratio": "
 def apply_dynamic(arm, values: dict) -> None:
     """Set the parameters that may change at run time (all or none); ValueError if bad."""
     checked = {n: BY_NAME[n].check(v) for n, v in values.items() if n in DYNAMIC}
+    before = arm.ratio
     for name, value in checked.items():
         setattr(arm, DYNAMIC[name], value)
-    if checked:
+    if arm.ratio != before:
         arm.outbox.append(("ratio", arm.ratio))  # trajectory_j/ratio follows
