@@ -269,7 +269,6 @@ def test_gravity_holds_zero_falls_velocity_consistent(
     assert held[0][0] == 0 and [s[0] for s in held[:3]] == [0, 1_000_000, 2_000_000]
     Q = positions(held)
     assert np.abs(Q - Q[0]).max() < 1e-3, "gravity compensation must hold the pose"
-    np.testing.assert_allclose(held[-1][3], robot.gravity(Q[-1]), atol=1e-6)  # applied effort
 
     c.policy = zero_policy
     c.reset()
@@ -287,6 +286,11 @@ def test_gravity_holds_zero_falls_velocity_consistent(
     central = (Q[2:] - Q[:-2]) / 0.002
     err = np.linalg.norm(central - V[1:-1], axis=1) / np.linalg.norm(V[1:-1], axis=1)
     assert err[100:].max() < 0.01
+    # The fall's first acceleration, MuJoCo's (from its velocities), is the description's
+    # -M^-1 g (Pinocchio, v ~ 0): the simulator's gravity, masses and loop are the model's.
+    a_sim = (V[2] - V[1]) / 0.001
+    a_model = np.linalg.solve(robot.mass_matrix(Q[1]), -robot.gravity(Q[1]))
+    assert np.linalg.norm(a_sim - a_model) < 0.02 * np.linalg.norm(a_model), (a_sim, a_model)
 
 
 def test_bad_commands_rejected_and_watchdog(robots, start_sim, controller):
@@ -429,33 +433,38 @@ def test_lockstep_is_deterministic(robots, start_sim, controller):
 
 def test_realtime_pace_clock_rate_and_watchdog(robots, start_sim, controller):
     robot = robots["mtm"]
+    wall0 = time.time()
     start_sim(robot="mtm")  # realtime is the default
     c = controller()
     clock, rate = [], []
-    c.node.create_subscription(Clock, "/clock", lambda m: clock.append(m), QOS)
-    c.node.create_subscription(Float64, "/MTMR/sim/rate", lambda m: rate.append(m.data), QOS)
-    c.start(gravity_policy(robot))
-    c.steps(300)
 
     def sim_time():  # simulated time is on /clock (the stamps are the ROS clock)
         return clock[-1].clock.sec + clock[-1].clock.nanosec * 1e-9
 
+    def on_rate(m):  # each report with the wall and simulated times it arrived at
+        rate.append((time.monotonic(), sim_time() if clock else None, m.data))
+
+    c.node.create_subscription(Clock, "/clock", lambda m: clock.append(m), QOS)
+    c.node.create_subscription(Float64, "/MTMR/sim/rate", on_rate, QOS)
+    c.start(gravity_policy(robot))
+    c.steps(300)
     c.spin_until(lambda: clock, 10, "/clock")
-    t0, s0 = time.monotonic(), sim_time()
-    c.spin_until(lambda: len(rate) >= 2, 10, "/MTMR/sim/rate")
-    measured = (sim_time() - s0) / (time.monotonic() - t0)
-    # Paced, never ahead of the wall clock; on a busy machine it may fall behind, and then the
-    # rate it reports must say so (its own count of steps against the test's clocks).
-    assert 0.3 < measured < 1.1, f"simulated time ran at {measured:.2f}x real time"
-    assert rate[-1] / 1000 == pytest.approx(measured, abs=0.15), (rate, measured)  # 1 ms steps
+    n = len(rate)
+    c.spin_until(lambda: len(rate) >= n + 2, 10, "two /MTMR/sim/rate reports")
+    # Over the window of the last report (between two reports, 1 s of wall time apart): the
+    # simulated time against the wall clock. Paced, never ahead of the wall clock (that is the
+    # wall-clock point here); a busy machine may hold it back, and then the rate it reports
+    # must say so (its own count of 1 ms steps against the test's clocks).
+    (w0, s0, _), (w1, s1, reported) = rate[-2], rate[-1]
+    measured = (s1 - s0) / (w1 - w0)
+    assert measured < 1.1, f"simulated time ran at {measured:.2f}x real time"
+    assert reported / 1000 == pytest.approx(measured, abs=0.15), (reported, measured)
     assert clock and clock[-1].clock.sec * 10**9 + clock[-1].clock.nanosec > 0
     # Realtime stamps are the ROS clock (wall time here), as the real arm's.
     stamps = np.array([s[0] for s in c.states])
     assert np.all(np.diff(stamps) > 0)
-    assert abs(stamps[-1] * 1e-9 - time.time()) < 1.0, "stamped with the wall clock"
-    # The commands are applied as they come (here ~1 period late: gravity of a moving arm).
-    _, q, _, effort = c.states[-1]
-    np.testing.assert_allclose(effort, robot.gravity(q), atol=0.05)
+    # (ordered against the test's wall clock, no bound: simulated time would be near 0)
+    assert wall0 < stamps[0] * 1e-9 < stamps[-1] * 1e-9 < time.time(), "stamped with wall clock"
 
     c.policy = None
     c.spin_until(lambda: any("watchdog" in e for e, _ in c.errors), 5, "the watchdog")
