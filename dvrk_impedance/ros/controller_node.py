@@ -100,6 +100,7 @@ class ControllerNode(Node):
             STALE_CHECK_PERIOD, self._check_stale, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         self._ready = not values["crtk_handshake"]  # may command the arm
+        self._ready_since_ns = None  # [ns] stamp of the report that the arm became ready
         if values["crtk_handshake"]:
             self._start_handshake(ns, qos)
         self._command = JointState(name=list(self.joint_names))
@@ -163,6 +164,9 @@ class ControllerNode(Node):
             own = bool(self.controller.params["use_gravity_compensation"])
             self.arm_gravity.publish(self._Bool(data=not own))
             self._ready = self._was_ready = True
+            # States sampled before this report (the arm still homing) may be queued behind it
+            # (no order between two topics): the first command answers a state of the ready arm.
+            self._ready_since_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             self.get_logger().info(f"/{self.arm} is ENABLED and homed: commanding servo_jf")
         elif self._ready and msg.state != "ENABLED":
             self._ready = False
@@ -274,6 +278,10 @@ class ControllerNode(Node):
         if not self._ready:
             return  # the arm is not ENABLED and homed: nothing is commanded
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self._ready_since_ns is not None:
+            if stamp_ns < self._ready_since_ns:
+                return  # sampled before the arm was ready
+            self._ready_since_ns = None  # then every state (a reset's clock may go back)
         q, v = np.asarray(msg.position, dtype=float), np.asarray(msg.velocity, dtype=float)
         try:
             index = self._order(msg.name)

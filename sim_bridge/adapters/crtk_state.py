@@ -204,7 +204,10 @@ class StatePublisher:
             with self.sim.lock:
                 msg.state = core.state.value
                 msg.is_homed, msg.is_busy = bool(core.is_homed), bool(core.is_busy)
-            cv.set_stamp(msg.header, self.sim.node.get_clock().now().nanoseconds)
+                t_ns = self.sim.world.time_ns
+            # On the states' clock (simulated time in lockstep): a controller tells the states
+            # sampled before a change from those after it.
+            cv.set_stamp(msg.header, self.sim.stamp_ns(t_ns))
             pub.publish(msg)
 
 
