@@ -71,14 +71,35 @@ def test_servo_cp_moves_the_target_and_bad_poses_are_refused(mtm):
     assert np.allclose(c.target.oMd, oMd)
 
 
+def _step_overshoot(robot, design: str) -> float:
+    """Overshoot along a 3-axis target step (fraction of the step, from the world's tip) after
+    `design` was switched to live, 0.2 s into a hold (critical damping, the default)."""
+    world, c = World(load("mtm")), Controller(robot, {"mode": "impedance"})
+
+    def period():
+        q, v, _ = world.measured_js()
+        world.set_effort(c.update(world.time, q, v))
+        assert world.step(), world.instability
+        return world.measured_cp()[:3, 3]
+
+    for _ in range(200):
+        period()
+    c.configure({"damping_design": design})
+    step = np.array([0.01, -0.01, 0.01])  # [m]
+    oMd = c.target.oMd.copy()
+    oMd[:3, 3] += step
+    c.servo_cp(oMd)
+    to_go = np.array([(oMd[:3, 3] - period()) @ step for _ in range(1000)]) / (step @ step)
+    return max(0.0, -to_go.min())
+
+
 def test_modal_damping_design_is_a_live_choice(mtm):
-    c = Controller(mtm, {"mode": "impedance"})
-    assert c.laws["impedance"].damping_design == "diagonal"
-    c.configure({"damping_design": "modal"})
-    law = c.laws["impedance"]
-    assert law.damping_design == "modal"
-    c.update(0.0, mtm.home, np.zeros(7))
-    assert law.damping.shape == (6, 6)  # a full damping matrix, one per mode of Lambda
+    """Switched to live, the modal design damps each mode of (Lambda, K) critically: a 3-axis
+    target step does not overshoot; the diagonal design (the default), blind to Lambda's
+    coupling, leaves a mode underdamped and overshoots (0.47% here)."""
+    assert Controller(mtm, {"mode": "impedance"}).laws["impedance"].damping_design == "diagonal"
+    overshoot = {design: _step_overshoot(mtm, design) for design in ("diagonal", "modal")}
+    assert overshoot["modal"] < 5e-4 and overshoot["diagonal"] > 3e-3, overshoot
 
 
 def test_the_readme_table_is_the_generated_one():
