@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 import yaml
 
-from dvrk_impedance.model import geometry, mechanism
+from dvrk_impedance.model import mechanism
 from dvrk_impedance.model.robot import DescriptionError, load
 
 
@@ -175,7 +175,10 @@ def test_inertia_from_mesh_with_low_resolution_fallback(tmp_path):
     arm = robot.description.bodies["arm"]
     assert arm.inertia_source == "mesh arm.STL"
     assert np.allclose(arm.com, [0.2, 0.05, 0.1])
-    assert np.allclose(arm.inertia, geometry.box_inertia(2.0, (0.4, 0.1, 0.2)), atol=1e-12)
+    # A solid box: m/12 (b^2 + c^2, a^2 + c^2, a^2 + b^2) about its centre.
+    a, b, c = 0.4, 0.1, 0.2
+    box = 2.0 / 12 * np.diag([b**2 + c**2, a**2 + c**2, a**2 + b**2])
+    np.testing.assert_allclose(arm.inertia, box, atol=1e-12)
 
 
 def test_inertia_from_shape_about_the_given_centre_of_mass(tmp_path):
@@ -192,9 +195,9 @@ def test_inertia_from_shape_about_the_given_centre_of_mass(tmp_path):
     about_centre = np.diag(
         [0.5 * 3 * 0.05**2, 3 * (3 * 0.05**2 + 0.09) / 12, 3 * (3 * 0.05**2 + 0.09) / 12]
     )
-    assert np.allclose(
-        arm.inertia, geometry.shift_inertia(about_centre, 3.0, np.array([0.1, 0, 0]))
-    )
+    # The parallel-axis theorem, 0.1 m along x: I + m (|d|^2 1 - d d^T), i.e. + m d^2 on y, z.
+    shifted = about_centre + np.diag([0.0, 3.0 * 0.1**2, 3.0 * 0.1**2])
+    np.testing.assert_allclose(arm.inertia, shifted, atol=1e-12)
 
 
 def test_joint_semantics_offset_and_axis_alignment():
