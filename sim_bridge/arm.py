@@ -8,16 +8,14 @@ the arm to its home pose along a joint move (is_busy while it moves and settles,
 within HOME_TOLERANCE of home). Commands are refused (`Refused`, the message says why) unless
 the arm is enabled, and homed for motion.
 
-Command modes follow the last command received: joint position (servo_jp, servo_jr, servo_jv,
-servo_cp, servo_cv, move_jp, move_jr, move_cp and hold all end in a joint setpoint tracked by
-the joint PID plus the arm's gravity compensation), effort (servo_jf: tau as given; servo_cf:
-tau = J^T w), both plus gravity compensation when `use_gravity_compensation` is true,
-impedance (servo_ci, `dvrk_impedance.servo_ci`: tau = J^T w(x, x_dot) over the gravity
-compensation, as the dVRK's MTM) and free (gravity compensation only). The moves' speed and
-acceleration are scaled by the trajectory ratio (trajectory_j/set_ratio, in (0, 1]). A PSM's
-jaw is its own device (`sim_bridge.jaw`). Messages for the outside world go to `outbox` as
-(kind, payload): ("state", None) after every state change, ("goal_reached", bool),
-("error", text), ("ratio", r) when the trajectory ratio changes.
+Command modes follow the last command received: joint position (servo_jp/jr/jv/cp/cv,
+move_jp/jr/cp and hold end in a joint setpoint tracked by the joint PID plus the arm's gravity
+compensation), effort (servo_jf: tau as given; servo_cf: tau = J^T w; both plus gravity
+compensation when `use_gravity_compensation`), impedance (servo_ci: J^T w(x, x_dot) over the
+gravity compensation, as the dVRK's MTM, `dvrk_impedance.servo_ci`) and free (gravity
+compensation only). Moves run at the trajectory ratio (in (0, 1]) of the speed limits; a PSM's
+jaw is its own device (`sim_bridge.jaw`). The outbox holds (kind, payload): ("state", None)
+after every state change, ("goal_reached", bool), ("error", text), ("ratio", r).
 """
 
 from __future__ import annotations
@@ -266,8 +264,7 @@ class Arm(JawCommands):
         self.mode, self.wrench, self.wrench_body = Mode.WRENCH, wrench, body
 
     def servo_ci(self, impedance: ImpedanceGoal) -> None:
-        """The dVRK's Cartesian impedance (validated gains): tau = J^T w(x, x_dot) plus the
-        arm's gravity compensation, every period."""
+        """The dVRK's Cartesian impedance (checked gains) over the gravity compensation."""
         self._require("servo_ci", motion=False)
         self._end_move(reached=False)
         self.mode, self.impedance = Mode.IMPEDANCE, impedance
