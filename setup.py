@@ -94,12 +94,24 @@ def compiled_extension() -> Extension:
     )
 
 
+def _core_headers(path: Path, seen: set) -> set:
+    """The core's headers a source includes, directly or through another of them."""
+    for line in path.read_text().splitlines():
+        if line.startswith('#include "dvrk/'):
+            header = HERE / "compiled" / "include" / line.split('"')[1]
+            if header not in seen:
+                seen.add(header)
+                _core_headers(header, seen)
+    return seen
+
+
 def _needs_recompile(obj: str, src: str) -> bool:
-    """An object is rebuilt when it is older than its source or any of the core's headers."""
+    """An object is rebuilt when it is older than its source or a core header it includes
+    (Pinocchio's translation unit, the slow one, only when the robot terms change)."""
     if not os.path.exists(obj):
         return True
     built = os.path.getmtime(obj)
-    inputs = [src, *map(str, (HERE / "compiled").rglob("*.hpp"))]
+    inputs = [Path(src), *_core_headers(Path(src), set())]
     return any(os.path.getmtime(p) > built for p in inputs)
 
 

@@ -136,6 +136,16 @@ def _with_engine(run, engine, duration):
     return run
 
 
+def _frames(bag) -> np.ndarray:
+    """(messages, links, 8): stamp [s], translation and rotation of every /tf transform."""
+    return np.array([
+        [[t.header.stamp.sec + 1e-9 * t.header.stamp.nanosec, *(getattr(t.transform.translation, a)
+          for a in "xyz"), *(getattr(t.transform.rotation, a) for a in "xyzw")]
+         for t in m.transforms]
+        for m in bag.topic("/tf").messages
+    ])  # fmt: skip
+
+
 def _bags_differ(a: Path, b: Path) -> str | None:
     """The first difference of two bags (topics, stamps, any numeric field beyond RUN_RTOL
     of its largest value, or of 1 SI unit for a field that stays near zero: a held arm's
@@ -143,6 +153,9 @@ def _bags_differ(a: Path, b: Path) -> str | None:
     x, y = read_bag(a), read_bag(b)
     if sorted(x.topics) != sorted(y.topics):
         return f"topics {sorted(x.topics)} != {sorted(y.topics)}"
+    tf = [_frames(bag) for bag in (x, y)]
+    if tf[0].shape != tf[1].shape or not np.allclose(tf[0], tf[1], rtol=0.0, atol=RUN_RTOL):
+        return "/tf differs"
     for topic in x.topics:
         p, q = x.topic(topic).fields, y.topic(topic).fields
         if "stamp" in p and not np.array_equal(p["stamp"], q["stamp"]):

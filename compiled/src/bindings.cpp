@@ -263,6 +263,16 @@ PYBIND11_MODULE(_compiled, m) {
              r.waypoints.delay = delay;
              r.waypoints.left = left;
            })
+      .def("set_frames",
+           [](Run& r, const std::vector<int>& body, const std::vector<int>& parent,
+              const std::vector<Vec3>& offset, py::bytes bytes,
+              const std::vector<std::pair<int, int>>& offsets, int channel, std::uint32_t sequence,
+              long long period_ns, long long next_ns) {
+             const std::string raw = bytes;
+             r.frames = LinkFrames{true, body, parent, offset, {raw.begin(), raw.end()}, offsets,
+                                   channel, sequence, period_ns, next_ns};
+           })
+      .def_property_readonly("frames_sequence", [](const Run& r) { return r.frames.sequence; })
       .def_readwrite("end_ns", &Run::end_ns)
       .def_readwrite("nominal_dt", &Run::nominal_dt)
       .def("take_records",

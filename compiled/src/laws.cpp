@@ -163,7 +163,7 @@ void impedance_torque(ImpedanceLaw& law, const Terms& terms, const Vec& q, const
   // -e = [p_d - p; log3(R_d R^T)], -e_dot = v_d - J v
   law.ne.head<3>() = target.oMd.topRightCorner<3, 1>() - terms.oMee.topRightCorner<3, 1>();
   law.ne.tail<3>() = log3_of(target.oMd.topLeftCorner<3, 3>(), terms.oMee.topLeftCorner<3, 3>());
-  law.ne_dot.noalias() = J * v;
+  law.ne_dot.noalias() = J.lazyProduct(v);
   law.ne_dot = target.v_d - law.ne_dot;
   if (law.q_null.size() != n) law.q_null = q;
   // s: the joint torque added to J^T F (posture tau_0, gravity); b, r: what the task force
@@ -202,7 +202,7 @@ void impedance_torque(ImpedanceLaw& law, const Terms& terms, const Vec& q, const
     W_y += law.D.cwiseProduct(law.ne_dot);
     law.F += W_y;
   }
-  tau.noalias() = J.transpose() * law.F;
+  tau.noalias() = J.transpose().lazyProduct(law.F);
   tau += law.s;
   apply_torque_limits(law.limits, tau, dt);
 }

@@ -21,8 +21,10 @@ void record_message(Recording& out, MessageTemplate& t, long long log_ns, long l
   if (count != expected) throw std::invalid_argument("record_message: wrong number of values");
   const std::int32_t sec = static_cast<std::int32_t>(stamp_ns / 1000000000LL);
   const std::uint32_t nsec = static_cast<std::uint32_t>(stamp_ns % 1000000000LL);
-  std::memcpy(t.bytes.data() + t.stamp_offset, &sec, 4);
-  std::memcpy(t.bytes.data() + t.stamp_offset + 4, &nsec, 4);
+  if (t.stamp_offset >= 0) {
+    std::memcpy(t.bytes.data() + t.stamp_offset, &sec, 4);
+    std::memcpy(t.bytes.data() + t.stamp_offset + 4, &nsec, 4);
+  }
   for (const auto& [at, n] : t.runs) {
     std::memcpy(t.bytes.data() + at, values, 8 * n);
     values += n;

@@ -47,9 +47,11 @@ struct RobotDataImpl {
         Jc(3 * m.loops.size(), m.model.nv),
         r(3 * m.loops.size()),
         Jframe(6, m.model.nv),
+        MS(m.model.nv, m.n),
         v_full(Vec::Zero(m.model.nv)),
         bias(Vec::Zero(m.model.nv)),
-        zero(Vec::Zero(m.model.nv)) {}
+        zero(Vec::Zero(m.model.nv)),
+        h_full(m.model.nv) {}
   pin::Data data;
   Eigen::CompleteOrthogonalDecomposition<Mat> cod;
   Vec last_full;
@@ -59,7 +61,8 @@ struct RobotDataImpl {
   Vec r;             // loop residuals at the last solve
   Mat Jp_pinv;
   Mat Jframe;
-  Vec v_full, bias, zero;
+  Mat MS;  // M_full S
+  Vec v_full, bias, zero, h_full;
 };
 
 RobotModel make_robot_model(const RobotSpec& spec) {
@@ -276,15 +279,20 @@ void compute_terms(const RobotModel& model, RobotData& out, const Vec& q, const 
   pin::getFrameJacobian(m.model, data, m.ee, LWA, d.Jframe);
   const Vec& nle = pin::nonLinearEffects(m.model, data, out.q_full, d.v_full);
   if (projected) {
+    // Coefficient-wise (lazy) products: these matrices are a few rows wide, where Eigen's
+    // blocked kernels cost more in packing than they save.
     const Mat& S = d.S;
-    t.J.noalias() = d.Jframe * S;
+    t.J.noalias() = d.Jframe.lazyProduct(S);
     if (m.coupling == Coupling::solved) {
-      t.h.noalias() = S.transpose() * (nle + data.M * d.bias);
+      d.h_full = nle;
+      d.h_full.noalias() += data.M.lazyProduct(d.bias);
+      t.h.noalias() = S.transpose().lazyProduct(d.h_full);
     } else {
-      t.h.noalias() = S.transpose() * nle;
+      t.h.noalias() = S.transpose().lazyProduct(nle);
     }
-    t.M.noalias() = S.transpose() * data.M * S;
-    t.g.noalias() = S.transpose() * pin::computeGeneralizedGravity(m.model, data, out.q_full);
+    d.MS.noalias() = data.M.lazyProduct(S);
+    t.M.noalias() = S.transpose().lazyProduct(d.MS);
+    t.g.noalias() = S.transpose().lazyProduct(pin::computeGeneralizedGravity(m.model, data, out.q_full));
   } else {
     t.J = d.Jframe;
     t.h = nle;

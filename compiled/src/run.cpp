@@ -82,6 +82,7 @@ RunStatus run_periods(const WorldLayout& w, WorldState& s, Controller& c, Run& r
     if (!run.state_written) {
       record_state(w, s, run, t_ns, oMtip, q, v, effort);
       run.state_written = true;
+      record_link_frames(run.frames, w.d, t_ns, run.recording);
       if (t_ns >= run.end_ns) return RunStatus::done;
       if (run.waypoints.active) advance_waypoints(run.waypoints, t_ns * 1e-9, oMtip, c);
       if (t_ns >= pause_ns) return RunStatus::paused;

@@ -161,10 +161,17 @@ class McapStream:
     def add_records(self, records: bytes, channels, log_times, offsets) -> None:
         """Append Message records made elsewhere (the compiled core's period recording):
         `records` back to back, each record's channel id, log time and offset in `records`."""
+        import numpy as np  # lazy: the bags package imports fast without it
+
         chunk, index = self._chunk, self._index
-        base = len(chunk)
-        for channel_id, log_time, offset in zip(channels, log_times, offsets, strict=True):
-            index[channel_id].extend((log_time, base + offset))
+        channels = np.asarray(channels)
+        entries = np.empty((len(channels), 2), dtype=np.int64)
+        entries[:, 0], entries[:, 1] = log_times, offsets
+        entries[:, 1] += len(chunk)
+        # per channel in order of its first record, as add_message would have indexed them
+        ids, first = np.unique(channels, return_index=True)
+        for channel_id in ids[np.argsort(first)].tolist():
+            index[channel_id].extend(entries[channels == channel_id].ravel().tolist())
         chunk += records
         if len(chunk) > self._chunk_size:
             self.close_chunk()

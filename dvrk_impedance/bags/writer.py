@@ -223,6 +223,11 @@ class BagWriter:
         if last >= self._chunk_due:
             self._chunk_span_reached(last)
 
+    @property
+    def chunk_span_ns(self) -> int | None:
+        """The chunk span [ns] (None: chunks by size only)."""
+        return self._chunk_span_ns
+
     def channel_id(self, topic: str) -> int:
         """The MCAP channel id of an added topic."""
         return self._topics[topic].channel_id
@@ -330,4 +335,6 @@ def rosbag2_metadata(
         "custom_data": {},
         "ros_distro": os.environ.get("ROS_DISTRO", "jazzy"),
     }
-    return yaml.safe_dump(info, sort_keys=False, default_flow_style=False)
+    # libyaml's emitter (PyYAML's wheels carry it): the pure-Python one took ~40 ms a bag
+    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+    return yaml.dump(info, Dumper=dumper, sort_keys=False, default_flow_style=False)

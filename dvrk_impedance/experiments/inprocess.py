@@ -26,7 +26,7 @@ from dvrk_impedance.control.core import Controller
 from dvrk_impedance.model.robot import load
 from dvrk_impedance.ros.conversions import fill_pose
 from dvrk_impedance.topics import controller_setpoint_cp
-from dvrk_impedance.viz.foxglove import Recorder
+from dvrk_impedance.viz.foxglove import TF_TOPIC, Recorder
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE = "geometry_msgs/msg/PoseStamped"
@@ -230,7 +230,7 @@ def _run_compiled(compiled, bag, world, controller, frames, gains, configure, ru
     state = _compiled.WorldState()
     world.compiled_state(state)
     core = controller.compiled_core
-    pause_ns = 0
+    pause_ns, handed_over = 0, False
     while True:
         status = _compiled.run_periods(layout, state, core, compiled, pause_ns)
         bag.write_records(*compiled.take_records())
@@ -239,10 +239,22 @@ def _run_compiled(compiled, bag, world, controller, frames, gains, configure, ru
             world.went_unstable()
             raise RuntimeError(f"run {run.label}: {world.instability}")
         t_ns = world.time_ns
-        frames.record(t_ns)
+        if not handed_over:
+            frames.record(t_ns)  # the description, and the frames when due
+            # Without scene markers the core writes the frames itself from now on.
+            handed_over = not world.scene
+            if handed_over:
+                compiled.set_frames(
+                    *frames.frames.compiled_layout(), bag.channel_id(TF_TOPIC),
+                    bag.message_counts[TF_TOPIC], frames.period_ns, frames.next_ns,
+                )  # fmt: skip
         if status == _compiled.RunStatus.done:
             return
         configure(t_ns)
-        pause_ns = frames.next_ns
+        # Back at least every chunk span: the records reach the file in whole chunks as
+        # often as the Python writer's, so a crash in the core loses no more of the bag.
+        pause_ns = t_ns + (bag.chunk_span_ns or 200_000_000)
+        if not handed_over:
+            pause_ns = min(pause_ns, frames.next_ns)
         if gains:
             pause_ns = min(pause_ns, round(float(gains[0]["at"]) * 1e9))

@@ -132,6 +132,14 @@ class LinkFrames:
             buf[at_pose : at_pose + 56] = poses[k].tobytes()
         return bytes(buf)
 
+    def compiled_layout(self) -> tuple:
+        """(bodies, parent rows, offsets, CDR bytes, (stamp, pose) offsets): what the compiled
+        core needs to write `cdr` itself (`_compiled.Run.set_frames`)."""
+        if self._template is None:
+            self._layout()
+        return (self._body.tolist(), self._parent_row.tolist(), list(self._offset),
+                bytes(self._template), list(self._offsets))  # fmt: skip
+
     def _layout(self) -> None:
         """The message's bytes with zero stamps and poses, and where each goes (the layout
         of `bags.cdr`: XCDR1, little endian, alignment relative to the payload)."""

@@ -13,7 +13,7 @@ namespace dvrk {
 
 struct MessageTemplate {
   std::vector<std::uint8_t> bytes;  // CDR, encapsulation header included
-  int stamp_offset = 4;             // builtin_interfaces/Time (int32 sec, uint32 nanosec)
+  int stamp_offset = 4;  // builtin_interfaces/Time (int32 sec, uint32 nanosec); -1: none
   std::vector<std::pair<int, int>> runs;  // (byte offset, float64 count), in fill order
   int channel = 0;                  // MCAP channel id
   std::uint32_t sequence = 0;       // next sequence number

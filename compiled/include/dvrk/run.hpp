@@ -5,6 +5,7 @@
 #pragma once
 
 #include "dvrk/controller.hpp"
+#include "dvrk/link_frames.hpp"
 #include "dvrk/recording.hpp"
 #include "dvrk/world.hpp"
 
@@ -40,6 +41,7 @@ struct Run {
   std::vector<Push> pushes;  // sorted by time; consumed
   std::size_t next_push = 0;
   Waypoints waypoints;
+  LinkFrames frames;  // /tf, once the caller has written the first
   long long end_ns = 0;
   double nominal_dt = 1e-3;  // the controller's period before the first measured one [s]
   bool state_written = false;  // the state of the period at the world's time is recorded
