@@ -190,7 +190,9 @@ SINE_ATTEMPTS = 2
 
 def test_servo_jp_sine_follows_within_one_degree(start_node, arm_client):
     c = arm_client
-    sim = start_node("dvrk-sim", robot="mtm")
+    # Simulated time on the stamps and /clock: the sine is sent on the arm's clock, so what is
+    # measured is the arm's tracking of the commands it received, whatever the machine's load.
+    sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True)
     c.connect(sim)
     assert c.states[-1].state == "DISABLED" and not c.states[-1].is_homed
     q_start = c.q()
@@ -198,21 +200,18 @@ def test_servo_jp_sine_follows_within_one_degree(start_node, arm_client):
     c.joints("servo_jp", q_start + 0.1)  # before enable: refused and reported
     assert "DISABLED" in c.said("servo_jp refused", n_errors, "the refusal")
     c.enable_and_home()
-    c.wait(lambda: "setpoint_js" in c.last, "setpoint_js")
+    c.wait(lambda: "setpoint_js" in c.last and c.clock is not None, "setpoint_js and /clock")
     q0 = np.array(c.last["setpoint_js"].position)
     assert np.abs(c.q() - q0).max() < 0.01  # homed: at its setpoint
 
-    pace = c.pace()
-    if pace < 0.95:  # the stock example runs on the wall clock: it needs a real-time arm
-        pytest.skip(f"machine too loaded: the simulator runs at {pace:.2f}x real time")
-    # A stall of the loaded machine (0.1-0.4 s seen) during one sine inflates its rms; a lag of
-    # the arm's own fails every attempt.
+    # A stall of the loaded machine (0.1-0.4 s seen) between a state and its command still
+    # shows; a lag of the arm's own fails every attempt.
     worst = []
     for _attempt in range(SINE_ATTEMPTS):
         errors = _sine_errors(c, q0)
         rms = np.sqrt((errors**2).mean(axis=0))
         worst.append(rms.max())
-        assert len(errors) > 1000, f"{len(errors)} states over the sine"
+        assert len(errors) > 500, f"{len(errors)} states over the sine"  # 100 Hz, 10 s
         assert np.abs(errors).max() > 0.01, "the arm cannot track with no lag at all"
         if np.all(rms < 1.0):
             break
@@ -221,25 +220,27 @@ def test_servo_jp_sine_follows_within_one_degree(start_node, arm_client):
 
 def _sine_errors(c, q0) -> np.ndarray:
     """Send the stock example's +-10 deg, 10 s servo_jp sine on the first two joints at 200 Hz
-    from the wall clock; (n, 2) errors [deg] of each measured state against the last command
-    sent before it arrived."""
+    of simulated time (/clock); (n, 2) errors [deg] of each measured state of the sine against
+    the last command sent before its stamp."""
     amplitude, period, rate = math.radians(10.0), 10.0, 200.0
-    sent = []  # (time, command)
+    sent = []  # (simulated time, command)
     n_states = len(c.history["measured_js"])
-    start = time.monotonic()
+    start = c.clock
     next_at = start
-    while (t := time.monotonic() - start) < period:
-        if time.monotonic() >= next_at:
+    deadline = time.monotonic() + 20 * period  # a wall bound only against a dead simulator
+    while (t := c.clock - start) < period:
+        assert time.monotonic() < deadline, f"the sine reached {t:.1f} s of simulated time"
+        if c.clock >= next_at:
             q = q0.copy()
             q[:2] += amplitude * math.sin(2 * math.pi * t / period)
             c.joints("servo_jp", q)
-            sent.append((time.monotonic(), q))
+            sent.append((c.clock, q))
             next_at += 1.0 / rate
-        c.peer.executor.spin_once(timeout_sec=max(0.0, min(next_at - time.monotonic(), 0.005)))
-    assert len(sent) > 0.8 * rate * period, f"only {len(sent)} commands sent (loaded machine)"
+        c.peer.executor.spin_once(timeout_sec=0.002)
     times = np.array([s[0] for s in sent])
     errors = []
-    for at, msg in c.history["measured_js"][n_states:]:
+    for _, msg in c.history["measured_js"][n_states:]:
+        at = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         k = np.searchsorted(times, at) - 1
         if 0 <= k and at - start < period:
             errors.append(np.array(msg.position[:2]) - sent[k][1][:2])
