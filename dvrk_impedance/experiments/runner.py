@@ -1,4 +1,4 @@
-"""dvrk-run SCENARIO ... | --all [--engine dds|inprocess] [--workers N | --scheduler ADDRESS]:
+"""dvrk-run SCENARIO ... | --all [--engine dds|inprocess|python] [--workers N | --scheduler A]:
 rerun the original work's claims.
 
 For each run of the scenario: the simulator and the controller start as separate processes on
@@ -47,7 +47,7 @@ from dvrk_impedance.experiments.conductor import Conductor, typed
 from dvrk_impedance.experiments.inprocess import run_inprocess
 from dvrk_impedance.experiments.teleop_inprocess import run_teleop
 
-ENGINES = ("dds", "inprocess")
+ENGINES = ("dds", "inprocess", "python")
 
 
 def _params_file(path: Path, params: dict) -> Path:
@@ -169,9 +169,11 @@ def record_run(run, bag: Path, engine: str, work: Path, env: dict, domain) -> tu
     """Record one run of a scenario to `bag` with `engine` (a teleoperation run: in-process);
     returns the bag's path and the wall time it took [s]."""
     t0 = time.monotonic()
+    if engine == "python":  # the Python reference of the controller (and of the in-process loop)
+        run.controller = {**run.controller, "engine": "python"}
     if run.teleop is not None:
         run_teleop(run, bag, typed=typed)
-    elif engine == "inprocess":
+    elif engine in ("inprocess", "python"):
         run_inprocess(run, bag, typed=typed)
     else:
         run_dds(run, bag, work, env, domain)
@@ -223,7 +225,7 @@ def run_scenario(
     t_start = time.monotonic()
     for k, (run, bag) in enumerate(zip(scenario.runs, bags, strict=True)):
         log(f"  run {k + 1}/{len(scenario.runs)} {run.label}: {run.duration:g} s simulated")
-        if run.teleop is not None and engine != "inprocess":
+        if run.teleop is not None and engine == "dds":
             # two lockstep simulators over DDS need one clock master
             log("    teleop: two arms on one clock, in-process (over DDS: dvrk-teleop-sim)")
         record_run(run, bag, engine, work, env, run_domains[k] if run_domains else None)
@@ -298,6 +300,7 @@ def results_table(results: list[dict], out: Path, engine: str = "dds") -> Path:
     how = {
         "dds": "simulator and controller as processes over DDS, in lockstep",
         "inprocess": "the in-process engine: the same world and controller core, one process",
+        "python": "the in-process engine on the Python reference of the controller",
     }[engine]
     lines = [
         "# Results of `dvrk-run --all`",
@@ -347,7 +350,8 @@ def main(argv=None) -> int:
         "--engine",
         choices=ENGINES,
         default="dds",
-        help="dds: simulator and controller nodes over DDS (default); inprocess: one process",
+        help="dds: simulator and controller nodes over DDS (default); inprocess: one process, "
+        "the compiled core; python: one process, the Python reference of the controller",
     )
     parser.add_argument(
         "--no-keyframes", dest="keyframes", action="store_false",
