@@ -341,3 +341,47 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
 
     peer.spin_until(quiet_for_a_second, 10.0, "a second without commands", (sim, ctl))
     assert len(watch.commands) <= n + QOS.depth, (n, len(watch.commands))
+
+
+def test_first_command_answers_a_state_sampled_after_the_ready_report(start_node, peer):
+    """The handshake race: states sampled while the arm was still homing can reach the
+    controller after the ready report (two topics, no order between them). The test is the
+    arm: ENABLED and homed as of t = 5 s; a state stamped 4.9 s (homing) is not answered, the
+    one stamped 5.0 s is."""
+    from crtk_msgs.msg import OperatingState
+    from rclpy.qos import DurabilityPolicy
+
+    mtm = load("mtm")
+    latched = QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+    )
+    node = peer.node
+    answered = []
+    node.create_subscription(
+        JointState, "/MTMR/servo_jf", lambda m: answered.append(stamp_seconds(m)), QOS
+    )
+    state_pub = node.create_publisher(OperatingState, "/MTMR/operating_state", latched)
+    js_pub = node.create_publisher(JointState, "/MTMR/measured_js", QOS)
+    ctl = start_node("dvrk-controller", robot="mtm", mode="gravity", **SIM_TIME)
+    peer.spin_until(lambda: js_pub.get_subscription_count() > 0, 60.0, "the controller", (ctl,))
+
+    def state(t):
+        msg = JointState(name=list(mtm.joint_names), position=mtm.home.tolist())
+        msg.velocity, msg.effort = [0.0] * mtm.nv, [0.0] * mtm.nv
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), round((t % 1) * 1e9)
+        return msg
+
+    ready = OperatingState(state="ENABLED", is_homed=True, is_busy=False)
+    ready.header.stamp.sec = 5
+    state_pub.publish(ready)
+    peer.spin_until(lambda: state_pub.get_subscription_count() > 0, 10.0, "the subscription")
+    # Until the controller has taken the report: homing states, none answered.
+    deadline = time.monotonic() + 30.0
+    t = 4.0
+    while not answered or answered[-1] < 5.0:
+        assert time.monotonic() < deadline, f"no answer to a ready arm's state: {answered}"
+        js_pub.publish(state(min(t, 4.9)))
+        js_pub.publish(state(5.0))
+        t += 0.001
+        peer.executor.spin_once(timeout_sec=0.05)
+    assert all(s >= 5.0 for s in answered), f"a homing state (4.9 s) was answered: {answered}"
