@@ -202,3 +202,46 @@ def test_a_tampered_compiled_gain_is_caught(tmp_path):
         c.update(0.0, q, v, dt=1e-3)  # the target: the pose at q
     taus = [c.update(1e-3, q + 0.01, v, dt=1e-3) for c in (ref, compiled)]
     assert _rel(taus[0], taus[1]) > 1e-3
+
+
+CRASH_RUN = """
+import sys
+from pathlib import Path
+from dvrk_impedance.experiments import scenarios
+from dvrk_impedance.experiments.inprocess import run_inprocess
+run = scenarios.plan("disturbance_mtm").runs[0]
+run.duration = 600.0
+print("recording", flush=True)
+run_inprocess(run, Path(sys.argv[1]))
+"""
+
+
+def test_a_crash_in_the_compiled_run_leaves_a_repairable_bag(tmp_path):
+    """The process dies of SIGSEGV (what a fault in the core does) while the core steps: the
+    bag keeps every chunk written before, and dvrk-reindex makes it whole: the recovered
+    periods follow one another with no gap, each state answered."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    bag, fixed = tmp_path / "cut.mcap", tmp_path / "fixed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", CRASH_RUN, str(bag)], stdout=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    assert proc.stdout.readline().strip() == "recording"
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline and (not bag.exists() or bag.stat().st_size < 200_000):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGSEGV)
+    assert proc.wait(timeout=30) == -signal.SIGSEGV
+    assert read_bag(bag).truncated
+    reindex = [sys.executable, "-m", "dvrk_impedance.bags.reindex", str(bag), "-o", str(fixed)]
+    done = subprocess.run(reindex, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    repaired = read_bag(fixed)
+    assert not repaired.truncated
+    js, jf = repaired.topic("/MTMR/measured_js"), repaired.topic("/MTMR/servo_jf")
+    assert len(js.stamp) > 200
+    assert np.allclose(np.diff(js.stamp), 1e-3)
+    assert len(js.stamp) - len(jf.stamp) in (0, 1)  # the last state may await its answer
+    assert np.array_equal(js.stamp[: len(jf.stamp)], jf.stamp)
