@@ -4,10 +4,13 @@ sweep on Dask runs its points in parallel and gives the same table twice."""
 
 import numpy as np
 from conftest import new_domain
+from world_bags import record
 
 from dvrk_impedance.bags import read_bag
-from dvrk_impedance.experiments import scenarios, sweep
+from dvrk_impedance.experiments import checks, scenarios, sweep
 from dvrk_impedance.experiments.runner import run_scenario
+from dvrk_impedance.experiments.trace import read_trace
+from dvrk_impedance.model.robot import load
 
 
 def _short_disturbance(duration=1.6):
@@ -54,6 +57,18 @@ def test_inprocess_bag_equals_dds_bag(tmp_path):
     pa, pb = dds.topic("/MTMR/sim/applied_wrench"), inproc.topic("/MTMR/sim/applied_wrench")
     assert np.array_equal(pa.stamp, pb.stamp) and np.array_equal(pa.force, pb.force)
     assert results["dds"]["runs"] == results["inprocess"]["runs"]
+
+
+def test_a_verdict_sees_the_simulated_span_only(tmp_path):
+    """The DDS engine's simulator records until it is stopped (17 states past a 1.6 s run
+    here): a run's trace, what its checks judge, ends at the run's duration."""
+    path = tmp_path / "longer.mcap"
+    record(path, load("mtm"), arm="MTMR", duration=1.2, move_until=0.5)
+    run = _short_disturbance(duration=1.0).runs[0]
+    full, judged = read_trace(path, "MTMR"), checks.trace_run(run, path)
+    assert round(full.t[-1], 6) == 1.2 and len(full.t) == 1201
+    assert round(judged.t[-1], 6) == 1.0 and len(judged.t) == 1001
+    np.testing.assert_array_equal(judged.q, full.q[:1001])
 
 
 def test_sweep_runs_points_in_parallel_and_repeats(tmp_path):
