@@ -56,7 +56,9 @@ def test_every_parameter_is_documented_in_the_readme():
 
 
 def test_servo_cp_moves_the_target_and_bad_poses_are_refused(mtm):
-    c = Controller(mtm, {"mode": "impedance"})
+    # The Python reference: its law's last task force is visible (the compiled path is held
+    # to it period by period in test_compiled).
+    c = Controller(mtm, {"mode": "impedance", "engine": "python"})
     q, v = mtm.home, np.zeros(7)
     c.update(0.0, q, v)
     oMd = c.target.oMd.copy()
@@ -171,13 +173,15 @@ def check_push(controller):
     assert abs(after[-1]) < 0.1 * deflection, f"still {after[-1] / deflection:.0%} away"
 
 
-def impedance(robot):
-    return Controller(robot, {"mode": "impedance"})
+def impedance(robot, engine="python"):
+    """The impedance controller; the sabotage tests below patch the Python reference."""
+    return Controller(robot, {"mode": "impedance", "engine": engine})
 
 
-def test_impedance_holds_and_complies_in_the_world():
-    check_hold(impedance(load("mtm")))
-    check_push(impedance(load("mtm")))
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+def test_impedance_holds_and_complies_in_the_world(engine):
+    check_hold(impedance(load("mtm"), engine))
+    check_push(impedance(load("mtm"), engine))
 
 
 def test_a_wrong_gravity_model_makes_the_hold_sag(monkeypatch):
