@@ -159,8 +159,10 @@ class Arm(JawCommands):
         if self.homing:
             raise Refused(f"{verb} refused: the arm is homing")
 
-    def _joints(self, verb: str, q) -> np.ndarray:
+    def _joints(self, verb: str, q, jaw: float = 0.0) -> np.ndarray:
         q = np.array(q, dtype=float).reshape(-1)
+        if self.jaw is not None and q.size == self.n - 1:  # the dVRK's PSM joints: no jaw
+            q = np.insert(q, self.jaw.k, jaw)
         if q.shape != (self.n,):
             raise Refused(f"{verb} refused: {q.size} joint values, expected {self.n}")
         if not np.all(np.isfinite(q)):
@@ -180,7 +182,7 @@ class Arm(JawCommands):
     def servo_jp(self, q, v=None) -> None:
         """Joint setpoint q (n,) [rad], optional velocity feed-forward v (n,) [rad/s]."""
         self._require("servo_jp", motion=True)
-        q = self._joints("servo_jp", q)
+        q = self._joints("servo_jp", q, self._jaw_held())
         self._within_limits("servo_jp", q)
         v = np.zeros(self.n) if v is None or not len(v) else self._joints("servo_jp velocity", v)
         self._end_move(reached=False)
@@ -214,8 +216,7 @@ class Arm(JawCommands):
 
     @property
     def ratio(self) -> float:
-        """The trajectory ratio (trajectory_j/ratio): 0 when the velocity and acceleration
-        ratios differ (set apart by the parameters), as the dVRK's."""
+        """trajectory_j/ratio: 0 when the parameters set the two apart, as the dVRK's."""
         return self.velocity_ratio if self.velocity_ratio == self.acceleration_ratio else 0.0
 
     def servo_jv(self, v) -> None:
@@ -272,7 +273,7 @@ class Arm(JawCommands):
     def move_jp(self, q) -> None:
         """Joint goal (n,) [rad], interpolated with the velocity and acceleration limits."""
         self._require("move_jp", motion=True)
-        q = self._joints("move_jp", q)
+        q = self._joints("move_jp", q, self._jaw_held())
         self._within_limits("move_jp", q)
         self._check_idle("move_jp")
         self._start_move(q)

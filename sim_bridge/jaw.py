@@ -161,6 +161,12 @@ class JawCommands:
         k, effort = self.jaw.k, self.jaw.effort
         return setpoint[0][k : k + 1], setpoint[1][k : k + 1], np.array([effort or 0.0])
 
+    def _jaw_held(self) -> float:
+        """Where a command of the PSM's other joints (the dVRK's PSM joint space, without the
+        jaw) leaves the jaw [rad]: its setpoint."""
+        k = self.jaw.k if self.jaw is not None else 0
+        return self.q_d[k] if self.mode in (Mode.POSITION, Mode.MOVE) else self.q[k]
+
     def _jaw_period(self, q, v) -> None:
         """One control period of the jaw's own move or effort, in the arm's setpoint."""
         jaw, k = self.jaw, self.jaw.k

@@ -290,6 +290,11 @@ def test_psm_connects_as_dvrk_psm_and_its_jaw_opens_and_closes(start_node, peer)
         c.wait(lambda a=angle: abs(c.last["jaw/measured_js"].position[0] - a) < 0.01, "jaw", 10)
         assert c.q()[jaw] == pytest.approx(c.last["jaw/measured_js"].position[0], abs=0.01)
         c.wait(lambda a=angle: c.last["jaw/setpoint_js"].position[0] == a, "jaw/setpoint_js", 10)
+    # A move of the dVRK PSM's six joints (the jaw apart) leaves the jaw where it is.
+    six = np.delete(c.q(), jaw) + [0.0, 0.0, 0.02, 0.0, 0.0, 0.0]
+    c.move("move_jp", six)
+    c.wait(lambda: abs(np.delete(c.q(), jaw)[2] - six[2]) < 1e-3, "the insertion", 10)
+    assert abs(c.last["jaw/measured_js"].position[0]) < 0.01
     n = len(c.errors)
     c.joints("jaw/servo_jp", [1.5])
     c.said("jaw/servo_jp refused: position 1.5 rad outside the jaw's limits", n, "the limit")

@@ -205,6 +205,25 @@ def test_psm_jaw_moves_closes_takes_an_effort_and_is_refused_without_a_tool(psm)
     assert arm.state is State.ENABLED
 
 
+def test_psm_joint_commands_of_the_dvrks_six_joints_leave_the_jaw_where_it_is(psm):
+    world, arm = rig(psm, start_enabled=True)
+    k = psm.joint_names.index("jaw")
+    arm.hold()
+    arm.jaw_move_jp([0.8])
+    run_until_reached(world, arm)
+    q0 = arm.setpoint_js()[0]
+    six = np.delete(q0, k) + [0.1, -0.05, 0.02, 0.2, 0.0, 0.0]  # the dVRK PSM's joint space
+    arm.move_jp(six)
+    run_until_reached(world, arm)
+    arm.servo_jr([0.0, 0.0, 0.01, 0.0, 0.0, 0.0])
+    run(world, arm, 1000)
+    q = world.measured_js()[0]
+    np.testing.assert_allclose(np.delete(q, k), six + [0, 0, 0.01, 0, 0, 0], atol=0.01)
+    assert q[k] == pytest.approx(0.8, abs=0.01)
+    with pytest.raises(Refused, match="5 joint values, expected 7"):
+        arm.move_jp(six[:5])
+
+
 def test_the_controller_seed_law_from_a_servo_ci_holds_200_n_per_m(mtm):
     world = World(mtm)
     c = Controller(mtm, {"mode": "gravity"})
