@@ -16,6 +16,7 @@ from dvrk_impedance.control.core import Controller
 from dvrk_impedance.model.robot import load
 from dvrk_impedance.servo_ci import ImpedanceGoal, seed_law
 from sim_bridge.arm import Arm, Refused, State
+from sim_bridge.parameters import apply_dynamic
 from sim_bridge.world import World
 
 MOVE_VELOCITY, MOVE_ACCELERATION = 1.0, 2.0  # [rad/s, rad/s^2] the Arm's defaults
@@ -163,6 +164,10 @@ def test_a_ratio_of_one_half_makes_move_jp_take_longer_as_the_profile_says(mtm):
         with pytest.raises(Refused, match=r"trajectory_j/set_ratio refused: data .* \(0, 1\]"):
             arm.trajectory_j_set_ratio(bad)
     assert arm.ratio == 0.5  # nothing applied
+    # The parameters set the two ratios apart: trajectory_j/ratio says 0, as the dVRK's.
+    arm.outbox.clear()
+    apply_dynamic(arm, {"move_velocity_ratio": 0.25})
+    assert arm.outbox == [("ratio", 0.0)]
 
 
 def test_psm_jaw_moves_closes_takes_an_effort_and_is_refused_without_a_tool(psm):
