@@ -3,6 +3,7 @@
 
 #include <Eigen/QR>
 #include <cmath>
+#include <pinocchio/algorithm/compute-all-terms.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
@@ -267,23 +268,24 @@ void compute_terms(const RobotModel& model, RobotData& out, const Vec& q, const 
   Terms& t = out.terms;
   couple(m, out, q, &v);
   const bool projected = m.coupling != Coupling::serial;
-  const Vec& a = m.coupling == Coupling::solved ? d.bias : d.zero;
-  // As the reference: forward kinematics with the bias acceleration (Jdot v at the tip),
-  // then the world-convention CRBA, which leaves the joint Jacobians in data.J as well.
-  pin::forwardKinematics(m.model, data, out.q_full, d.v_full, a);
+  // One pass over the tree for every term (placements, velocities, bias accelerations, joint
+  // Jacobians, M, C v + g, g), where the reference makes four.
+  pin::computeAllTerms(m.model, data, out.q_full, d.v_full);
   t.oMee = pin::updateFramePlacement(m.model, data, m.ee).toHomogeneousMatrix();
   t.Jdot_v = pin::getFrameClassicalAcceleration(m.model, data, m.ee, LWA).toVector();
-  pin::crba(m.model, data, out.q_full, pin::Convention::WORLD);
   data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
   d.Jframe.setZero();
   pin::getFrameJacobian(m.model, data, m.ee, LWA, d.Jframe);
-  const Vec& nle = pin::nonLinearEffects(m.model, data, out.q_full, d.v_full);
+  const Vec& nle = data.nle;
   if (projected) {
     // Coefficient-wise (lazy) products: these matrices are a few rows wide, where Eigen's
     // blocked kernels cost more in packing than they save.
     const Mat& S = d.S;
     t.J.noalias() = d.Jframe.lazyProduct(S);
     if (m.coupling == Coupling::solved) {
+      // The passive joints' bias acceleration: a_full = S a + bias, so the tip's gets J bias
+      // and the torques M bias (the pass above ran with a = 0).
+      t.Jdot_v.noalias() += d.Jframe.lazyProduct(d.bias);
       d.h_full = nle;
       d.h_full.noalias() += data.M.lazyProduct(d.bias);
       t.h.noalias() = S.transpose().lazyProduct(d.h_full);
@@ -292,12 +294,12 @@ void compute_terms(const RobotModel& model, RobotData& out, const Vec& q, const 
     }
     d.MS.noalias() = data.M.lazyProduct(S);
     t.M.noalias() = S.transpose().lazyProduct(d.MS);
-    t.g.noalias() = S.transpose().lazyProduct(pin::computeGeneralizedGravity(m.model, data, out.q_full));
+    t.g.noalias() = S.transpose().lazyProduct(data.g);
   } else {
     t.J = d.Jframe;
     t.h = nle;
     t.M = data.M;
-    t.g = pin::computeGeneralizedGravity(m.model, data, out.q_full);
+    t.g = data.g;
   }
   if (m.springs) {
     subtract_springs(m, out, projected, t.g);
