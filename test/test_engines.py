@@ -3,6 +3,7 @@ same bag, message for message (keyed by stamp), positions and efforts bit-identi
 sweep on Dask runs its points in parallel and gives the same table twice."""
 
 import numpy as np
+import pytest
 from conftest import new_domain
 from world_bags import record
 
@@ -29,23 +30,43 @@ def _by_stamp(bag, topic, fields):
     return out
 
 
-def test_inprocess_bag_equals_dds_bag(tmp_path):
-    scenario = _short_disturbance()
+def _one_run(name, label, duration):
+    """Scenario `name` reduced to its run `label`, `duration` [s] long."""
+    scenario = scenarios.plan(name, quick=True)
+    scenario.runs = [r for r in scenario.runs if r.label == label]
+    scenario.runs[0].duration = duration
+    return scenario
+
+
+# One DDS equivalence check per scenario family (the scenarios themselves run in-process in
+# test_scenarios, but disturbance_mtm over DDS): a push and its return, a hold of the KUKA,
+# a push against selective stiffness.
+FAMILIES = {
+    "disturbance": ("disturbance_mtm", "disturbance_mtm", 1.6),
+    "hold": ("gravity_hold", "kuka_q1", 1.2),
+    "stiffness": ("selective_stiffness", "selective_stiffness", 3.0),  # its check's windows
+}
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_inprocess_bag_equals_dds_bag(family, tmp_path):
+    scenario = _one_run(*FAMILIES[family])
+    ns = f"/{scenario.runs[0].arm}"
     results = {}
     for engine in ("dds", "inprocess"):
         results[engine] = run_scenario(
             scenario, tmp_path / engine, domains=new_domain, bags_dir=tmp_path / engine,
-            log=lambda _: None, engine=engine,
+            log=lambda _: None, engine=engine, keyframes=False,
         )  # fmt: skip
     dds, inproc = (read_bag(results[e]["bags"][0]) for e in ("dds", "inprocess"))
     for topic, info in inproc.topics.items():
         assert topic in dds.topics and dds.topics[topic].msg_type == info.msg_type, topic
     end = round(scenario.runs[0].duration * 1e9)
     for topic, fields in {
-        "/MTMR/measured_js": ("position", "velocity", "effort"),
-        "/MTMR/servo_jf": ("effort",),
-        "/MTMR/measured_cp": ("position", "orientation"),
-        "/MTMR/controller/setpoint_cp": ("position", "orientation"),
+        f"{ns}/measured_js": ("position", "velocity", "effort"),
+        f"{ns}/servo_jf": ("effort",),
+        f"{ns}/measured_cp": ("position", "orientation"),
+        f"{ns}/controller/setpoint_cp": ("position", "orientation"),
     }.items():
         a, b = _by_stamp(dds, topic, fields), _by_stamp(inproc, topic, fields)
         stamps = sorted(s for s in b if s <= end)
@@ -53,9 +74,13 @@ def test_inprocess_bag_equals_dds_bag(tmp_path):
         for s in stamps:
             for x, y in zip(a[s], b[s], strict=True):
                 assert np.array_equal(x, y), f"{topic} at {s * 1e-9:.3f} s: {x} != {y}"
-    # The push the simulator applied is recorded alike: same stamps, same wrench.
-    pa, pb = dds.topic("/MTMR/sim/applied_wrench"), inproc.topic("/MTMR/sim/applied_wrench")
-    assert np.array_equal(pa.stamp, pb.stamp) and np.array_equal(pa.force, pb.force)
+    # A push the simulator applied is recorded alike: same stamps, same wrench.
+    if (
+        inproc.topics.get(f"{ns}/sim/applied_wrench")
+        and inproc.topics[f"{ns}/sim/applied_wrench"].count
+    ):
+        pa, pb = (bag.topic(f"{ns}/sim/applied_wrench") for bag in (dds, inproc))
+        assert np.array_equal(pa.stamp, pb.stamp) and np.array_equal(pa.force, pb.force)
     assert results["dds"]["runs"] == results["inprocess"]["runs"]
 
 

@@ -29,8 +29,9 @@ def test_every_claim_has_a_scenario():
 
 
 # Run over DDS (the nodes as processes): the rest run in-process, the same World and controller
-# core in one process, whose bags equal the DDS engine's message for message (test_engines).
-OVER_DDS = ["disturbance_mtm", "gravity_hold", "selective_stiffness"]
+# core in one process, whose bags equal the DDS engine's message for message (test_engines:
+# one run of each family, the hold and the selective stiffness among them).
+OVER_DDS = ["disturbance_mtm"]
 
 
 @pytest.mark.parametrize("name", OVER_DDS)
