@@ -1,4 +1,4 @@
-"""CI's skip gate: with `--allowed-skips FILE` every skip not named in FILE is a failure.
+"""CI's skip gate: with `--allowed-skips=FILE` every skip not named in FILE is a failure.
 
 A skip is how a broken set-up hides (an interfaces build that did not happen, a missing
 renderer): CI has everything the suite needs, `../shared` included, so there a skip is only
@@ -8,7 +8,9 @@ A disallowed skip becomes the test's failure (its reason kept), so that pytest's
 status and closing line say it; a module skipped whole fails its collection. Without the
 option (a developer's run, `../shared` perhaps absent) skips stay skips.
 
-The hooks are imported into conftest.py, where pytest finds them.
+The hooks are imported into conftest.py, where pytest finds them. Give the option with `=`
+(`--allowed-skips=FILE`): pytest looks for test/conftest.py, which declares it, only when no
+path is on the command line, and a separate FILE would count as one.
 """
 
 from __future__ import annotations
