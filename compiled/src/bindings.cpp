@@ -5,6 +5,7 @@
 
 #include "dvrk/controller.hpp"
 #include "dvrk/run.hpp"
+#include "dvrk/timing.hpp"
 
 namespace py = pybind11;
 using namespace dvrk;
@@ -214,6 +215,8 @@ PYBIND11_MODULE(_compiled, m) {
         return c.tau;
       });
   m.def("controller", &make_controller);
+  m.def("time_controller_periods", &time_controller_periods,
+        py::call_guard<py::gil_scoped_release>());
 
   py::class_<WorldLayout>(m, "WorldLayout");
   m.def("world_layout", &world_layout);

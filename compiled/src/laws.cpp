@@ -23,10 +23,11 @@ Vec3 log3_of(const Eigen::Matrix3d& Ra, const Eigen::Matrix3d& Rb) {
 
 // TaskInertia.__call__: Lambda from Cholesky factors, eigenvalues capped near a singularity;
 // leaves llt_A holding the factor of Lambda^-1. Returns M^-1 J^T.
-Mat cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
+const Mat& cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
   law.llt_M.compute(M);
-  Mat MinvJT = law.llt_M.solve(J.transpose());
-  const Mat6 A = J * MinvJT;
+  law.MinvJT = law.llt_M.solve(J.transpose());
+  const Mat& MinvJT = law.MinvJT;
+  const Mat6 A = J.lazyProduct(MinvJT);
   law.llt_A.compute(A);
   if (law.llt_A.info() == Eigen::Success) {
     law.Lambda = law.llt_A.solve(Mat6::Identity());
@@ -44,26 +45,12 @@ Mat cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
   return MinvJT;
 }
 
-// TaskInertia.solve: Lambda and f = Lambda (J M^-1 b - r) from one LDL^T of the KKT matrix,
-// or by the Cholesky form (factor, or when the KKT form hits the cap).
-Vec6 solve_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J, bool factor) {
-  const int n = static_cast<int>(M.rows());
-  if (!factor) {
-    law.kkt.topLeftCorner(n, n) = M;
-    law.kkt.bottomLeftCorner(6, n) = J;
-    law.rhs.col(0).head(n) = law.b;
-    law.rhs.col(0).tail<6>() = law.r;
-    law.ldlt.compute(law.kkt);
-    law.X = law.ldlt.solve(law.rhs);
-    law.Lambda = law.X.bottomRightCorner<6, 6>();
-    const Vec6 d = law.Lambda.diagonal();
-    if (d.minCoeff() > 0.0 && d.sum() <= law.max_task_inertia) {
-      law.capped = false;
-      return law.X.col(0).tail<6>();
-    }
-  }
-  const Mat MinvJT = cholesky_task_inertia(law, M, J);
-  Vec6 f = MinvJT.transpose() * law.b;
+// TaskInertia.solve: Lambda and f = Lambda (J M^-1 b - r). The reference solves the KKT system (a third of the numpy calls of the Cholesky form); here
+// the Cholesky form with its 6x6 fixed-size factor is the cheaper one, and the two agree to
+// rounding wherever the KKT form is accepted (Lambda positive definite, under the cap).
+Vec6 solve_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
+  const Mat& MinvJT = cholesky_task_inertia(law, M, J);
+  Vec6 f = MinvJT.transpose().lazyProduct(law.b);
   f -= law.r;
   return law.Lambda * f;
 }
@@ -81,12 +68,8 @@ void modal_damping(ImpedanceLaw& law) {
 }  // namespace
 
 void init_impedance(ImpedanceLaw& law, int n) {
-  law.kkt = Mat::Zero(n + 6, n + 6);
-  law.rhs = Mat::Zero(n + 6, 7);
-  law.rhs.bottomRightCorner<6, 6>() = -Mat6::Identity();
-  law.X = Mat::Zero(n + 6, 7);
-  law.ldlt = Eigen::LDLT<Mat>(n + 6);
   law.llt_M = Eigen::LLT<Mat>(n);
+  law.MinvJT = Mat::Zero(n, 6);
   law.b = Vec::Zero(n);
   law.s = Vec::Zero(n);
 }
@@ -187,15 +170,15 @@ void impedance_torque(ImpedanceLaw& law, const Terms& terms, const Vec& q, const
     W_y += law.D.cwiseProduct(law.ne_dot);
     if (F_ext) W_y += *F_ext;
     law.r -= W_y.cwiseProduct(law.inertia_inv);
-    law.F = solve_task_inertia(law, terms.M, J, false);
+    law.F = solve_task_inertia(law, terms.M, J);
     if (F_ext) law.F -= *F_ext;
   } else if (law.damping_from_lambda && law.modal) {
-    law.F = solve_task_inertia(law, terms.M, J, true);
+    law.F = solve_task_inertia(law, terms.M, J);
     modal_damping(law);
     law.F += W_y;
     law.F += law.modal_D * law.ne_dot;
   } else {
-    law.F = solve_task_inertia(law, terms.M, J, false);
+    law.F = solve_task_inertia(law, terms.M, J);
     if (law.damping_from_lambda) {
       law.D = (law.Lambda.diagonal().array() * law.c_ratio.array()).sqrt();
     }

@@ -63,9 +63,8 @@ struct ImpedanceLaw {
   Mat6 Lambda = Mat6::Identity(), modal_D = Mat6::Zero();
   bool capped = false;
   // workspace
-  Mat kkt, rhs, X;
-  Eigen::LDLT<Mat> ldlt;
   Eigen::LLT<Mat> llt_M;
+  Mat MinvJT;  // M^-1 J^T
   Eigen::LLT<Mat6> llt_A;
   Eigen::SelfAdjointEigenSolver<Mat6> eig, eig_modal;
   Vec b, s;
