@@ -1,6 +1,6 @@
 """The compiled core against the Python reference, measured in the same run.
 
-    .venv/bin/python bench/compiled.py [--rounds 5] [--cycles 3000] [--duration 2.0]
+    .venv/bin/python bench/compiled.py [--rounds 5] [--cycles 3000] [--duration 10.0]
 
 1. Per control period on the MTM (6D impedance, M_d = Lambda, diagonal damping): the robot
    terms and the law, `Controller.update` as the nodes call it, engine "python" against
@@ -53,6 +53,16 @@ def period_us(engine: str, cycles: int) -> float:
     return float(np.median(times)) * 1e-3
 
 
+def core_period_us(cycles: int) -> float:
+    """Median [us] of the compiled period alone (no Python call around it), same pose."""
+    from dvrk_impedance.model.robot_terms import _compiled
+
+    robot = load("mtm")
+    c = Controller(robot, {"robot": "mtm", "mode": "impedance"})
+    q0 = np.array(POSE)
+    return _compiled.time_controller_periods(c.compiled_core, q0, np.zeros(7), cycles) * 1e-3
+
+
 def inprocess_factor(engine: str, duration: float) -> float:
     """Real-time factor of one in-process run of disturbance_mtm (bag written)."""
     run = scenarios.plan("disturbance_mtm").runs[0]
@@ -69,13 +79,15 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--cycles", type=int, default=3000)
-    parser.add_argument("--duration", type=float, default=2.0, help="simulated s per run")
+    parser.add_argument("--duration", type=float, default=10.0, help="simulated s per run")
     args = parser.parse_args(argv)
     print(f"before: {load_average()}")
     figures = {}
     for r in range(args.rounds):
         for engine in ("python", "compiled"):
             figures.setdefault(("period", engine), []).append(period_us(engine, args.cycles))
+            if engine == "compiled":
+                figures.setdefault(("core", engine), []).append(core_period_us(args.cycles))
             figures.setdefault(("inprocess", engine), []).append(
                 inprocess_factor(engine, args.duration)
             )
@@ -85,6 +97,7 @@ def main(argv=None) -> int:
     print(f"MTM 6D impedance period (terms + law), median of {args.rounds} medians:")
     print(f"  python {py:.2f} us, compiled {cc:.2f} us, ratio {py / cc:.1f}x  "
           f"(target <= 3 us, >= 8x)  [{load_average()}]")  # fmt: skip
+    print(f"  compiled period alone (no Python call): {med[('core', 'compiled')]:.2f} us")
     py, cc = med[("inprocess", "python")], med[("inprocess", "compiled")]
     print(
         f"in-process engine with bags, disturbance_mtm {args.duration} s, median of {args.rounds}:"

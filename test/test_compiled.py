@@ -245,3 +245,13 @@ def test_a_crash_in_the_compiled_run_leaves_a_repairable_bag(tmp_path):
     assert np.allclose(np.diff(js.stamp), 1e-3)
     assert len(js.stamp) - len(jf.stamp) in (0, 1)  # the last state may await its answer
     assert np.array_equal(js.stamp[: len(jf.stamp)], jf.stamp)
+
+
+def test_states_of_the_wrong_size_are_refused_before_the_core_reads_them():
+    robot = load("mtm")
+    for engine in ("compiled", "python"):
+        c = Controller(robot.copy(), {"mode": "impedance", "engine": engine})
+        with pytest.raises(ValueError, match="7"):
+            c.update(0.0, np.zeros(6), np.zeros(7))
+    with pytest.raises(ValueError, match="v: expected 7"):
+        compute_terms(robot, np.zeros(7), np.zeros(8))

@@ -35,7 +35,7 @@ Trajectory make_trajectory(const TrajectorySpec& spec, const Mat4& start) {
 }  // namespace
 
 void update_controller(Controller& c, double t, const Vec& q, const Vec& v, double dt) {
-  compute_terms(c.robot, c.data, q, v);
+  compute_terms(c.robot, c.data, q, v);  // checks the sizes
   const Terms& terms = c.data.terms;
   if (!c.has_trajectory) {
     c.trajectory = make_trajectory(c.trajectory_spec, c.has_target ? c.target.oMd : terms.oMee);

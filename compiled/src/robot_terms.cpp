@@ -261,7 +261,18 @@ void subtract_springs(const RobotModelImpl& m, const RobotData& out, bool projec
 
 }  // namespace
 
+namespace {
+void check_size(const char* what, const Vec& x, int n) {
+  if (x.size() != n) {
+    throw std::invalid_argument(std::string(what) + ": expected " + std::to_string(n) +
+                                " values (one per actuated joint), got " + std::to_string(x.size()));
+  }
+}
+}  // namespace
+
 void compute_terms(const RobotModel& model, RobotData& out, const Vec& q, const Vec& v) {
+  check_size("q", q, model.nv);
+  check_size("v", v, model.nv);
   const RobotModelImpl& m = *model.impl;
   RobotDataImpl& d = *out.impl;
   pin::Data& data = d.data;
@@ -309,6 +320,7 @@ void compute_terms(const RobotModel& model, RobotData& out, const Vec& q, const 
 }
 
 void compute_gravity(const RobotModel& model, RobotData& out, const Vec& q) {
+  check_size("q", q, model.nv);
   const RobotModelImpl& m = *model.impl;
   RobotDataImpl& d = *out.impl;
   couple(m, out, q, nullptr);

@@ -40,6 +40,7 @@ class CompiledPeriods:
     def __init__(self, robot):
         self.n = robot.nv
         self.core = _compiled.controller(compiled_model(robot))
+        self.update = self.core.update  # (t, q, v, dt) -> tau: one period, no Python between
 
     # --- Python laws -> C++ ----------------------------------------------------------------
 
@@ -107,9 +108,6 @@ class CompiledPeriods:
         law._refresh()
 
     # --- the period and the commands between periods ---------------------------------------
-
-    def update(self, t: float, q, v, dt: float) -> np.ndarray:
-        return self.core.update(t, q, v, dt)
 
     def target(self):
         core = self.core

@@ -259,12 +259,12 @@ class Controller:
 
     def update(self, t: float, q, v, *, dt: float | None = None) -> np.ndarray:
         """Torque (n,) [N m] for the state at time t [s] (q (n,) [rad], v (n,) [rad/s])."""
+        if self._periods is not None:  # the binding converts q and v (float64, (n,))
+            self.tau = tau = self._periods.update(t, q, v, self.dt if dt is None else dt)
+            return tau
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
         dt = self.dt if dt is None else dt
-        if self._periods is not None:
-            self.tau = tau = self._periods.update(t, q, v, dt)
-            return tau
         mode = self.params["mode"]
         law = self.laws[mode]
         terms = self.robot.compute(q, v)
