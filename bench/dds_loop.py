@@ -39,7 +39,7 @@ from sim_node import stop  # noqa: E402
 
 from dvrk_impedance.experiments.runner import executable  # noqa: E402
 
-LOCKSTEP_TARGET = 2.5  # [simulated s / wall s]
+LOCKSTEP_TARGET = 3.0  # [simulated s / wall s]
 RATE_TARGET = 995.0  # [Hz]
 P99_TARGET = 2.0  # [ms]
 ARM = "MTMR"
@@ -66,9 +66,13 @@ def start(name: str, argv: list[str], env: dict, log_dir: Path):
     return proc, log
 
 
-def nodes(mode: str) -> dict[str, list[str]]:
+def nodes(mode: str, rate: float = 1000.0, record: Path | None = None) -> dict[str, list[str]]:
     sim = [*executable("dvrk-sim"), "--ros-args", "-p", "robot:=mtm", "-p", f"mode:={mode}"]
     sim += ["-p", "start_enabled:=true"]
+    if rate != 1000.0:  # the dVRK's own loop runs at 1.5 kHz
+        sim += ["-p", f"control_period:={1.0 / rate!r}", "-p", f"physics_dt:={1.0 / rate!r}"]
+    if record is not None:  # the simulator's own recording: no recorder process on the cores
+        sim += ["-p", f"record:={record}"]
     controller = [*executable("dvrk-controller"), "--ros-args", "-p", "robot:=mtm"]
     controller += ["-p", "mode:=impedance"]
     return {"sim": sim, "controller": controller}
@@ -79,10 +83,10 @@ def sim_rates(text: str) -> list[float]:
     return [float(x) for x in re.findall(r"\(([\d.]+)x real time\)", text)]
 
 
-def bench_lockstep(seconds: float, domain: int) -> float:
+def bench_lockstep(seconds: float, domain: int, rate: float = 1000.0) -> float:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     with tempfile.TemporaryDirectory() as tmp:
-        procs = [start(n, a, env, Path(tmp)) for n, a in nodes("lockstep").items()]
+        procs = [start(n, a, env, Path(tmp)) for n, a in nodes("lockstep", rate).items()]
         try:
             time.sleep(seconds + 6.0)  # start-up, then the 5 s log periods
         finally:
@@ -98,31 +102,35 @@ def bench_lockstep(seconds: float, domain: int) -> float:
     return float(np.median(rates[1:]))  # the first window holds the start-up
 
 
-def bench_realtime(seconds: float, domain: int, record: str) -> dict:
+def bench_realtime(seconds: float, domain: int, record: str, rate: float = 1000.0) -> dict:
     from dvrk_impedance.bags import read_bag
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "realtime.mcap"
-        rec = [*executable("dvrk-record"), "-o", str(bag)]
-        rec += ["--namespace", f"/{ARM}"] if record == "all" else LOOP_TOPICS
-        procs = [start("record", rec, env, Path(tmp))]
-        time.sleep(2.0)  # the recorder listens before the loop starts
-        procs += [start(n, a, env, Path(tmp)) for n, a in nodes("realtime").items()]
+        procs = []
+        if record != "sim":
+            rec = [*executable("dvrk-record"), "-o", str(bag)]
+            rec += ["--namespace", f"/{ARM}"] if record == "all" else LOOP_TOPICS
+            procs = [start("record", rec, env, Path(tmp))]
+            time.sleep(2.0)  # the recorder listens before the loop starts
+        loop = nodes("realtime", rate, bag if record == "sim" else None)
+        procs += [start(n, a, env, Path(tmp)) for n, a in loop.items()]
         try:
             time.sleep(seconds + 5.0)
         finally:
             for proc, _ in reversed(procs):
                 stop(proc, timeout=30.0)
         texts = {}
-        for name, (_, f) in zip(("record", "sim", "controller"), procs, strict=True):
+        names = ("sim", "controller") if record == "sim" else ("record", "sim", "controller")
+        for name, (_, f) in zip(names, procs, strict=True):
             f.seek(0)
             texts[name] = f.read()
             f.close()
         data = read_bag(bag, [f"/{ARM}/measured_js", f"/{ARM}/servo_jf", f"/{ARM}/error"])
         js, jf = data.topic(f"/{ARM}/measured_js"), data.topic(f"/{ARM}/servo_jf")
         errors = (
-            [m.data for m in data.topic(f"/{ARM}/error").messages]
+            [m.data for m in getattr(data.topic(f"/{ARM}/error"), "messages", [])]
             if f"/{ARM}/error" in data
             else []
         )
@@ -155,17 +163,31 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", choices=("lockstep", "realtime"))
     parser.add_argument("--seconds", type=float, default=20.0, help="measured wall seconds")
-    parser.add_argument("--record", choices=("loop", "all"), default="loop")
+    parser.add_argument(
+        "--record",
+        choices=("sim", "loop", "all"),
+        default="sim",
+        help="sim: the simulator's own recording (record:=; default); loop / "
+        "all: a dvrk-record process of the loop's topics / the arm's namespace",
+    )
+    parser.add_argument(
+        "--rate", type=float, default=1000.0, help="control rate [Hz] (1500: the dVRK's)"
+    )
     args = parser.parse_args()
     domain = os.getpid() % 100 + 101
     print(f"dds loop, MTM impedance, load average {os.getloadavg()[0]:.2f} at start")
     if args.only in (None, "lockstep"):
         print("(a) lockstep: dvrk-sim + dvrk-controller")
-        line("simulated s per wall s", bench_lockstep(args.seconds, domain), LOCKSTEP_TARGET, "x")
+        factor = bench_lockstep(args.seconds, domain, args.rate)
+        line("simulated s per wall s", factor, LOCKSTEP_TARGET, "x")
     if args.only in (None, "realtime"):
-        print(f"(b) realtime: dvrk-sim + dvrk-controller + dvrk-record ({args.record} topics)")
-        r = bench_realtime(args.seconds, domain + 1, args.record)
-        line(f"controller answers over {r['window']:.1f} s", r["answer_rate"], RATE_TARGET, "Hz")
+        how = (
+            "the simulator's recording" if args.record == "sim" else f"dvrk-record ({args.record})"
+        )
+        print(f"(b) realtime at {args.rate:g} Hz: dvrk-sim + dvrk-controller, {how}")
+        r = bench_realtime(args.seconds, domain + 1, args.record, args.rate)
+        target = RATE_TARGET * args.rate / 1000.0 if args.rate != 1500.0 else 1490.0
+        line(f"controller answers over {r['window']:.1f} s", r["answer_rate"], target, "Hz")
         line("measured_js inter-arrival p99", r["p99_ms"], P99_TARGET, "ms", False)
         for name, key in (
             ("watchdog trips", "trips"),

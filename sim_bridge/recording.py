@@ -7,7 +7,10 @@ class Recording:
     """The simulator's own traffic, written in-process to an MCAP bag (rosbag2 layout): every
     state it published and every command it received, so a lockstep run's record is complete
     whatever the load. Log times are simulated time; `record_topics` entries ("topic" or
-    "topic:pkg/msg/Type") are recorded raw as they arrive."""
+    "topic:pkg/msg/Type") are recorded raw as they arrive. Thread-safe: in realtime the
+    physics thread writes the states while the executor's thread writes the commands it
+    receives (the bag writer is not: a chunk compressed in one thread while the other appended
+    to it stopped the simulator with a BufferError)."""
 
     def __init__(self, node, path: str):
         from dvrk_impedance.bags import BagWriter
@@ -16,7 +19,7 @@ class Recording:
         # Our serializer, not rclpy's: its bytes are the wire's (rclpy pads differently).
         self._serialize = serialize
         self.node, self.path = node, path
-        self.writer = BagWriter(path)
+        self.writer = _LockedWriter(BagWriter(path))
         self.topic_of = {}  # id(publisher) -> topic
         self.type_of = {}
         self.now_ns = 0
@@ -70,6 +73,38 @@ class Recording:
         self.writer.write(topic, self._serialize(msg, self.type_of[topic]), t_ns)
 
     def close(self) -> dict:
-        counts = dict(self.writer.message_counts)
-        self.writer.close()
+        return self.writer.close()
+
+
+class _LockedWriter:
+    """A BagWriter's add_topic, write, add_metadata and close under one lock (the writer is not
+    thread-safe); what the simulator's threads and its /tf recorder write through."""
+
+    def __init__(self, writer):
+        import threading
+
+        self._writer, self._lock = writer, threading.Lock()
+
+    def add_topic(self, *args, **kwargs):
+        with self._lock:
+            return self._writer.add_topic(*args, **kwargs)
+
+    def write(self, *args, **kwargs) -> None:
+        with self._lock:
+            self._writer.write(*args, **kwargs)
+
+    def add_metadata(self, *args, **kwargs) -> None:
+        with self._lock:
+            self._writer.add_metadata(*args, **kwargs)
+
+    @property
+    def message_counts(self) -> dict:
+        with self._lock:
+            return self._writer.message_counts
+
+    def close(self) -> dict:
+        """Close the bag; returns its message counts."""
+        with self._lock:
+            counts = dict(self._writer.message_counts)
+            self._writer.close()
         return counts
