@@ -103,9 +103,15 @@ class ControllerNode(Node):
         self._ready_since_ns = None  # [ns] stamp of the report that the arm became ready
         if values["crtk_handshake"]:
             self._start_handshake(ns, qos)
-        self._command = JointState(name=list(self.joint_names))
-        self._setpoint = PoseStamped()
-        self._setpoint.header.frame_id = f"{self.arm}_base"
+        # The period's two messages as CDR templates (our writer, wire-exact): per period only
+        # the stamp and the doubles are written, and rclpy publishes the bytes as they are.
+        from dvrk_impedance.bags.cdr import Template
+
+        command = JointState(name=list(self.joint_names), effort=[0.0] * self.robot.nv)
+        self._command = Template(command, "sensor_msgs/msg/JointState")
+        setpoint = PoseStamped()
+        setpoint.header.frame_id = f"{self.arm}_base"
+        self._setpoint = Template(setpoint, "geometry_msgs/msg/PoseStamped")
         self.get_logger().info(
             f"{self.robot.name} on /{self.arm}: mode {values['mode']}, "
             f"trajectory {values['trajectory']}"
@@ -309,14 +315,9 @@ class ControllerNode(Node):
             self._stale = False
             self.get_logger().info("measured_js is back: commanding again")
         tau = self.controller.update(stamp_ns * 1e-9, q, v, dt=min(dt, 0.1))
-        command = self._command
-        command.header.stamp = msg.header.stamp
-        command.effort = tau.tolist()
-        self.servo_jf.publish(command)
-        setpoint = self._setpoint
-        setpoint.header.stamp = msg.header.stamp
-        cv.fill_pose(setpoint.pose, self.controller.target.oMd)
-        self.setpoint_cp.publish(setpoint)
+        self.servo_jf.publish(self._command.fill(stamp_ns, tau))
+        oMd = self.controller.target.oMd
+        self.setpoint_cp.publish(self._setpoint.fill(stamp_ns, cv.pose_values(oMd)))
 
     def _check_stale(self):
         if self._last_state_wall is None or self._stale:

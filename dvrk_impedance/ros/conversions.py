@@ -108,6 +108,13 @@ def fill_pose(pose, T: np.ndarray) -> None:
     o.w, o.x, o.y, o.z = quaternion_wxyz(T[:3, :3]).tolist()
 
 
+def pose_values(T: np.ndarray) -> np.ndarray:
+    """(4, 4) -> (7,) (x, y, z, qx, qy, qz, qw): a Pose's doubles in wire order, as
+    `fill_pose` writes them (for a CDR template, `bags.cdr.Template`)."""
+    w, x, y, z = quaternion_wxyz(T[:3, :3]).tolist()
+    return np.array((*T[:3, 3].tolist(), x, y, z, w))
+
+
 def twist_vector(twist) -> np.ndarray:
     """geometry_msgs/Twist -> (6,) [linear; angular]."""
     lin, ang = twist.linear, twist.angular
