@@ -126,10 +126,12 @@ def test_body_watchdog_counts_wall_time(start_node, peer, mtm):
     t_on, on = next((t, m) for t, m in ears.root if t > sent and m.joint_efforts[0] == 0.5)
     ears.wait(sim, "the watchdog", lambda: ears.root[-1][1].joint_efforts[0] == 0.0, timeout=5)
     t_off, off = next((t, m) for t, m in ears.root if t > t_on and m.joint_efforts[0] == 0.0)
-    # Not before 0.5 s of wall time (this process's clock, from before the send), and not
-    # much after (the sim's own wall_time: this process may read its backlog late).
+    # A wall-clock bound is the point here. Not before 0.5 s of wall time (this process's
+    # clock, from before the send), and well before the 2 s a watchdog on simulated time would
+    # take at 0.25x (the sim's own wall_time: this process may read its backlog late; a loaded
+    # machine stalls the sim's loop for 0.1-0.4 s, so no tighter upper bound).
     wall = off.wall_time - on.wall_time
-    assert t_off - sent >= 0.5 and wall < 0.5 + 0.1, (t_off - sent, wall)
+    assert t_off - sent >= 0.5 and wall < 1.0, (t_off - sent, wall)
     sim_elapsed = off.sim_time - on.sim_time
     assert sim_elapsed < 0.3, f"{sim_elapsed} s of simulated time: the watchdog counted sim time"
     assert any("watchdog" in e and f"{root}/Command" in e for e in ears.errors), ears.errors
