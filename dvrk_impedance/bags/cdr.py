@@ -253,6 +253,21 @@ def _joint_state_layout(buf: bytes) -> _Layout:
     return _Layout(pos, spans, names, frame_id)
 
 
+def read_joint_state(data: bytes):
+    """One sensor_msgs/JointState's CDR bytes -> (stamp [ns], names, position, velocity,
+    effort), the three as float64 views into `data` (a subscriber's hot path: a tenth of
+    what building the rclpy message costs). Raises BagError on bytes that are not one."""
+    import numpy as np
+
+    try:
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        layout = _joint_state_layout(data)
+        runs = [np.frombuffer(data, "<f8", count=n, offset=at) for _key, at, n in layout.spans]
+    except (struct.error, ValueError, UnicodeDecodeError) as exc:
+        raise BagError(f"not a sensor_msgs/JointState ({len(data)} bytes): {exc}") from None
+    return sec * 1_000_000_000 + nanosec, layout.names, *runs
+
+
 def _stamped_layout(keys: Sequence[tuple[str, int]]) -> Any:
     """Layout function for Header + consecutive float64 groups (PoseStamped, WrenchStamped...)."""
 

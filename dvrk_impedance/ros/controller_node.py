@@ -38,6 +38,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from dvrk_impedance.bags.cdr import Template, read_joint_state
+from dvrk_impedance.bags.schemas import BagError
 from dvrk_impedance.calibration import loading as calibration
 from dvrk_impedance.control.core import Controller
 from dvrk_impedance.control.parameters import PARAMETERS, ROBOTS, SPECS, robot_key
@@ -87,7 +89,9 @@ class ControllerNode(Node):
         self.error_pub = self.create_publisher(String, f"{ns}/error", 10)
         self.warning_pub = self.create_publisher(String, f"{ns}/warning", 10)
         # Listen before servo_jf exists: a lockstep simulator starts once it sees servo_jf.
-        self.create_subscription(JointState, f"{ns}/measured_js", self._on_measured_js, qos)
+        self.create_subscription(
+            JointState, f"{ns}/measured_js", self._on_measured_js, qos, raw=True
+        )
         self._qos, self._wrench_sub = qos, None
         self._follow_wrench()
         self.create_subscription(PoseStamped, controller_servo_cp(self.arm), self._on_servo_cp, qos)
@@ -105,8 +109,6 @@ class ControllerNode(Node):
             self._start_handshake(ns, qos)
         # The period's two messages as CDR templates (our writer, wire-exact): per period only
         # the stamp and the doubles are written, and rclpy publishes the bytes as they are.
-        from dvrk_impedance.bags.cdr import Template
-
         command = JointState(name=list(self.joint_names), effort=[0.0] * self.robot.nv)
         self._command = Template(command, "sensor_msgs/msg/JointState")
         setpoint = PoseStamped()
@@ -280,17 +282,22 @@ class ControllerNode(Node):
         self._index, self._index_names = index, names
         return index
 
-    def _on_measured_js(self, msg):
+    def _on_measured_js(self, data: bytes):
+        """The arm's state as it came off the wire (a raw subscription: our CDR reader, no
+        rclpy message built), answered with servo_jf stamped alike."""
         if not self._ready:
             return  # the arm is not ENABLED and homed: nothing is commanded
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        try:
+            stamp_ns, names, q, v, _effort = read_joint_state(data)
+        except BagError as exc:
+            self.report_warning(f"measured_js ignored: {exc}")
+            return
         if self._ready_since_ns is not None:
             if stamp_ns < self._ready_since_ns:
                 return  # sampled before the arm was ready
             self._ready_since_ns = None  # then every state (a reset's clock may go back)
-        q, v = np.asarray(msg.position, dtype=float), np.asarray(msg.velocity, dtype=float)
         try:
-            index = self._order(msg.name)
+            index = self._order(names)
             if index is not None:
                 q, v = q[index], v[index]
             if q.shape != (self.robot.nv,) or v.shape != q.shape:
