@@ -300,10 +300,16 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
     node.create_subscription(Bool, "/MTMR/use_gravity_compensation", gravity.append, QOS)
     state_command = node.create_publisher(StringStamped, "/MTMR/state_command", QOS)
     home = load("mtm").home
+    # The controller first, and matched with this test's servo_jf subscription before there is
+    # an arm to command: the test sees the controller's very first command (a late match would
+    # show a later one, of an arm floating from its homing's last velocity).
+    ctl = start_node("dvrk-controller", robot="mtm", mode="gravity", **SIM_TIME)
+    peer.spin_until(
+        lambda: node.count_publishers("/MTMR/servo_jf") > 0, 60.0, "the controller", (ctl,)
+    )
     sim = start_node(
         "dvrk-sim", robot="mtm", mode="lockstep", initial_joint_positions=list(home + 0.05)
     )
-    ctl = start_node("dvrk-controller", robot="mtm", mode="gravity", **SIM_TIME)
     peer.spin_until(lambda: watch.commands, 60.0, "the controller's first servo_jf", (sim, ctl))
     # The arm started DISABLED (dvrk-sim's default) and 0.05 rad off home; only the
     # controller talks to it, so an ENABLED, homed arm at home is its handshake's doing.
