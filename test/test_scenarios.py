@@ -24,7 +24,7 @@ def test_every_claim_has_a_scenario():
     assert set(NAMES) == {
         "gravity_hold", "line_following", "disturbance_mtm", "stiffness_sweep",
         "selective_stiffness", "gain_sweep", "gain_sweep_timed", "obstacle", "damping_mtm",
-        "teleop_contact",
+        "teleop_contact", "teleop_delay",
     }  # fmt: skip
 
 
@@ -48,10 +48,10 @@ def test_scenario_passes_over_dds(name, tmp_path):
 
 
 def test_other_scenarios_pass_in_process_on_dask_workers(tmp_path):
-    """The rest (but teleop_contact: test_teleop_lockstep) through dvrk-run as a user runs
-    them: in-process, every run a task on a LocalCluster of 2 workers, each scenario evaluated
-    after its runs."""
-    names = sorted(set(NAMES) - set(OVER_DDS) - {"teleop_contact"})  # test_teleop_lockstep's
+    """The rest (but the teleoperation scenarios: test_teleop_lockstep, test_teleop_delay)
+    through dvrk-run as a user runs them: in-process, every run a task on a LocalCluster of 2
+    workers, each scenario evaluated after its runs."""
+    names = sorted(set(NAMES) - set(OVER_DDS) - {"teleop_contact", "teleop_delay"})
     out = subprocess.run(
         [*executable("dvrk-run"), *names, "--quick", "--engine", "inprocess", "--workers", "2",
          "--no-keyframes", "--out", str(tmp_path / "out"), "--bags", str(tmp_path / "bags")],
