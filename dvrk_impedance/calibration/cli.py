@@ -128,7 +128,7 @@ def identify_bag(args) -> int:
 
 def run_scenario(args) -> int:
     from dvrk_impedance.calibration import proof
-    from dvrk_impedance.experiments.runner import verdict
+    from dvrk_impedance.experiments.results import verdict
 
     print(f"{args.scenario}: identification scenario{' (quick)' if args.quick else ''}")
     result = proof.run(args.scenario, Path(args.out or "out"), quick=args.quick)

@@ -45,6 +45,7 @@ from dvrk_impedance.experiments import checks, plots, scenarios
 from dvrk_impedance.experiments.analyze import format_summary, summarize
 from dvrk_impedance.experiments.conductor import Conductor, typed
 from dvrk_impedance.experiments.inprocess import run_inprocess
+from dvrk_impedance.experiments.results import results_table, verdict
 from dvrk_impedance.experiments.teleop_inprocess import run_teleop
 
 ENGINES = ("dds", "inprocess", "python")
@@ -266,69 +267,58 @@ def finish_scenario(
     return result
 
 
-def _number(value):
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    if isinstance(value, list):
-        return "[" + ", ".join(_number(v) for v in value) + "]"
-    return str(value)
+def _finish_task(scenario, recorded, work, ros_domains, keyframes) -> dict:
+    return finish_scenario(
+        scenario, [bag for bag, _ in recorded], work,
+        run_seconds=sum(seconds for _, seconds in recorded), ros_domains=ros_domains,
+        log=lambda *_: None, keyframes=keyframes,
+    )  # fmt: skip
 
 
-def verdict(result: dict) -> str:
-    lines = [result["summary"], ""] if result.get("summary") else []
-    lines.append(
-        f"{'PASS' if result['passed'] else 'FAIL'}  {result['scenario']}: {result['title']}"
-    )
-    lines.append(
-        "  criteria: " + ", ".join(f"{k} {_number(v)}" for k, v in result["criteria"].items())
-    )
-    for row in result["runs"]:
-        lines.append("  " + ", ".join(f"{k} {_number(v)}" for k, v in row.items()))
-    lines.append(f"  figure: {result['figure']}")
-    if result.get("keyframes"):
-        lines.append(f"  keyframes: {', '.join(result['keyframes'])}")
-    if result.get("plots"):
-        lines.append(f"  plots: {', '.join(result['plots'])}")
-    return "\n".join(lines)
+def run_parallel(
+    plans,
+    out: Path,
+    client,
+    *,
+    bags_dir: Path,
+    engine: str,
+    domains=None,
+    keyframes=True,
+    log=print,
+) -> list[dict]:
+    """Every run of every scenario in `plans` as a task on `client` (Dask), each scenario's
+    evaluation a task after its runs; results in the order of `plans`. Progress and each
+    verdict are logged as they come."""
+    from dask.distributed import as_completed
 
-
-def _relative(path: str, out: Path) -> Path:
-    return Path(path).relative_to(out.resolve()) if Path(path).is_absolute() else Path(path)
-
-
-def results_table(results: list[dict], out: Path, engine: str = "dds") -> Path:
-    how = {
-        "dds": "simulator and controller as processes over DDS, in lockstep",
-        "inprocess": "the in-process engine: the same world and controller core, one process",
-        "python": "the in-process engine on the Python reference of the controller",
-    }[engine]
-    lines = [
-        "# Results of `dvrk-run --all`",
-        "",
-        f"Engine: {engine} ({how}). Each figure is followed by the run's keyframes.",
-        "",
-        "| scenario | claim | verdict | measured | figure |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for r in results:
-        measured = "; ".join(
-            ", ".join(f"{k} {_number(v)}" for k, v in row.items() if k != "run")
-            for row in r["runs"][:4]
-        )
-        if len(r["runs"]) > 4:
-            measured += f"; ... ({len(r['runs'])} runs)"
-        images = [f"![{r['scenario']}]({_relative(r['figure'], out)})"]
-        images += [f"![keyframes]({_relative(k, out)})" for k in (r.get("keyframes") or [])[:2]]
-        verdict = "pass" if r["passed"] else "FAIL"
-        row = [r["scenario"], r["title"], verdict, measured, " ".join(images)]
-        lines.append("| " + " | ".join(row) + " |")
-    papers = [r for r in results if r.get("paper")]
-    if papers:
-        lines += ["", "## Against the original work", ""]
-        lines += [f"- **{r['scenario']}**: {r['paper']}" for r in papers]
-    path = out / "RESULTS.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    env, finishes, labels = run_environment(), [], {}
+    for scenario in plans:
+        work, bags, run_domains = plan_runs(scenario, out, bags_dir, engine, domains)
+        if run_domains:
+            log(f"  {scenario.name}: ROS domains: {describe_domains(run_domains)}")
+        recorded = []
+        for k, (run, bag) in enumerate(zip(scenario.runs, bags, strict=True)):
+            domain = run_domains[k] if run_domains else None
+            # The longest runs first (a teleoperation run steps two arms): no long run is
+            # left alone at the end while the other workers idle.
+            cost = run.duration * (2.0 if run.teleop is not None else 1.0)
+            future = client.submit(
+                record_run, run, bag, engine, work, env, domain, pure=False, priority=cost
+            )
+            labels[future] = f"{scenario.name} {run.label}"
+            recorded.append(future)
+        finish = client.submit(
+            _finish_task, scenario, recorded, work, run_domains, keyframes, pure=False,
+            priority=-1,
+        )  # fmt: skip
+        labels[finish] = f"{scenario.name}: evaluated"
+        finishes.append(finish)
+    for done, future in enumerate(as_completed(list(labels)), 1):
+        result = future.result()  # a run's error stops here, with its own type
+        log(f"  [{done}/{len(labels)}] {labels[future]}")
+        if future in finishes:
+            log(verdict(result))
+    return [future.result() for future in finishes]
 
 
 def main(argv=None) -> int:
@@ -414,7 +404,7 @@ def _exit_code(exc: Exception) -> int:
 
 
 def _main_parallel(plans, out: Path, args, domains) -> list[dict]:
-    from dvrk_impedance.experiments.cluster import dask_client, run_parallel
+    from dvrk_impedance.experiments.cluster import dask_client
 
     runs = sum(len(s.runs) for s in plans)
     where = args.scheduler or f"a LocalCluster of {args.workers} workers"
