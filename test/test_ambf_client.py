@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from ambf_client import Client  # as AMBF scripts import it
+from dvrk_impedance.ambf.objects import KEEPALIVE
 from dvrk_impedance.model import load
 
 AMBF = {"interfaces": "[crtk, ambf]", "start_enabled": True}  # effort-driven arm, no brakes
@@ -53,6 +54,10 @@ def throttled_run(world, base, n_skip: int, toggles: int, probe: int | None = No
     while world.get_sim_step() != 0:  # idle states (50 Hz) show the reset
         assert time.monotonic() < deadline, "World/Command/Reset not taken"
         time.sleep(0.005)
+    # A reset drops every command, the joint targets too; the client publishes its unchanged
+    # Command again within KEEPALIVE. The world is held (throttled) meanwhile, so waiting
+    # three of them puts the target back before the first granted step in both runs alike.
+    time.sleep(3 * KEEPALIVE)
     step, at_probe = 0, None
     start = time.perf_counter()
     for _ in range(toggles):
