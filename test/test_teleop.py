@@ -136,7 +136,7 @@ class Rig:
             state = self.teleop_state()
             assert time.monotonic() < deadline, (
                 f"{arm} settled {np.linalg.norm(p - goal) * 1e3:.2f} mm from where the teleop "
-                f"should take it (teleop {state})"
+                f"should take it (teleop {state}; its errors: {self.errors})"
             )
 
     def settled(self, arm: str, seconds: float = 0.3, band: float = 1e-4) -> np.ndarray:
@@ -161,7 +161,10 @@ def start_rig(start_node, peer, *, scene: str = "", state_rate: float = 200.0, *
     sim = dict(SIM, state_rate=state_rate)
     mtm = start_node("dvrk-sim", robot="mtm", **sim)
     psm = start_node("dvrk-sim", robot="psm", **sim, **({"scene": scene} if scene else {}))
-    tele = start_node("dvrk-teleop", stale_timeout=1.0, **teleop)  # stalls of 0.5 s seen here
+    # Stalls of 0.5 s and more were seen on a loaded 2-core machine: a stall past the stale
+    # timeout stops following and re-anchors it, and the PSM then lags by what the MTM moved
+    # meanwhile (0.54 mm once in a full run). 3 s keeps that apart from the lost-stream check.
+    tele = start_node("dvrk-teleop", stale_timeout=3.0, **teleop)
     return Rig(peer, [mtm, psm, tele]), (mtm, psm, tele)
 
 
