@@ -148,10 +148,13 @@ class ControllerNode(Node):
         """Until the arm is first ready: ask it to enable, then to home (again every period, as
         late joiners and lost requests need). Once it has been ready, leaving ENABLED is the
         operator's decision: the controller waits to be enabled again, it does not insist.
-        The arm's own gravity compensation is set every period (a late-matched arm gets it)."""
-        own = bool(self.controller.params["use_gravity_compensation"])
-        self.arm_gravity.publish(self._Bool(data=not own))
+        The arm's own gravity compensation is handed over when the controller takes the arm
+        (the ready report) and set again every period after (a late-matched arm gets it);
+        before, the arm keeps its own: turned off while homing, the dVRK MTM's soft wrist
+        (0.15 N m/rad) sagged 0.02 rad before the first command."""
         if self._ready or self._was_ready:
+            own = bool(self.controller.params["use_gravity_compensation"])
+            self.arm_gravity.publish(self._Bool(data=not own))
             return
         state = self._arm_state
         if state is None or state.state != "ENABLED":
