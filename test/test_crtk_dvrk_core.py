@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from test_crtk_arm import run  # step the arm's own torques, the measured joints
 
 from dvrk_impedance.control.core import Controller
 from dvrk_impedance.model.robot import load
@@ -35,17 +36,6 @@ def psm():
 def rig(robot, **kw):
     world = World(robot)
     return world, Arm(robot.copy(), control_period=world.control_period, **kw)
-
-
-def run(world, arm, steps: int) -> np.ndarray:
-    """Step the arm's own torques; (steps, n) measured joints."""
-    Q = []
-    for _ in range(steps):
-        q, v, _ = world.measured_js()
-        world.set_effort(arm.update(q, v))
-        world.step()
-        Q.append(world.measured_js()[0])
-    return np.array(Q)
 
 
 def run_until_reached(world, arm, limit: float = 10.0) -> float:

@@ -205,11 +205,7 @@ PYBIND11_MODULE(_compiled, m) {
       .def_property_readonly("v_d", [](const Controller& c) { return c.target.v_d; })
       .def_property_readonly("a_d", [](const Controller& c) { return c.target.a_d; })
       .def_readonly("data", &Controller::data)
-      .def("hold", [](Controller& c, const Mat4& oMd) {
-        c.trajectory = make_hold(oMd);
-        c.has_trajectory = true;
-        c.has_t0 = false;
-      })
+      .def("servo_cp", &servo_cp)
       .def("update", [](Controller& c, double t, VecRef q, VecRef v, double dt) {
         update_controller(c, t, q, v, dt);
         return c.tau;

@@ -17,6 +17,12 @@ Controller make_controller(const RobotModel& robot) {
   return c;
 }
 
+void servo_cp(Controller& c, const Mat4& oMd) {
+  c.trajectory = make_hold(oMd);
+  c.has_trajectory = true;
+  c.has_t0 = false;
+}
+
 namespace {
 
 Trajectory make_trajectory(const TrajectorySpec& spec, const Mat4& start) {

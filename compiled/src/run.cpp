@@ -45,9 +45,7 @@ void advance_waypoints(Waypoints& wp, double t, const Mat4& oMtip, Controller& c
   wp.k += 1;
   Mat4 oMd = wp.oMstart;
   oMd.topRightCorner<3, 1>() = wp.goal;
-  c.trajectory = make_hold(oMd);  // Controller.servo_cp
-  c.has_trajectory = true;
-  c.has_t0 = false;
+  servo_cp(c, oMd);
 }
 
 void record_state(const WorldLayout& w, const WorldState& s, Run& run, long long t_ns, Mat4& oMtip,

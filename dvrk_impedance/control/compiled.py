@@ -113,8 +113,8 @@ class CompiledPeriods:
         core = self.core
         return (core.oMd, core.v_d, core.a_d) if core.has_target else None
 
-    def hold(self, oMd) -> None:
-        self.core.hold(oMd)
+    def servo_cp(self, oMd) -> None:
+        self.core.servo_cp(oMd)
 
     def restart_target(self) -> None:
         self.core.has_target = False

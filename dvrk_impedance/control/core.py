@@ -91,6 +91,14 @@ class Controller:
         return None if self._periods is None else self._periods.core
 
     @property
+    def target_pose(self) -> np.ndarray:
+        """oMd (4, 4) of the last period's target, base frame: what a node publishes as the
+        setpoint each period, without building the whole target."""
+        if self._periods is None:
+            return self._target.oMd
+        return self._periods.core.oMd
+
+    @property
     def target(self) -> CartesianTarget | None:
         """The last period's target (base frame), None before the first period."""
         if self._periods is None:
@@ -226,7 +234,7 @@ class Controller:
         self.target_generator = trajectory.Hold(oMd)
         self.t0 = None
         if self._periods is not None:
-            self._periods.hold(oMd)
+            self._periods.servo_cp(oMd)
 
     def restart_target(self) -> None:
         """Start the trajectory again from the next measured pose (e.g. the arm's clock went

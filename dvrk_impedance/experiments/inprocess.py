@@ -24,7 +24,7 @@ from dvrk_impedance.bags import BagWriter
 from dvrk_impedance.bags.cdr import Template
 from dvrk_impedance.control.core import Controller
 from dvrk_impedance.model.robot import load
-from dvrk_impedance.ros.conversions import fill_pose
+from dvrk_impedance.ros.conversions import pose_values
 from dvrk_impedance.topics import controller_setpoint_cp
 from dvrk_impedance.viz.foxglove import TF_TOPIC, Recorder
 
@@ -122,17 +122,6 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
     gains = [e for e in run.events if "set" in e]
     waypoints = _Waypoints(run.waypoints) if run.waypoints else None
     end_ns = round(run.duration * 1e9)
-    pose = np.zeros(7)
-
-    shell = _shell(frame, POSE).pose
-
-    def pose_run(T):
-        """The pose as the nodes write it (conversions.fill_pose), as one run of 7."""
-        fill_pose(shell, T)
-        p, o = shell.position, shell.orientation
-        pose[:] = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
-        return pose
-
     with BagWriter(bag_path) as bag:
         for topic, kind in topics.items():
             bag.add_topic(topic, kind)
@@ -158,11 +147,11 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
             t_ns = world.time_ns
             # The simulator's state, in its publishing order (measured_js last).
             oMtip = world.measured_cp()
-            write(f"{ns}/measured_cp", t_ns, pose_run(oMtip))
+            write(f"{ns}/measured_cp", t_ns, pose_values(oMtip))
             write(f"{ns}/measured_cv", t_ns, world.measured_cv())
             write(f"{ns}/spatial/measured_cf", t_ns, world.measured_cf())
             for topic, T_obj in zip(objects, world.object_poses().values(), strict=True):
-                write(topic, t_ns, pose_run(T_obj))
+                write(topic, t_ns, pose_values(T_obj))
             q, v, effort = world.measured_js()
             q, v = q.copy(), v.copy()
             write(f"{ns}/measured_js", t_ns, q, v, effort)
@@ -179,7 +168,7 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
             last_ns = t_ns
             tau = controller.update(t_ns * 1e-9, q, v, dt=min(dt, 0.1))
             write(f"{ns}/servo_jf", t_ns, tau)
-            write(controller_setpoint_cp(run.arm), t_ns, pose_run(controller.target.oMd))
+            write(controller_setpoint_cp(run.arm), t_ns, pose_values(controller.target.oMd))
             # The simulator's step: clamp, due pushes, one control period.
             command, _ = world.check_effort(world.by_name(names, tau))
             while pushes and pushes[0][0] <= t_ns:

@@ -326,7 +326,7 @@ class ControllerNode(Node):
             self.get_logger().info("measured_js is back: commanding again")
         tau = self.controller.update(stamp_ns * 1e-9, q, v, dt=min(dt, 0.1))
         self.servo_jf.publish(self._command.fill(stamp_ns, tau))
-        oMd = self.controller.target.oMd
+        oMd = self.controller.target_pose
         self.setpoint_cp.publish(self._setpoint.fill(stamp_ns, cv.pose_values(oMd)))
 
     def _check_stale(self):

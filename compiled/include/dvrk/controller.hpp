@@ -47,6 +47,9 @@ struct Controller {
 
 Controller make_controller(const RobotModel& robot);
 
+// Hold a new desired pose (4x4, base frame) from the next period on (Controller.servo_cp).
+void servo_cp(Controller& c, const Mat4& oMd);
+
 // One period: tau (n,) [N m] for the state (q, v) at time t [s], period dt [s].
 void update_controller(Controller& c, double t, const Vec& q, const Vec& v, double dt);
 
