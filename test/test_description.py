@@ -276,7 +276,10 @@ PSM_NAMES = {
 }
 
 
-@pytest.mark.skipif(not (AMBF_ROBOTS / "blender-psm.yaml").is_file(), reason="AMBF PSM file absent")
+@pytest.mark.skipif(
+    not (AMBF_ROBOTS / "blender-psm.yaml").is_file(),
+    reason=f"AMBF's PSM file not found at {AMBF_ROBOTS / 'blender-psm.yaml'} (set DVRK_SHARED)",
+)
 def test_ambf_psm_loop_closes_and_pinocchio_gravity_holds_it_in_mujoco():
     robot = load(AMBF_ROBOTS / "blender-psm.yaml", gravity=(0.0, 0.0, -9.81))
     d = robot.description
