@@ -62,7 +62,8 @@ void record_state(const WorldLayout& w, const WorldState& s, Run& run, long long
   }
   measured_js(w, q, v, effort);
   const int n = static_cast<int>(q.size());
-  std::vector<double> js(3 * n);
+  std::vector<double>& js = run.joint_state;
+  js.resize(3 * n);
   std::copy(q.data(), q.data() + n, js.begin());
   std::copy(v.data(), v.data() + n, js.begin() + n);
   std::copy(effort.data(), effort.data() + n, js.begin() + 2 * n);

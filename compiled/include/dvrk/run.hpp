@@ -48,6 +48,7 @@ struct Run {
   bool has_last = false;
   long long last_ns = 0;
   Recording recording;
+  std::vector<double> joint_state;  // a period's measured_js runs, reused
 };
 
 enum class RunStatus { paused, done, unstable };
