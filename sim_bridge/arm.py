@@ -5,8 +5,8 @@ States (CRTK): DISABLED (motors off; the simulator holds the joints where they w
 brakes would), ENABLED, PAUSED (holds its setpoint, refuses commands), FAULT (like DISABLED,
 after a joint-limit or tracking error or a home not reached; left by `enable`). `home` drives
 the arm to its home pose along a joint move (is_busy while it moves and settles, is_homed once
-within HOME_TOLERANCE of home). Commands are refused (`Refused`, the message says why) unless
-the arm is enabled, and homed for motion.
+within HOME_TOLERANCE of home and at rest, HOME_SPEED). Commands are refused (`Refused`, the
+message says why) unless the arm is enabled, and homed for motion.
 
 Command modes follow the last command received: joint position (servo_jp/jr/jv/cp/cv,
 move_jp/jr/cp and hold end in a joint setpoint tracked by the joint PID plus the arm's gravity
@@ -32,9 +32,12 @@ from sim_bridge.states import STATE_COMMANDS, Mode, Refused, State
 
 LIMIT_MARGIN = 0.02  # [rad or m] measured beyond a joint limit by this much: FAULT
 # Homed means at home, as on the dVRK: after the move the arm holds home until every joint is
-# this close, then says is_homed (the MTM wrist's soft gains still lag ~0.02 rad at the move's
-# end); not within HOME_SETTLE of the move's end: FAULT, the error saying how far off.
+# this close and at rest, then says is_homed (the MTM wrist's soft gains still lag ~0.02 rad at
+# the move's end, and a joint passing through the tolerance on its way is not home: it swung on
+# to 0.02 rad beyond, in the first state a controller took over); not within HOME_SETTLE of the
+# move's end: FAULT, the error saying how far off.
 HOME_TOLERANCE = 0.01  # [rad or m]
+HOME_SPEED = 0.02  # [rad/s or m/s] at rest: this slow, every joint
 HOME_SETTLE = 2.0  # [s]
 
 
@@ -348,12 +351,14 @@ class Arm(JawCommands):
             self._end_move(reached=True)
             return
         off = float(np.max(np.abs(self.q_d - q)))  # q_d: the goal, once the time is up
-        if off <= HOME_TOLERANCE:
+        speed = float(np.max(np.abs(self.v)))
+        if off <= HOME_TOLERANCE and speed <= HOME_SPEED:
             self._end_move(reached=True)
         elif self.move_t >= self.move.duration + HOME_SETTLE:
             self._fault(
-                f"home: unable to reach home position, still {off:.3f} rad (or m) off "
-                f"{HOME_SETTLE:g} s after the move (tolerance {HOME_TOLERANCE:g})"
+                f"home: unable to reach home position and rest there, still {off:.3f} rad (or m) "
+                f"off and moving {speed:.3f} rad/s (or m/s) {HOME_SETTLE:g} s after the move "
+                f"(tolerance {HOME_TOLERANCE:g}, at rest below {HOME_SPEED:g})"
             )
 
     def _end_move(self, *, reached: bool, keep_jaw: bool = False) -> None:

@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from dvrk_impedance.model.robot import load
-from sim_bridge.arm import HOME_SETTLE, HOME_TOLERANCE, Arm, Mode, Refused, State
+from sim_bridge.arm import HOME_SETTLE, HOME_SPEED, HOME_TOLERANCE, Arm, Mode, Refused, State
 from sim_bridge.motion import Unreachable, inverse_kinematics
 from sim_bridge.world import World
 
@@ -68,6 +68,10 @@ def test_home_then_move_jp_reaches_goal_on_time(rig, mtm):
         settle += 1
     assert arm.is_homed and not arm.is_busy, f"still busy after {settle} settling steps"
     assert np.abs(q_end - mtm.home).max() <= HOME_TOLERANCE
+    assert np.abs(world.measured_js()[1]).max() <= HOME_SPEED  # at rest, not passing through
+    # Homed stays home: held, the arm swings no further out (a controller takes over here).
+    Q = run(world, arm, round(0.5 / world.control_period))
+    assert np.abs(Q - mtm.home).max() <= HOME_TOLERANCE
     goal = mtm.home + [0.3, 0.2, -0.2, 0.0, 0.0, 0.0, 0.0]
     arm.outbox.clear()
     arm.move_jp(goal)
