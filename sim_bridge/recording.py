@@ -68,9 +68,11 @@ class Recording:
             )
 
     def write(self, publisher_or_topic, msg, t_ns: int) -> None:
+        """One message (an rclpy message, or its CDR bytes as published or received)."""
         self.now_ns = t_ns
         topic = self.topic_of.get(id(publisher_or_topic), publisher_or_topic)
-        self.writer.write(topic, self._serialize(msg, self.type_of[topic]), t_ns)
+        data = msg if isinstance(msg, bytes) else self._serialize(msg, self.type_of[topic])
+        self.writer.write(topic, data, t_ns)
 
     def close(self) -> dict:
         return self.writer.close()

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dvrk_impedance.bags.cdr import read_joint_state
+from dvrk_impedance.bags.schemas import BagError
 from dvrk_impedance.ros import conversions as cv
 from dvrk_impedance.servo_ci import ImpedanceGoal
 from sim_bridge.adapters.crtk_state import StatePublisher
@@ -45,7 +47,11 @@ class CrtkAdapter(StatePublisher):
 
         sim, core = self.sim, self.sim.core
         node, ns, qos = sim.node, sim.ns, sim.qos
-        self.sub_jf = node.create_subscription(JointState, f"{ns}/servo_jf", self._on_servo_jf, qos)
+        # Raw: the period's command is parsed from its CDR bytes (no rclpy message built) and
+        # recorded as it arrived.
+        self.sub_jf = node.create_subscription(
+            JointState, f"{ns}/servo_jf", self._on_servo_jf, qos, raw=True
+        )
         sim.recorded(f"{ns}/servo_jf", "sensor_msgs/msg/JointState")
         handlers = [
             (JointState, "servo_jp", self._on_servo_jp),
@@ -120,9 +126,14 @@ class CrtkAdapter(StatePublisher):
 
     # --- commands -----------------------------------------------------------------------
 
-    def _on_servo_jf(self, msg) -> None:
-        self.sim.record(self.sub_jf.topic_name, msg)
-        self.sim.servo_jf(msg.name, msg.effort, cv.stamp_ns(msg.header.stamp))
+    def _on_servo_jf(self, data: bytes) -> None:
+        try:
+            stamp, names, _q, _v, effort = read_joint_state(data)
+        except BagError as exc:
+            self.sim.error(f"servo_jf refused: {exc}; the last valid command stays", "jf:cdr")
+            return
+        self.sim.record(self.sub_jf.topic_name, data)
+        self.sim.servo_jf(names, effort, stamp)
 
     def _joints(self, verb: str, msg, values):
         """(n,) values of a JointState field in the arm's joint order; None (reported) if
