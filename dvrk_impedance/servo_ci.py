@@ -1,7 +1,7 @@
 """The dVRK's own Cartesian impedance (CRTK servo_ci, crtk_msgs/CartesianImpedance), pure
 (numpy and Pinocchio, no ROS), one vocabulary for the simulated arm (`sim_bridge.arm`, which
-runs it) and the controller (`controller/servo_ci`, which sets its seed law from it,
-`seed_law`): per-axis stiffness, damping, bias (a feed-forward force or
+runs it) and the controller (`controller/servo_ci`, which sets its seed law's gains per
+axis and side from it, `seed_law`): per-axis stiffness, damping, bias (a feed-forward force or
 torque) and deadband on each side of a frame, as sawControllers' osaCartesianImpedanceController
 computes it for the dVRK's MTM.
 
@@ -109,14 +109,17 @@ def check_gains(part: str, gains: np.ndarray) -> None:
 
 def seed_law(ci: ImpedanceGoal) -> tuple[dict, np.ndarray, np.ndarray]:
     """What the controller's seed impedance law takes of a servo_ci: ({mode, stiffness,
-    damping} for `Controller.configure`, the target pose (4, 4) (force_position,
-    torque_orientation: the spring's centre, as the dVRK's), the feed-forward wrench (6,)
-    [N; N m] base axes (the bias) for `Controller.servo_cf`).
+    damping, stiffness_negative, damping_negative} for `Controller.configure`, the target
+    pose (4, 4) (force_position, torque_orientation: the spring's centre, as the dVRK's), the
+    feed-forward wrench (6,) [N; N m] base axes (the bias) for `Controller.servo_cf`).
 
-    The seed law is symmetric and diagonal in base axes with no deadband, so a servo_ci it
-    cannot express is refused (ValueError naming the field): sides that differ (half-space
-    gains run in the simulated arm's own servo_ci), a nonzero deadband, or a rotated frame
-    under gains that differ between its axes (isotropic gains do not depend on the frame).
+    The seed law is diagonal in base axes, per side (`CartesianImpedance`: the positive
+    side's gains where the error e_i > 0, the dVRK's rule) with no deadband and one
+    feed-forward, so a servo_ci it cannot express is refused (ValueError naming the field): a
+    nonzero deadband, biases that differ between the sides, or a rotated frame under gains
+    that differ between its axes or its sides (the law's axes and sides are the base frame's;
+    isotropic symmetric gains do not depend on the frame). Sides that agree set the
+    symmetric law (stiffness_negative, damping_negative empty).
     """
     for part in PARTS:
         g = ci.gains[part]
@@ -125,26 +128,29 @@ def seed_law(ci: ImpedanceGoal) -> tuple[dict, np.ndarray, np.ndarray]:
                 f"{field(part, side, 3, axis)}: deadband {g[side, 3, axis]:g}: the "
                 "controller's impedance law has none"
             )
-        for term, axis in zip(*np.nonzero(g[0] != g[1]), strict=True):
+        for axis in np.nonzero(g[0, 2] != g[1, 2])[0]:
             raise ValueError(
-                f"{field(part, 0, term, axis)} = {g[0, term, axis]:g} and "
-                f"{field(part, 1, term, axis)} = {g[1, term, axis]:g} differ: the "
-                "controller's impedance law is symmetric (half-space gains run in the "
-                "simulated arm's servo_ci)"
+                f"{field(part, 0, 2, axis)} = {g[0, 2, axis]:g} and "
+                f"{field(part, 1, 2, axis)} = {g[1, 2, axis]:g} differ: the controller's "
+                "feed-forward is one wrench"
             )
     for part, R, name in (("position", ci.R_force, "force_orientation"),
                           ("orientation", ci.R_torque, "torque_orientation")):  # fmt: skip
-        g = ci.gains[part][0]
+        g = ci.gains[part][:, :2]  # stiffness and damping, both sides
         rotated = not np.allclose(R, np.eye(3), atol=1e-9)
-        if rotated and not np.all(g[:2] == g[:2, :1]):  # stiffness and damping
+        if rotated and not np.all(g == g[:1, :, :1]):
             raise ValueError(
-                f"{name}: a rotated frame with gains that differ between its axes: the "
-                "controller's impedance gains are diagonal in base axes"
+                f"{name}: a rotated frame with gains that differ between its axes or sides: "
+                "the controller's impedance gains are per side of the base axes"
             )
+    stiffness, damping = ci.stiffness, ci.damping  # (2, 6): negative, positive
+    sided = [bool(np.any(x[0] != x[1])) for x in (stiffness, damping)]
     changes = {
         "mode": "impedance",
-        "stiffness": ci.stiffness[0].tolist(),
-        "damping": ci.damping[0].tolist(),
+        "stiffness": stiffness[1].tolist(),
+        "damping": damping[1].tolist(),
+        "stiffness_negative": stiffness[0].tolist() if sided[0] else [],
+        "damping_negative": damping[0].tolist() if sided[1] else [],
     }
     target = np.eye(4)
     target[:3, :3], target[:3, 3] = ci.R_torque, ci.p_force

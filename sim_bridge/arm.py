@@ -428,11 +428,15 @@ class Arm(JawCommands):
 
     def _check_position(self, q) -> None:
         error = np.abs(self.q_d - q)
+        if self.jaw is not None:  # a closed jaw squeezes against its stop: no tracking error
+            k = self.jaw.k
+            error[k] = abs(self.jaw.tracked(self.q_d[k]) - q[k])
         worst = int(np.argmax(error))
         lo, hi = self.limits.T
         outside = np.flatnonzero((q < lo - LIMIT_MARGIN) | (q > hi + LIMIT_MARGIN))
-        if self.jaw is not None and self.jaw.effort is not None:  # a jaw/servo_jf holds on
-            outside = outside[outside != self.jaw.k]  # at its stop, as the effort modes do
+        jaw = self.jaw  # a jaw/servo_jf, or a squeeze, holds on at its stop (effort modes do)
+        if jaw is not None and (jaw.effort is not None or self.q_d[jaw.k] < jaw.lo):
+            outside = outside[outside != jaw.k]
         if outside.size:
             k = int(outside[0])
             self._fault(f"joint {self.robot.joint_names[k]} at {q[k]:.4g} beyond its limits")

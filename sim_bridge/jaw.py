@@ -5,6 +5,11 @@ The jaw is one of the arm's joints (named "jaw"); its commands touch that joint 
 arm's Cartesian commands keep the jaw where it was put, a whole-arm joint command replaces it.
 A jaw move shares the arm's `is_busy` (the dVRK's jaw reports on the arm's operating state).
 With the tool absent (`emulate_tool_present` false) every jaw command is refused.
+
+Closing squeezes, as on the dVRK: its tool files let the jaw be commanded SQUEEZE below the
+physical stop (dvrk_python's `jaw.close()` moves to -20 deg), the jaw stops at its joint limit
+and its PID presses on with the error it keeps; positions below that, or beyond the open
+stop, are refused.
 """
 
 from __future__ import annotations
@@ -17,14 +22,17 @@ from sim_bridge.motion import JointMove
 from sim_bridge.states import Mode, Refused
 
 JAW = "jaw"  # the jaw joint's name in the description
+SQUEEZE = math.radians(20.0)  # [rad] commanded range below the closed stop (the dVRK's -20 deg)
 
 
 class Jaw:
-    """index: the jaw's joint in the arm's order; limits: (lo, hi) [rad]."""
+    """index: the jaw's joint in the arm's order; limits: (lo, hi) [rad] the physical stops;
+    commands within (lo - SQUEEZE, hi)."""
 
     def __init__(self, index: int, limits):
         self.k = index
         self.lo, self.hi = (float(x) for x in limits)
+        self.closed = self.lo - SQUEEZE  # the lowest commanded angle [rad]
         self.present = True
         self.reset()
 
@@ -44,10 +52,10 @@ class Jaw:
         if values.size != 1:
             raise Refused(f"{verb} refused: position: {values.size} values, expected 1 (the jaw)")
         angle = float(values[0])
-        if not (math.isfinite(angle) and self.lo <= angle <= self.hi):
+        if not (math.isfinite(angle) and self.closed <= angle <= self.hi):
             raise Refused(
-                f"{verb} refused: position {angle:.4g} rad outside the jaw's limits "
-                f"[{self.lo:.4g}, {self.hi:.4g}]"
+                f"{verb} refused: position {angle:.4g} rad outside the jaw's commanded range "
+                f"[{self.closed:.4g}, {self.hi:.4g}] (closed to squeezing, open)"
             )
         return angle
 
@@ -76,6 +84,10 @@ class Jaw:
                 f"jaw/servo_jf refused: effort must be 1 finite value, got {values.tolist()}"
             )
         self.move, self.goal, self.effort = None, None, float(values[0])
+
+    def tracked(self, q_d: float) -> float:
+        """What a setpoint q_d [rad] can reach: a squeeze below the closed stop, the stop."""
+        return min(max(q_d, self.lo), self.hi)
 
     def step(self, dt: float) -> tuple[float, float, bool]:
         """Advance a jaw move by dt [s]: (q_d, v_d) of the jaw and whether the move ended."""

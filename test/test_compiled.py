@@ -95,6 +95,35 @@ LAWS = [
         },
     ),  # fmt: skip
     ("mtm", {"mode": "impedance", "trajectory": "line", "trajectory_speed": 0.1}),
+    # Per side (the dVRK's servo_ci): given damping, damping from zeta (diagonal, modal) and
+    # with M_d; the states put each axis' error on both sides.
+    (
+        "mtm",
+        {
+            "mode": "impedance",
+            "stiffness_negative": [2000.0, 0.0, 50.0, 0.0, 0.5, 0.1],
+            "damping": [20, 20, 20, 0.1, 0.1, 0.1],
+            "damping_negative": [40.0, 0.0, 5.0, 0.0, 0.2, 0.05],
+        },
+    ),  # fmt: skip
+    ("mtm", {"mode": "impedance", "stiffness_negative": [2000.0, 0.0, 50.0, 0.0, 0.5, 0.1]}),
+    (
+        "mtm",
+        {
+            "mode": "impedance",
+            "damping_design": "modal",
+            "stiffness_negative": [2000.0, 10.0, 50.0, 0.1, 0.5, 0.1],
+        },
+    ),  # fmt: skip
+    (
+        "kuka",
+        {
+            "mode": "impedance",
+            "inertia": [2, 2, 2, 0.05, 0.05, 0.05],
+            "use_measured_wrench": True,
+            "stiffness_negative": [3000.0, 0.0, 500.0, 10, 50, 0],
+        },
+    ),  # fmt: skip
     ("mtm", {"mode": "pd_baseline"}),
     ("mtm", {"mode": "joint_pd"}),
     ("kuka", {"mode": "computed_torque"}),
@@ -114,6 +143,7 @@ def test_each_law_gives_the_reference_torque(robot_name, params):
     every period's torque and target equal the reference's to 1e-12."""
     robot, controllers = _pair(robot_name, params)
     rng = np.random.default_rng(3)
+    sides = set()  # (axis, positive) of the task error, per-side cases
     for k, (q, v) in enumerate(_states(robot, 60, seed=2)):
         wrench = rng.normal(size=6)
         taus = []
@@ -127,6 +157,10 @@ def test_each_law_gives_the_reference_torque(robot_name, params):
         assert _rel(taus[0], taus[1]) <= TERM_RTOL, (k, taus)
         oMd = [c.target.oMd for c in controllers]
         assert _rel(oMd[0], oMd[1]) <= TERM_RTOL, k
+        if params["mode"] == "impedance":
+            sides.update(enumerate(controllers[0].laws["impedance"].e > 0))
+    if "stiffness_negative" in params:
+        assert len(sides) == 12, sides  # every axis on both sides
 
 
 def _with_engine(run, engine, duration):

@@ -297,7 +297,7 @@ def test_psm_connects_as_dvrk_psm_and_its_jaw_opens_and_closes(start_node, peer)
     assert abs(c.last["jaw/measured_js"].position[0]) < 0.01
     n = len(c.errors)
     c.joints("jaw/servo_jp", [1.5])
-    c.said("jaw/servo_jp refused: position 1.5 rad outside the jaw's limits", n, "the limit")
+    c.said("jaw/servo_jp refused: position 1.5 rad outside the jaw's commanded", n, "the limit")
     tool = peer.node.create_publisher(Bool, "/PSM1/emulate_tool_present", QOS)
     peer.spin_until(tool.get_subscription_count, 10, "emulate_tool_present")
     tool.publish(Bool(data=False))
@@ -322,20 +322,76 @@ def test_the_controller_takes_servo_ci_as_its_seed_law_gains(start_node, peer):
     pub.publish(servo_ci(T, k=(300.0, 250.0, 200.0), d=(20.0, 15.0, 10.0)))
     client = peer.node.create_client(GetParameters, "/dvrk_controller/get_parameters")
     peer.spin_until(client.service_is_ready, 30, "get_parameters", [ctrl])
+    names = ["mode", "stiffness", "damping", "stiffness_negative", "damping_negative"]
 
     def values():
-        future = client.call_async(GetParameters.Request(names=["mode", "stiffness", "damping"]))
+        future = client.call_async(GetParameters.Request(names=names))
         peer.spin_until(future.done, 10, "the parameters", [ctrl])
-        mode, k, d = future.result().values
-        return mode.string_value, list(k.double_array_value), list(d.double_array_value)
+        mode, *gains = future.result().values
+        return [mode.string_value, *(list(g.double_array_value)[:3] for g in gains)]
 
     peer.spin_until(lambda: values()[0] == "impedance", 10, "mode impedance", [ctrl])
-    _, k, d = values()
-    assert k[:3] == [300.0, 250.0, 200.0] and d[:3] == [20.0, 15.0, 10.0]
-    pub.publish(servo_ci(T, k=(0.0, 0.0, 200.0), k_neg=(0.0, 0.0, 2000.0)))
+    assert values()[1:] == [[300.0, 250.0, 200.0], [20.0, 15.0, 10.0], [], []]  # symmetric
+    # Per side: the positive side's gains as stiffness/damping, the negative side's apart.
+    pub.publish(servo_ci(T, k=(0.0, 0.0, 200.0), k_neg=(0.0, 0.0, 2000.0), d=(1.0, 2.0, 3.0)))
+    peer.spin_until(lambda: values()[3] == [0.0, 0.0, 2000.0], 10, "the negative side", [ctrl])
+    assert values()[1:] == [[0.0, 0.0, 200.0], [1.0, 2.0, 3.0], [0.0, 0.0, 2000.0], []]
+    bad = servo_ci(T, k=(0.0, 0.0, 100.0))
+    bad.position_negative.deadband.x = 0.001
+    pub.publish(bad)
     peer.spin_until(lambda: errors, 10, "the refusal", [ctrl])
-    assert "position_negative.p.z = -2000 and position_positive.p.z = -200 differ" in errors[0]
-    assert values()[1][:3] == [300.0, 250.0, 200.0]  # nothing applied
+    assert "position_negative.deadband.x: deadband 0.001" in errors[0], errors
+    assert values()[1][2] == 200.0  # nothing applied
+
+
+def test_a_controller_servo_ci_wall_stops_a_push_one_way_only(start_node, peer):
+    """dvrk-controller on dvrk-sim (lockstep): a servo_ci whose z is 2 kN/m on the negative
+    side and 0 on the positive makes a floor under the tip; the arm's measured_cp against
+    the push applied at its tip (sim/applied_wrench)."""
+    sim = start_node("dvrk-sim", robot="mtm", mode="lockstep", start_enabled=True)
+    ctrl = start_node("dvrk-controller", robot="mtm", use_sim_time=True)
+    tips, orientation = [], []
+
+    def tip(m):
+        p = m.pose.position
+        tips.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, p.x, p.y, p.z))
+        orientation[:] = [m.pose.orientation]
+
+    peer.node.create_subscription(PoseStamped, "/MTMR/measured_cp", tip, QOS)
+    pub = peer.node.create_publisher(CartesianImpedance, "/MTMR/controller/servo_ci", QOS)
+    push = peer.node.create_publisher(WrenchStamped, "/MTMR/sim/applied_wrench", QOS)
+    peer.spin_until(lambda: pub.get_subscription_count() and tips, 60, "the pair", [sim, ctrl])
+
+    def until(t):
+        peer.spin_until(lambda: tips[-1][0] >= t, 60 + 10 * t, f"simulated {t} s", [sim, ctrl])
+
+    def pushing(fz, seconds):
+        msg = WrenchStamped()
+        msg.wrench.force.z = fz
+        push.publish(msg)
+        t0, z0 = tips[-1][0], tips[-1][3]
+        until(t0 + seconds)
+        return [(t - t0, z - z0) for t, _x, _y, z in tips if t >= t0]
+
+    until(0.5)
+    T0 = np.eye(4)
+    T0[:3, 3] = tips[-1][1:]
+    msg = servo_ci(T0, k=(200.0, 200.0, 0.0), k_neg=(200.0, 200.0, 2000.0),
+                   d=(10.0, 10.0, 10.0))  # fmt: skip
+    msg.torque_orientation = orientation[0]  # the wrist held softly where it is
+    for side in ("positive", "negative"):
+        gains = getattr(msg, f"orientation_{side}")
+        gains.p.x = gains.p.y = gains.p.z = -0.2
+        gains.d.x = gains.d.y = gains.d.z = -0.01
+    pub.publish(msg)
+    until(tips[-1][0] + 0.5)
+    down = pushing(-2.0, 1.5)  # into the wall: 2 N on 2 kN/m
+    dz = down[-1][1]
+    assert -1.3e-3 < dz < -0.7e-3, f"{dz * 1e3:.2f} mm into the wall"
+    up = pushing(2.0, 0.8)  # away from it: nothing holds the tip
+    assert up[-1][1] > 0.03, f"{up[-1][1] * 1e3:.1f} mm in 0.8 s along +z"
+    pushing(0.0, 0.1)
+    assert sim.running() and ctrl.running()
 
 
 def test_dvrk_pedal_publishes_the_consoles_pedals(peer, ros_domain):

@@ -179,6 +179,15 @@ def test_psm_jaw_moves_closes_takes_an_effort_and_is_refused_without_a_tool(psm)
     run_until_reached(world, arm)
     run(world, arm, 500)
     assert world.measured_js()[0][k] == pytest.approx(0.0, abs=0.01)
+    # dvrk_python's jaw.close(): -20 deg, below the stop at 0: the jaw ends closed, at its
+    # stop, and squeezes (its PID presses on, measured effort), no tracking fault.
+    arm.jaw_move_jp([np.radians(-20.0)])
+    assert run_until_reached(world, arm) > 0.2  # reached: the move, not the stop
+    run(world, arm, 500)
+    q, _, effort = world.measured_js()
+    assert q[k] == pytest.approx(0.0, abs=0.02)  # on the stop (its soft contact: -0.017)
+    assert effort[k] < -0.05, effort[k]  # [N m] closing, against the stop (-0.084)
+    assert arm.state is State.ENABLED
     # An effort opens the jaw, then holds it on its stop (no limit fault, as an effort mode).
     arm.jaw_servo_jf([0.05])
     Q = run(world, arm, 300)
@@ -195,8 +204,9 @@ def test_psm_jaw_moves_closes_takes_an_effort_and_is_refused_without_a_tool(psm)
         with pytest.raises(Refused, match=f"{verb} refused: the tool is absent"):
             send([0.2])
     arm.emulate_tool_present(True)
-    with pytest.raises(Refused, match=r"position 1.5 rad outside the jaw's limits"):
-        arm.jaw_move_jp([1.5])
+    for beyond in (1.5, np.radians(-21.0)):  # past open; past the dVRK's squeeze
+        with pytest.raises(Refused, match=r"position -?\d.* rad outside the jaw's commanded"):
+            arm.jaw_move_jp([beyond])
     assert arm.state is State.ENABLED
 
 
@@ -236,8 +246,16 @@ def test_the_controller_seed_law_from_a_servo_ci_holds_200_n_per_m(mtm):
         world.step()
     dz = world.measured_cp()[2, 3] - T0[2, 3]
     assert dz == pytest.approx(0.010, abs=0.5e-3), f"{dz * 1e3:.2f} mm"
+    # Per side: the positive side's gains as stiffness, the negative's as stiffness_negative.
+    changes = seed_law(impedance(T0, k=(0, 0, 200.0), k_neg=(0, 0, 2000.0)))[0]
+    assert changes["stiffness"][2] == 200.0 and changes["stiffness_negative"][2] == 2000.0
+    biased = impedance(T0, k=(0, 0, 200.0)).gains["position"]
+    biased[1, 2, 2] = 1.0  # position_positive.bias.z: the law has one feed-forward
     for goal, words in (
-        (impedance(T0, k=(0, 0, 200.0), k_neg=(0, 0, 2000.0)), "position_negative.p.z = -2000"),
+        (
+            ImpedanceGoal(np.eye(3), T0[:3, 3], np.eye(3), biased, np.zeros((2, 4, 3))),
+            "position_negative.bias.z = 0 and position_positive.bias.z = 1 differ",
+        ),
         (
             ImpedanceGoal(
                 np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]]),

@@ -146,6 +146,8 @@ PYBIND11_MODULE(_compiled, m) {
       .def_readwrite("inertia", &ImpedanceLaw::inertia)
       .def_readwrite("nullspace_stiffness", &ImpedanceLaw::nullspace_stiffness)
       .def_readwrite("nullspace_damping", &ImpedanceLaw::nullspace_damping)
+      .def_readwrite("stiffness_negative", &ImpedanceLaw::stiffness_negative)
+      .def_readwrite("damping_negative", &ImpedanceLaw::damping_negative)
       .def_readwrite("use_ratio", &ImpedanceLaw::use_ratio)
       .def_readwrite("shaped", &ImpedanceLaw::shaped)
       .def_readwrite("modal", &ImpedanceLaw::modal)

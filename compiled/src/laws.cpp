@@ -89,6 +89,25 @@ void refresh_impedance(ImpedanceLaw& law, int n) {
     law.c_ratio = 4.0 * z.array() * z.array() * law.K.array();
     law.Z2 = 2.0 * (z * z.transpose()).array().sqrt();
   }
+  law.sided = law.stiffness_negative.present || law.damping_negative.present;
+  if (law.sided) {  // CartesianImpedance._side_gains
+    law.K_pos = law.K;
+    law.K_neg = law.K;
+    if (law.stiffness_negative.present) law.K_neg = law.stiffness_negative.value;
+    if (!law.use_ratio) {
+      law.D_pos = law.damping.value;
+      law.D_neg = law.D_pos;
+      if (law.damping_negative.present) law.D_neg = law.damping_negative.value;
+    } else if (law.shaped) {
+      const Vec6& z = law.damping_ratio.value;
+      law.D_pos = 2.0 * z.array() * (law.inertia.value.array() * law.K_pos.array()).sqrt();
+      law.D_neg = 2.0 * z.array() * (law.inertia.value.array() * law.K_neg.array()).sqrt();
+    } else {
+      const Vec6& z = law.damping_ratio.value;
+      law.c_pos = 4.0 * z.array() * z.array() * law.K_pos.array();
+      law.c_neg = 4.0 * z.array() * z.array() * law.K_neg.array();
+    }
+  }
   const Vec& Kn = law.nullspace_stiffness.value;
   const Vec& Dn = law.nullspace_damping.value;
   law.null_on = n > 6 && ((Kn.array() != 0.0).any() || (Dn.array() != 0.0).any());
@@ -139,7 +158,8 @@ void impedance_torque(ImpedanceLaw& law, const Terms& terms, const Vec& q, const
   const int n = static_cast<int>(q.size());
   bool moved = false;
   step_filters({&law.stiffness, &law.damping, &law.damping_ratio, &law.inertia,
-                &law.nullspace_stiffness, &law.nullspace_damping},
+                &law.nullspace_stiffness, &law.nullspace_damping, &law.stiffness_negative,
+                &law.damping_negative},
                dt, &moved);
   if (moved) refresh_impedance(law, n);
   const Mat& J = terms.J;
@@ -148,6 +168,17 @@ void impedance_torque(ImpedanceLaw& law, const Terms& terms, const Vec& q, const
   law.ne.tail<3>() = log3_of(target.oMd.topLeftCorner<3, 3>(), terms.oMee.topLeftCorner<3, 3>());
   law.ne_dot.noalias() = J.lazyProduct(v);
   law.ne_dot = target.v_d - law.ne_dot;
+  if (law.sided) {  // the side of each axis' error: e_i > tolerance (-e_i < -tol) positive
+    for (int i = 0; i < 6; ++i) {
+      const bool positive = law.ne[i] < -kSideTolerance;
+      law.K[i] = positive ? law.K_pos[i] : law.K_neg[i];
+      if (law.damping_from_lambda) {
+        law.c_ratio[i] = positive ? law.c_pos[i] : law.c_neg[i];
+      } else {
+        law.D[i] = positive ? law.D_pos[i] : law.D_neg[i];
+      }
+    }
+  }
   if (law.q_null.size() != n) law.q_null = q;
   // s: the joint torque added to J^T F (posture tau_0, gravity); b, r: what the task force
   // cancels (C v - tau_0 and Jdot v - a_d; feed-forward).

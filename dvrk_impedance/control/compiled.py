@@ -24,6 +24,8 @@ _FILTERS = {
         "inertia",
         "nullspace_stiffness",
         "nullspace_damping",
+        "stiffness_negative",
+        "damping_negative",
     ),
     "joint_pd": ("stiffness", "damping"),
     "computed_torque": ("stiffness", "damping"),

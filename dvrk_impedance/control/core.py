@@ -125,6 +125,8 @@ class Controller:
             inertia=list(v["inertia"]) or None,
             nullspace_stiffness=v["nullspace_stiffness"],
             nullspace_damping=v["nullspace_damping"],
+            stiffness_negative=list(v["stiffness_negative"]) or None,
+            damping_negative=list(v["damping_negative"]) or None,
         )
 
     def _build_laws(self, v):

@@ -11,12 +11,16 @@ import numpy as np
 import pinocchio as pin
 
 from dvrk_impedance.control.laws import UNCHANGED, Law
-from dvrk_impedance.control.limits import validate_gain
+from dvrk_impedance.control.limits import GainFilter, validate_gain
 from dvrk_impedance.control.task_space import TaskInertia, modal_damping_from_factor
 
 __all__ = ["CartesianImpedance", "DAMPING_DESIGNS"]
 
 DAMPING_DESIGNS = ("diagonal", "modal")
+# Per-side gains: e_i > SIDE_TOLERANCE [m or rad] is the positive side. At the spring's centre
+# the orientation error is rounding (log3 of R R^T: 1e-17, of either sign, engine-dependent),
+# which must not pick a side; the dVRK's e_i > 0, but for noise 1e-5 of a micrometre.
+SIDE_TOLERANCE = 1e-12
 
 
 def _block_diagonal(W, k):
@@ -58,6 +62,14 @@ class CartesianImpedance(Law):
     projected with N^T = I - J^T J^T#, J^T# = Lambda J M^-1 (dynamically consistent), so the
     posture torque produces no task-space acceleration. q_null defaults to the first q.
 
+    Per side (the dVRK's servo_ci, its osaCartesianImpedanceController): stiffness_negative
+    and damping_negative (6,) give the gains of the negative side of each axis; each period,
+    axis i takes the positive side's (stiffness, damping) where e_i > 0 and the negative
+    side's where e_i <= 0 (0 within SIDE_TOLERANCE; base axes; the side by the pose error,
+    the damping with it). With a damping ratio, the side's D follows the side's K. None:
+    the side is the positive one (symmetric, the law above unchanged). One side stiff and
+    the other 0 makes a wall.
+
     Lambda: eigenvalues capped at max_task_inertia near singularities (see TaskInertia).
     Gains change through first-order filters (gain_time_constant [s]). After each call,
     ``e``, ``e_dot``, ``F``, ``damping`` and ``Lambda`` hold the last cycle's values.
@@ -76,6 +88,8 @@ class CartesianImpedance(Law):
         nullspace_stiffness=0.0,
         nullspace_damping=0.0,
         q_null=None,
+        stiffness_negative=None,
+        damping_negative=None,
         use_gravity_compensation=True,
         use_feedforward=True,
         damping_design="diagonal",
@@ -100,6 +114,7 @@ class CartesianImpedance(Law):
         self.q_null = None
         self._inertia = None  # filter of M_d; None: M_d = Lambda
         self._use_ratio = True  # damping from damping_ratio, else given
+        self._sides = None  # per-side gains (_refresh), None while symmetric
         # Per-cycle buffers. y = [-e; -e_dot] and W = [diag(K), diag(D)] (6x12): K e + D e_dot
         # in one product.
         self._y = np.zeros(12)
@@ -120,6 +135,8 @@ class CartesianImpedance(Law):
             inertia=inertia,
             nullspace_stiffness=nullspace_stiffness,
             nullspace_damping=nullspace_damping,
+            stiffness_negative=stiffness_negative,
+            damping_negative=damping_negative,
         )
         if q_null is not None:
             self.set_posture(q_null)
@@ -183,14 +200,19 @@ class CartesianImpedance(Law):
         inertia=UNCHANGED,
         nullspace_stiffness=UNCHANGED,
         nullspace_damping=UNCHANGED,
+        stiffness_negative=UNCHANGED,
+        damping_negative=UNCHANGED,
     ):
         """Change gains; every argument is validated before any is applied (atomic).
 
         stiffness K (6,) [N/m x3, N m/rad x3]; damping D (6,) [N s/m x3, N m s/rad x3] or
         damping_ratio zeta (scalar or (6,)); giving one selects that damping mode. inertia
         M_d (6,) > 0 [kg x3, kg m^2 x3] or None / empty (M_d = Lambda). nullspace_stiffness,
-        nullspace_damping: (n,) or scalar [N m/rad, N m s/rad]. Numeric changes pass through
-        the gain filter; damping/inertia mode switches jump.
+        nullspace_damping: (n,) or scalar [N m/rad, N m s/rad]. stiffness_negative,
+        damping_negative: (6,) the negative side's K and D (see the class docstring), None or
+        empty: as the positive side; damping_negative needs a given damping. Numeric changes
+        pass through the gain filter (a side that appears starts from the positive side's
+        applied gain; one that goes jumps to it); damping/inertia mode switches jump.
         """
         given = (damping is not UNCHANGED and damping is not None) and (
             damping_ratio is not UNCHANGED and damping_ratio is not None
@@ -225,10 +247,35 @@ class CartesianImpedance(Law):
         ):
             if value is not UNCHANGED:
                 new[name] = validate_gain(name, value, self.n, allow_scalar=True)
+        drop, sided = set(), {}
+        for name, value in (
+            ("stiffness_negative", stiffness_negative),
+            ("damping_negative", damping_negative),
+        ):
+            if value is UNCHANGED:
+                sided[name] = name in self._filters
+            elif value is None or np.size(value) == 0:
+                drop.add(name)
+                sided[name] = False
+            else:
+                new[name] = validate_gain(name, value, 6)
+                sided[name] = True
+        if use_ratio and sided["damping_negative"]:
+            raise ValueError(
+                "gain damping_negative: a damping per side needs a given damping (with "
+                "damping_ratio, each side's damping follows its stiffness)"
+            )
         # The damping mode switch jumps: a filtered blend of D and zeta has no meaning.
         if use_ratio != self._use_ratio:
-            snap.update(("damping", "damping_ratio"))
+            snap.update(("damping", "damping_ratio", "damping_negative"))
         # Everything validated: apply.
+        for name in drop:
+            self._filters.pop(name, None)
+        for name, positive in (("stiffness_negative", "stiffness"),
+                               ("damping_negative", "damping")):  # fmt: skip
+            if name in new and name not in self._filters:  # from the positive side's gain
+                start = self._filters[positive].value if positive in self._filters else new[name]
+                self._filters[name] = GainFilter(start, self.gain_time_constant)
         self._commit(new, snap)
         self._use_ratio = use_ratio
         self._inertia = self._filters["inertia"] if shaped else None
@@ -253,9 +300,38 @@ class CartesianImpedance(Law):
         self._W_stiffness[:] = K
         if self._damping is not None:
             self._W_damping[:] = self._damping
+        sided = "stiffness_negative" in f or "damping_negative" in f
+        self._sides = self._side_gains(f, K) if sided else None
         Kn, Dn = f["nullspace_stiffness"].value, f["nullspace_damping"].value
         self._null_on = self.n > 6 and bool(Kn.any() or Dn.any())
         self._joint_map = self._build_joint_map(Kn, Dn)
+
+    def _side_gains(self, f, K):
+        """(negative, positive) per-period constants of each side: K, and D (given or from
+        zeta and M_d) or c = 4 zeta^2 K (D from Lambda), with the formulas of _refresh."""
+        K_neg = f["stiffness_negative"].value if "stiffness_negative" in f else K
+        sides = {"K": (K_neg, K), "D": None, "c": None}
+        if not self._use_ratio:
+            D = f["damping"].value
+            sides["D"] = (f["damping_negative"].value if "damping_negative" in f else D, D)
+        elif self._inertia is not None:
+            z, M_d = f["damping_ratio"].value, self._inertia.value
+            sides["D"] = tuple(2.0 * z * np.sqrt(M_d * k) for k in (K_neg, K))
+        else:
+            z = f["damping_ratio"].value
+            sides["c"] = tuple(4.0 * z * z * k for k in (K_neg, K))
+        return sides
+
+    def _select_sides(self):
+        """The gains of the side each axis' error is on (e_i > 0: positive), this period."""
+        sides, positive = self._sides, self._ne < -SIDE_TOLERANCE  # e > tolerance
+        self._stiffness = K = np.where(positive, sides["K"][1], sides["K"][0])
+        self._W_stiffness[:] = K
+        if sides["D"] is not None:
+            self._damping = D = np.where(positive, sides["D"][1], sides["D"][0])
+            self._W_damping[:] = D
+        else:
+            self._c_ratio = np.where(positive, sides["c"][1], sides["c"][0])
 
     def _build_joint_map(self, Kn, Dn):
         """G (2n+6, 5n+12) with G x = [s; b; r] for x = [q; v; q_null; g; C v; Jdot v; a_d]:
@@ -307,6 +383,8 @@ class CartesianImpedance(Law):
         ne_dot = self._ne_dot
         J.dot(v, out=ne_dot)
         np.subtract(target.v_d, ne_dot, out=ne_dot)  # -e_dot = v_d - J v
+        if self._sides is not None:
+            self._select_sides()
 
         # F = Lambda (J M^-1 b - r) + ..., b the joint torque whose task acceleration the law
         # cancels (C v - tau_0), r = Jdot v - a_d: Lambda u of the class docstring.

@@ -62,6 +62,13 @@ PARAMETERS = (
          variants={"kuka": [1500.0, 1500.0, 1500.0, 100.0, 100.0, 100.0]}),
     Spec("damping", Type.DOUBLE_ARRAY, [], "impedance damping D; empty: from damping_ratio",
          _TASK_DAMPING, 0.0, MAX_DAMPING, length=6, empty_ok=True, rebuilds=GAINS),
+    Spec("stiffness_negative", Type.DOUBLE_ARRAY, [],
+         "the negative side's K per axis (e_i <= 0; stiffness: e_i > 0), as the dVRK's "
+         "servo_ci; empty: as stiffness", _TASK, 0.0, MAX_STIFFNESS, length=6, empty_ok=True,
+         rebuilds=GAINS),
+    Spec("damping_negative", Type.DOUBLE_ARRAY, [],
+         "the negative side's D per axis, with damping; empty: as damping", _TASK_DAMPING,
+         0.0, MAX_DAMPING, length=6, empty_ok=True, rebuilds=GAINS),
     Spec("damping_ratio", Type.DOUBLE, 1.0,
          "zeta: D = 2 zeta sqrt(Lambda K), or sqrt(M_d K) with inertia", "", 0.0, 10.0,
          rebuilds=GAINS),

@@ -259,14 +259,19 @@ class ControllerNode(Node):
             self.report_error(f"{topic} refused: {exc}; nothing applied")
             return
         # As parameters (through Controller.configure): dvrk-gains shows what servo_ci set.
-        result = self.set_parameters_atomically([Parameter(k, value=v) for k, v in changes.items()])
+        # (typed: an empty list, a symmetric side, has no type of its own)
+        types = {str: Parameter.Type.STRING, list: Parameter.Type.DOUBLE_ARRAY}
+        params = [Parameter(k, types[type(v)], v) for k, v in changes.items()]
+        result = self.set_parameters_atomically(params)
         if not result.successful:
             self.report_error(f"{topic} refused: {result.reason}; nothing applied")
             return
         self.controller.servo_cp(target)
         self.controller.servo_cf(bias)
         self.get_logger().info(
-            f"{topic}: stiffness {changes['stiffness']}, damping {changes['damping']}"
+            f"{topic}: stiffness {changes['stiffness']}, damping {changes['damping']}, "
+            f"negative side {changes['stiffness_negative'] or 'as positive'}, "
+            f"{changes['damping_negative'] or 'as positive'}"
         )
 
     def _order(self, names):

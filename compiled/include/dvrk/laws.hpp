@@ -42,9 +42,15 @@ struct PDBaselineLaw {
 };
 
 // Cartesian impedance with inertia shaping (CartesianImpedance's docstring has the law).
+// e_i above this [m or rad] is an axis' positive side (impedance.SIDE_TOLERANCE).
+constexpr double kSideTolerance = 1e-12;
+
 struct ImpedanceLaw {
   // configuration (pushed from the reference's set_gains)
   GainFilter stiffness, damping, damping_ratio, inertia, nullspace_stiffness, nullspace_damping;
+  // The negative side's K and D (the dVRK's servo_ci): absent (present = false), the side is
+  // the positive one; axis i takes the positive side's gains where e_i > 0, else these.
+  GainFilter stiffness_negative, damping_negative;
   bool use_ratio = true;    // damping from damping_ratio, else given
   bool shaped = false;      // M_d given (the inertia filter), else M_d = Lambda
   bool modal = false;       // damping_design "modal"
@@ -58,6 +64,9 @@ struct ImpedanceLaw {
   Mat6 Z2 = Mat6::Zero();
   bool damping_from_lambda = false;
   bool null_on = false;
+  bool sided = false;  // per-side gains: K, D (or c_ratio) picked each period from these
+  Vec6 K_neg = Vec6::Zero(), K_pos = Vec6::Zero(), D_neg = Vec6::Zero(), D_pos = Vec6::Zero();
+  Vec6 c_neg = Vec6::Zero(), c_pos = Vec6::Zero();
   // outputs of the last period
   Vec6 ne = Vec6::Zero(), ne_dot = Vec6::Zero(), F = Vec6::Zero();
   Mat6 Lambda = Mat6::Identity(), modal_D = Mat6::Zero();
