@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from setuptools import Extension, find_packages, setup
+from setuptools.command.build_ext import build_ext
 
 PACKAGE = "dvrk_impedance"
 HERE = Path(__file__).parent
@@ -125,6 +126,18 @@ def parallel_compile():
     ParallelCompile(default=os.cpu_count() or 1, needs_recompile=_needs_recompile).install()
 
 
+class BuildExt(build_ext):
+    """build_ext, whose object files go to $DVRK_COMPILED_OBJECTS when set: a build out of
+    the tree (colcon's) then reuses the objects an in-place build left there, compiling only
+    what is older than its sources (the same check as always), and links."""
+
+    def finalize_options(self):
+        super().finalize_options()
+        objects = os.environ.get("DVRK_COMPILED_OBJECTS")
+        if objects:
+            self.build_temp = objects
+
+
 def config_files():
     """data_files entries mirroring config/ under share/<package>/config."""
     groups = {}
@@ -148,6 +161,7 @@ setup(
     # ./dev installs the package (editable) with DVRK_COMPILED_INPLACE=1 and then builds the
     # core in place itself, incrementally; every other install builds it here.
     ext_modules=[] if os.environ.get("DVRK_COMPILED_INPLACE") == "1" else [compiled_extension()],
+    cmdclass={"build_ext": BuildExt},
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="dvrk_impedance developers",

@@ -43,6 +43,11 @@ def test_colcon_build_installs_executables_for_ros2_run(tmp_path):
     colcon = shutil.which("colcon", path=str(Path(sys.executable).parent)) or shutil.which("colcon")
     assert colcon, "colcon-core is part of the pinned environment"
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}:{os.environ['PATH']}")
+    # The core's objects from ./dev's in-place build are reused (only what is out of date is
+    # compiled): this checks what colcon installs; ./dev and test_compiled check the build.
+    objects = sorted((ROOT / "build").glob("temp.*/compiled/src"))
+    if objects:
+        env["DVRK_COMPILED_OBJECTS"] = str(objects[-1].parents[1])
     subprocess.run(
         [colcon, "--log-base", str(tmp_path / "log"), "build", "--base-paths", str(ROOT),
          "--build-base", str(tmp_path / "build"), "--install-base", str(tmp_path / "install")],
@@ -53,12 +58,13 @@ def test_colcon_build_installs_executables_for_ros2_run(tmp_path):
     for ros_name, script, _ in executables():
         for name in (ros_name, script):
             assert (lib / name).is_file() and os.access(lib / name, os.X_OK), name
+    site = next((prefix / "lib").glob("python3*/site-packages"))
+    assert list((site / PACKAGE).glob("_compiled*.so")), "the compiled core is installed"
     share = prefix / "share"
     assert (share / "ament_index/resource_index/packages" / PACKAGE).is_file()
     assert (share / PACKAGE / "package.xml").is_file()
     assert (share / PACKAGE / "config/robots/mtm.yaml").is_file()
     # `ros2 run dvrk_impedance describe kuka` from the install, finding config/ through ament.
-    site = next((prefix / "lib").glob("python3*/site-packages"))
     run_env = dict(env, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(prefix))
     out = subprocess.run(
         [str(lib / "describe"), "kuka"],

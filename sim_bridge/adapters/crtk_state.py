@@ -7,12 +7,21 @@ import threading
 
 import numpy as np
 
+from dvrk_impedance.bags.cdr import Template
 from dvrk_impedance.ros import conversions as cv
 
 # What a recording holds of ours (setpoint_cp is recorded as it arrives: in effort mode, the
 # controller's); the rest is published only to subscribers.
 RECORDED = ("measured_js", "measured_cp", "measured_cv", "spatial/measured_cf", "goal_reached")
 GRIPPER_RANGE = (0.0, np.radians(60.0))  # [rad] the MTM gripper's travel
+TEMPLATED = (
+    "measured_js",
+    "measured_cp",
+    "local/measured_cp",
+    "measured_cv",
+    "spatial/measured_cf",
+    "body/measured_cf",
+)
 
 
 def _body(R: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -67,6 +76,14 @@ class StatePublisher:
                 msg.header.frame_id = sim.frame_id
         for topic in ("measured_js", "setpoint_js"):
             self.msgs[topic].name = list(sim.world.joint_names)
+        n = len(sim.world.joint_names)
+        self.msgs["measured_js"].position = self.msgs["measured_js"].velocity = [0.0] * n
+        self.msgs["measured_js"].effort = [0.0] * n
+        # The period's measurements as CDR templates (fixed layouts): per state only the stamp
+        # and the doubles are written, published and recorded as bytes (no message built).
+        self.templates = {
+            t: Template(self.msgs.pop(t), _type_name(topics[t])) for t in TEMPLATED if t in topics
+        }
         if self.has_gripper:
             self.msgs["gripper/measured_js"].name = ["gripper"]
         if self.jaw is not None:
@@ -130,16 +147,19 @@ class StatePublisher:
             if msg is not None and hasattr(msg, "header"):
                 cv.set_stamp(msg.header, stamp)
         if "cp" in s:
+            pose = cv.pose_values(s["cp"])
             for topic in ("measured_cp", "local/measured_cp"):
-                self._pose_topic(topic, listened, s["cp"])
+                if topic in listened:
+                    self._publish_values(topic, stamp, pose)
         if "setpoint_cp" in s:
             for topic in ("setpoint_cp", "local/setpoint_cp"):
-                self._pose_topic(topic, listened, s["setpoint_cp"])
+                if topic in listened:
+                    cv.fill_pose(msgs[topic].pose, s["setpoint_cp"])
+                    self._publish(topic)
         if "cv" in s and "measured_cv" in listened:
-            cv.fill_twist(msgs["measured_cv"].twist, s["cv"])
-            self._publish("measured_cv")
+            self._publish_values("measured_cv", stamp, s["cv"])
         if "cf" in s:
-            self._wrenches(listened, s)
+            self._wrenches(listened, s, stamp)
         if "J" in s:
             self._jacobians(listened, s)
         if "setpoint_js" in s:
@@ -155,23 +175,13 @@ class StatePublisher:
         if s.get("jaw_setpoint") is not None:
             cv.fill_joint_state(msgs["jaw/setpoint_js"], *s["jaw_setpoint"])
             self._publish("jaw/setpoint_js")
-        js = msgs["measured_js"]
-        cv.set_stamp(js.header, stamp)
-        cv.fill_joint_state(js, *s["js"])
-        self._publish("measured_js")
+        self._publish_values("measured_js", stamp, *s["js"])
 
-    def _pose_topic(self, topic: str, listened, T) -> None:
-        if topic in listened:
-            cv.fill_pose(self.msgs[topic].pose, T)
-            self._publish(topic)
-
-    def _wrenches(self, listened, s) -> None:
+    def _wrenches(self, listened, s, stamp: int) -> None:
         if "spatial/measured_cf" in listened:
-            cv.fill_wrench(self.msgs["spatial/measured_cf"].wrench, s["cf"])
-            self._publish("spatial/measured_cf")
+            self._publish_values("spatial/measured_cf", stamp, s["cf"])
         if "body/measured_cf" in listened:
-            cv.fill_wrench(self.msgs["body/measured_cf"].wrench, _body(s["cp"][:3, :3], s["cf"]))
-            self._publish("body/measured_cf")
+            self._publish_values("body/measured_cf", stamp, _body(s["cp"][:3, :3], s["cf"]))
 
     def _jacobians(self, listened, s) -> None:
         J = s["J"]
@@ -187,6 +197,12 @@ class StatePublisher:
         pub, msg = self.pubs[topic], self.msgs[topic]
         pub.publish(msg)
         self.sim.record(pub, msg)
+
+    def _publish_values(self, topic: str, stamp: int, *runs) -> None:
+        """A templated topic: its bytes at `stamp` [ns] with these float64 runs."""
+        pub, data = self.pubs[topic], self.templates[topic].fill(stamp, *runs)
+        pub.publish(data)
+        self.sim.record(pub, data)
 
     # --- events -------------------------------------------------------------------------
 

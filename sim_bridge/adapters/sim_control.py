@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dvrk_impedance.bags.cdr import Template
 from dvrk_impedance.ros import conversions as cv
 from sim_bridge.parameters import check_push
 from sim_bridge.world import CommandError
@@ -39,7 +40,7 @@ class SimControl:
         sim.recorded(f"{ns}/sim/applied_wrench", "geometry_msgs/msg/WrenchStamped")
         for name, pub in self.pub_objects.items():
             sim.recorded(f"/sim/{name}/measured_cp", "geometry_msgs/msg/PoseStamped", pub)
-        self.msg_clock = Clock()
+        self.clock = Template(Clock(), "rosgraph_msgs/msg/Clock")  # the time is its stamp
         self.msg_objects = {name: PoseStamped() for name in sim.world.objects}
         for msg in self.msg_objects.values():
             msg.header.frame_id = sim.frame_id
@@ -48,8 +49,7 @@ class SimControl:
     def publish_state(self, t_ns: int) -> None:
         sim = self.sim
         if sim.listening(self.pub_clock):
-            self.msg_clock.clock.sec, self.msg_clock.clock.nanosec = divmod(t_ns, cv.NS)
-            self.pub_clock.publish(self.msg_clock)
+            self.pub_clock.publish(self.clock.fill(t_ns))
         objects = [n for n, pub in self.pub_objects.items() if sim.listening(pub)]
         if not objects:
             return
