@@ -30,6 +30,7 @@ def bounce(*, delay: float, passivity: bool, max_damping: float = 100.0, max_for
         power_scale=1.0,
     )  # fmt: skip
     x, v = -0.005, V0
+    x_sd_last = None
     f_e = np.zeros(3)
     sent, damping = [], []
     for k in range(4000):
@@ -40,12 +41,17 @@ def bounce(*, delay: float, passivity: bool, max_damping: float = 100.0, max_for
         T_psm = ch.command(t, f_e, DT)
         x_sd = -1.0 if T_psm is None else T_psm[0, 3]
         f_e = np.array([-K_WALL * max(x_sd, 0.0), 0.0, 0.0])  # the wall pushes back (-x)
+        if T_psm is not None:
+            if x_sd_last is not None:  # the command's motion, against the force it met
+                ch.observe_psm(f_e, [x_sd - x_sd_last, 0.0, 0.0])
+            x_sd_last = x_sd
         ch.send_feedback(t, f_e)
         f = ch.feedback(t, np.array([v, 0.0, 0.0]), DT)
         sent.append(f)
         damping.append(ch.mtm_end.damping)
         v += f[0] / MASS * DT  # semi-implicit Euler: itself energy-neutral on a spring
         x += v * DT
+        ch.observe(f, [v * DT, 0.0, 0.0])  # the motion f made
         if x < -0.01 and v < 0:
             break
     return abs(v), np.array(sent), np.array(damping)
@@ -63,10 +69,10 @@ def test_delay_makes_the_bounce_gain_energy_and_the_layer_stops_it():
         passive, forces, _ = bounce(delay=delay, passivity=True)
         print(f"delay {delay}: speed after {plain:.4f} m/s without, {passive:.4f} with the layer")
         assert plain > 1.2 * V0  # the delayed spring gave back energy it never got
-        # Never more than it came in with, but for the velocity's one-period sampling (the
-        # damper answers v_k, the mass moves at v_k+1): 1.1 % at 50 ms, also with no bound
-        # on the damper.
-        assert passive <= 1.02 * V0
+        # Never more than it came in with: the observers count the work of the force on the
+        # motion it made (measured 0.988..0.994 V0; counted on the velocity it answered
+        # instead, v_k for a motion at v_k+1, it was 1.011 V0 at 50 ms).
+        assert passive <= 1.001 * V0
         assert np.all(np.linalg.norm(forces, axis=1) <= 5.0 + 1e-9)
 
 

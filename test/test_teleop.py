@@ -157,9 +157,12 @@ class Rig:
             assert time.monotonic() < deadline, f"{arm} did not settle{said(self.procs)}"
 
 
-def start_rig(start_node, peer, *, scene: str = "", state_rate: float = 200.0, **teleop):
+def start_rig(
+    start_node, peer, *, scene: str = "", state_rate: float = 200.0, mtm_robot="mtm", **teleop
+):
+    """Both simulators and dvrk-teleop; mtm_robot the MTM's description (a path: as /MTMR)."""
     sim = dict(SIM, state_rate=state_rate)
-    mtm = start_node("dvrk-sim", robot="mtm", **sim)
+    mtm = start_node("dvrk-sim", robot=str(mtm_robot), arm="MTMR", **sim)
     psm = start_node("dvrk-sim", robot="psm", **sim, **({"scene": scene} if scene else {}))
     # Stalls of 0.5 s and more were seen on a loaded 2-core machine: a stall past the stale
     # timeout stops following and re-anchors it, and the PSM then lags by what the MTM moved

@@ -26,9 +26,10 @@ from test_teleop import Rig, start_rig
 from dvrk_impedance.ros import conversions as cv
 
 SCENE = str(Path(__file__).resolve().parents[1] / "config/scenes/psm_box.yaml")
-HAND_F, HAND_D = 0.5, 10.0  # [N] push down the MTM's -z, [N s/m] the hand's damping
-PUSH = 4.0  # [s]: the free hand's speed is HAND_F / HAND_D = 5 cm/s, contact after ~0.7 s
+HAND_F = 0.5  # [N] the hand's push down the MTM's -z (its damping: HAND_JOINT_DAMPING)
+PUSH = 4.0  # [s]: the free hand's speed is HAND_F / hand_damping = 5 cm/s, contact after ~0.7 s
 FORCE_SCALE, SCALE = 0.1, 0.2  # the teleop's (SCALE its default)
+MAX_FORCE = 5.0  # [N] the teleop's bound on the feedback
 RECORDED = [
     f"/{arm}/{t}"
     for arm in ("MTMR", "PSM1")
@@ -36,15 +37,85 @@ RECORDED = [
 ] + ["/MTMR/spatial/servo_cf", "/PSM1/servo_cp"]
 
 
-def hand(rig: Rig, seconds: float) -> float:
-    """The operator's hand on the MTM at 200 Hz: a steady push down (MTM -z) through a
-    damper, f = F e - D v, for `seconds` of the MTM simulator's time (its stamps: a loaded
-    simulator runs slower than the wall clock); it keeps pressing after (`release` lets go).
-    A real hand is a damper. Returns the stamp [s] the push began at."""
+# The operator's hand: a steady push HAND_F down the MTM's -z, through a damper. A real
+# hand's damping acts where the handle is, at once; computed over DDS from the MTM's velocity
+# it acted late (10 ms typically, 0.45-0.66 s in the stalls of a loaded machine), and a damper
+# acting late puts energy in (D tau / m > pi / 2 is unstable: 0.18 s for 10 N s/m on the
+# MTM's 1.15 kg): the hand itself drove the MTM to 0.3 m/s with a stale velocity's "damping"
+# force. So the hand's damping is the MTM's own, in the simulator's physics: its three
+# proximal joints damped by HAND_JOINT_DAMPING (the handle held), about HAND_D along z at the
+# tip, and the push a constant wrench.
+HAND_JOINT_DAMPING = 2.5  # [N m s/rad] outer_yaw, shoulder_pitch, elbow_pitch
+HELD_JOINTS = ("outer_yaw", "shoulder_pitch", "elbow_pitch")
+
+
+@pytest.fixture(scope="module")
+def held_mtm(tmp_path_factory) -> Path:
+    """The shipped MTM's description with the hand's damping in its proximal joints."""
+    import yaml
+
+    from dvrk_impedance.model.robot import robot_path
+
+    doc = yaml.safe_load(robot_path("mtm").read_text())
+    for joint in HELD_JOINTS:
+        doc[f"JOINT {joint}"]["damping"] = HAND_JOINT_DAMPING
+    path = tmp_path_factory.mktemp("held_mtm") / "mtm_held.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="module")
+def lockstep_peak(tmp_path_factory, held_mtm) -> float:
+    """[N] the issue's reference: the contact peak of the same contact in lockstep, in one
+    process, undelayed (experiments.teleop_inprocess): the same push, the hand's damping as a
+    Cartesian damper of the MTM's controller (hand_damping, acting at once), its orientation
+    held, the same PSM arm, block, scale, force_scale and max_force."""
+    import yaml
+
+    from dvrk_impedance.experiments import checks, scenarios
+    from dvrk_impedance.experiments.teleop_inprocess import run_teleop
+    from dvrk_impedance.model.robot import config_dir
+
+    contact = config_dir() / "scenarios" / "teleop_contact.yaml"
+    doc = yaml.safe_load(contact.read_text())
+    doc.pop("quick")
+    D = hand_damping(held_mtm)
+    doc["duration"] = 0.3 + PUSH
+    doc["controller"] = {
+        "mode": "impedance", "stiffness": [0.0, 0.0, 0.0, 0.2, 0.2, 0.2],
+        "damping": [D, D, D, 0.01, 0.01, 0.01],
+    }  # fmt: skip
+    doc["events"] = [{"at": 0.3, "push": [0.0, 0.0, -HAND_F]}]
+    doc["teleop"].update(force_scale=FORCE_SCALE, max_force=MAX_FORCE)
+    scenario = scenarios.plan_document(doc, path=contact)
+    bag = tmp_path_factory.mktemp("lockstep") / "contact.mcap"
+    run_teleop(scenario.runs[0], bag)
+    tr = checks.trace_run(scenario.runs[0], bag)
+    peak = float(np.linalg.norm(tr.peer.contact, axis=1).max())
+    print(f"lockstep reference: contact peak {peak:.2f} N")
+    return peak
+
+
+def hand_damping(held: Path) -> float:
+    """[N s/m] the held MTM's damping along z at its tip, at home (its joint damping B seen
+    at the tip: (J B^-1 J^T)^-1, translation rows)."""
+    from dvrk_impedance.model.robot import load
+
+    robot = load(held)
+    J = robot.jacobian(np.array(robot.home, dtype=float))[:3]
+    B = np.diag(robot.damping)
+    return float(np.linalg.inv(J @ np.linalg.inv(B) @ J.T)[2, 2])
+
+
+def push(rig: Rig, seconds: float) -> float:
+    """The hand's push, for `seconds` of the MTM simulator's time (its stamps: a loaded
+    simulator runs slower than the wall clock), re-sent every 0.1 s; it keeps pressing after
+    (`release` lets go). Returns the stamp [s] the push began at."""
     from geometry_msgs.msg import WrenchStamped
 
     msg = WrenchStamped()
     msg.header.frame_id = "MTMR_base"
+    msg.wrench.force.z = -HAND_F
     rig.hand_msg = msg
 
     def stamp() -> float:
@@ -52,16 +123,13 @@ def hand(rig: Rig, seconds: float) -> float:
 
     t0, deadline = stamp(), time.monotonic() + 5 * seconds
     while stamp() - t0 < seconds and time.monotonic() < deadline:
-        v = cv.twist_vector(rig.last["/MTMR/measured_cv"].twist)[:3]
-        f = np.array([0.0, 0.0, -HAND_F]) - HAND_D * v
-        cv.fill_wrench(msg.wrench, np.concatenate((f, np.zeros(3))))
         rig.push.publish(msg)
-        rig.spin(0.005)
+        rig.spin(0.1)
     return t0
 
 
 def release(rig: Rig) -> None:
-    cv.fill_wrench(rig.hand_msg.wrench, np.zeros(6))
+    rig.hand_msg.wrench.force.z = 0.0
     rig.push.publish(rig.hand_msg)
 
 
@@ -141,7 +209,9 @@ if os.environ.get("DVRK_TELEOP_SWEEP"):
     "teleop node and the arms is outside what its observers see",
 )
 @pytest.mark.parametrize("delay, loaded", CASES, ids=[f"{d}s{'-loaded' * b}" for d, b in CASES])
-def test_force_feedback_contact_is_felt_and_stable(start_node, peer, recorder, delay, loaded):
+def test_force_feedback_contact_is_felt_and_stable(
+    start_node, peer, recorder, held_mtm, lockstep_peak, delay, loaded
+):
     """Over DDS in realtime, with `delay` added each way and the passivity layer on (the
     default): contact felt, MTM never faster than 1.5x the hand's speed, the channel's energy
     never under -1 mJ, the coupled loop at rest at the end; with a busy loop alongside too."""
@@ -150,9 +220,10 @@ def test_force_feedback_contact_is_felt_and_stable(start_node, peer, recorder, d
         start_node,
         peer,
         scene=SCENE,
+        mtm_robot=held_mtm,
         state_rate=100.0,
         force_scale=FORCE_SCALE,
-        max_force=5.0,
+        max_force=MAX_FORCE,
         period=0.005,
         delay=delay,
     )
@@ -172,7 +243,7 @@ def test_force_feedback_contact_is_felt_and_stable(start_node, peer, recorder, d
     rig.spin(0.5)  # gravity compensation on, the MTM free
     busy = BusyLoop() if loaded else None
     try:
-        t_start = hand(rig, PUSH)  # a stamp: the realtime simulators stamp with the ROS clock
+        t_start = push(rig, PUSH)  # a stamp: the realtime simulators stamp with the ROS clock
     finally:
         if busy is not None:
             busy.stop()
@@ -235,8 +306,9 @@ def test_force_feedback_contact_is_felt_and_stable(start_node, peer, recorder, d
     # Pressing at rest, the hand's push is what the MTM feels: HAND_F / FORCE_SCALE at the
     # PSM. Its peak within 1.5x of that (the loops that diverged here peaked at 30-80 N).
     assert contact.max() < 1.5 * HAND_F / FORCE_SCALE
-    assert np.median(before) > 0.6 * HAND_F / HAND_D
-    assert speed[pushing].max() < 1.5 * HAND_F / HAND_D  # never faster than the hand drives it
+    commanded = HAND_F / hand_damping(held_mtm)  # [m/s] the free hand's speed
+    assert 0.6 * commanded < np.median(before) < 1.4 * commanded
+    assert speed[pushing].max() < 1.5 * commanded  # never faster than the hand drives it
     assert np.median(during) < 0.5 * np.median(before)
     assert channel.min() > -1e-3  # [J] the channel made no energy of its own
     assert late.max() < 0.2 * settle.max() + 1e-7

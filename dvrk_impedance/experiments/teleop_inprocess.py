@@ -245,16 +245,25 @@ class TeleopRun:
         )  # fmt: skip
         self.dt = self.psm_world.control_period
         self.following = False  # the channel carries commands (reset on every change)
+        self.p_mtm: np.ndarray | None = None  # (3,) [m] the MTM tip at the last period
+        self.f_mtm = np.zeros(3)  # [N] the feedback force it got then
+        self.p_psm: np.ndarray | None = None  # (3,) [m] the PSM command of the last period
         self.dropped = 0  # non-finite PSM wrenches not fed back
         self.errors: list[str] = []  # what the PSM's arm refused, what was dropped
         self.states: list[tuple[float, str]] = []  # (t, teleop state text) on every change
 
-    def _feedback(self, t: float, cf_psm: np.ndarray, v_mtm: np.ndarray) -> np.ndarray:
+    def _feedback(self, t: float, cf_psm: np.ndarray, v_mtm: np.ndarray, p_mtm=None) -> np.ndarray:
         """The wrench for the MTM this period: the scaled contact force while following,
         through the channel (delayed, made passive against the MTM tip's velocity v_mtm (3,)
-        [m/s]), zero otherwise (clutched: the MTM free of it); a non-finite one is dropped."""
+        [m/s]; its observer counts the last period's force on the tip's motion since, p_mtm
+        (3,) [m] where the tip is now), zero otherwise (clutched: the MTM free of it); a
+        non-finite one is dropped."""
         s = self.spec
         w = np.zeros(6)
+        if p_mtm is not None:
+            if self.p_mtm is not None:
+                self.channel.observe(self.f_mtm, p_mtm - self.p_mtm)
+            self.p_mtm = np.array(p_mtm, dtype=float)
         if s.force_feedback and self.teleop.state is TeleopState.FOLLOWING:
             try:
                 self.feedback = feedback_wrench(
@@ -265,6 +274,7 @@ class TeleopRun:
                 self.errors.append(f"feedback dropped ({self.dropped} so far): {exc}")
             self.channel.send_feedback(t, self.feedback[:3])
             w[:3] = self.channel.feedback(t, v_mtm, self.dt)
+        self.f_mtm = w[:3].copy()
         return w
 
     def _teleop(self, t: float, T_mtm, T_psm, q_psm, cf_psm, topics, t_ns) -> None:
@@ -281,6 +291,7 @@ class TeleopRun:
         if cmd.following != self.following:  # nothing in flight survives a stop or a start
             self.channel.reset()
             self.following = cmd.following
+            self.p_mtm = self.p_psm = None
         try:
             if cmd.psm_hold:
                 self.psm.hold()
@@ -290,6 +301,9 @@ class TeleopRun:
                 self.channel.send_command(t, cmd.psm_servo_cp)
             T_cmd = self.channel.command(t, cf_psm[:3], self.dt) if cmd.following else None
             if T_cmd is not None:
+                if self.p_psm is not None:  # lockstep: this period's force on this motion
+                    self.channel.observe_psm(cf_psm[:3], T_cmd[:3, 3] - self.p_psm)
+                self.p_psm = T_cmd[:3, 3].copy()
                 self.psm.servo_cp(T_cmd)
                 topics.write(f"/{self.psm_arm_name}/servo_cp", t_ns, topics.pose(T_cmd))
         except Refused as exc:
@@ -338,7 +352,7 @@ class TeleopRun:
                     break
                 t = t_ns * 1e-9
                 self._teleop(t, T_m, T_p, q_p, cf_p, topics, t_ns)
-                w = self._feedback(t, cf_p, mtm_w.measured_cv()[:3])
+                w = self._feedback(t, cf_p, mtm_w.measured_cv()[:3], T_m[:3, 3])
                 self.controller.servo_cf(w)
                 topics.write(controller_servo_cf(self.mtm_arm), t_ns, w)
                 while gains and t_ns >= round(float(gains[0]["at"]) * 1e9):

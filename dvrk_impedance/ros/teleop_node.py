@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
 
 import numpy as np
 
@@ -59,6 +60,16 @@ class TeleopNode:
             power_scale=float(p["force_scale"]) / self.teleop.s.scale,
         )  # fmt: skip
         self.v_mtm = np.zeros(3)  # [m/s] the MTM tip's measured velocity, MTM base
+        self.v_stamp_ns = 0  # [ns] its stamp
+        # The passivity observers' samples, (stamp [ns], (3,)) each, paired by their stamps:
+        # the MTM tip's positions [m] as they arrive with the forces sent it [N], the PSM's
+        # contact forces [N] as they arrive with the positions commanded it [m].
+        self.mtm_samples: list[tuple[int, np.ndarray]] = []
+        self.mtm_last: tuple[int, np.ndarray] | None = None
+        self.sent: deque[tuple[int, np.ndarray]] = deque(maxlen=1000)
+        self.cf_samples: list[tuple[int, np.ndarray]] = []
+        self.psm_last: tuple[int, np.ndarray] | None = None
+        self.commanded: deque[tuple[int, np.ndarray]] = deque(maxlen=1000)
         self.following = False  # the channel carries commands (reset on every change)
         self.last_tick: float | None = None
         mtm, psm = f"/{p['mtm']}", f"/{p['psm']}"
@@ -73,7 +84,7 @@ class TeleopNode:
         t = self.teleop
         sub = node.create_subscription
         self._subs = [
-            sub(PoseStamped, f"{mtm}/measured_cp", lambda m: self._pose(t.mtm, m), qos),
+            sub(PoseStamped, f"{mtm}/measured_cp", self._on_mtm_cp, qos),
             sub(PoseStamped, f"{psm}/measured_cp", lambda m: self._pose(t.psm, m), qos),
             sub(JointState, f"{psm}/measured_js", self._on_psm_js, qos),
             sub(TwistStamped, f"{mtm}/measured_cv", self._on_mtm_cv, qos),
@@ -138,13 +149,19 @@ class TeleopNode:
 
     # --- inputs -------------------------------------------------------------------------
 
-    def _pose(self, arm, msg) -> None:
+    def _pose(self, arm, msg) -> bool:
         try:
             arm.pose = cv.pose_matrix(msg.pose)
         except ValueError as exc:
             self._say(self.pub_warning, f"{arm.name}/measured_cp dropped: {exc}")
-            return
+            return False
         arm.pose_time = time.monotonic()
+        return True
+
+    def _on_mtm_cp(self, msg) -> None:
+        if self._pose(self.teleop.mtm, msg):
+            p = self.teleop.mtm.pose[:3, 3].copy()
+            self.mtm_samples.append((cv.stamp_ns(msg.header.stamp), p))
 
     def _op(self, arm, msg) -> None:
         arm.state, arm.is_homed, arm.is_busy = msg.state, msg.is_homed, msg.is_busy
@@ -161,6 +178,7 @@ class TeleopNode:
         w = cv.wrench_vector(msg.wrench)
         if np.all(np.isfinite(w)):
             self.cf_psm = w
+            self.cf_samples.append((cv.stamp_ns(msg.header.stamp), w[:3].copy()))
             return
         self.dropped += 1
         self._say(
@@ -173,6 +191,7 @@ class TeleopNode:
         v = cv.twist_vector(msg.twist)[:3]
         if np.all(np.isfinite(v)):
             self.v_mtm = v
+            self.v_stamp_ns = cv.stamp_ns(msg.header.stamp)
 
     def _on_operator(self, msg) -> None:
         self.teleop.operator_present = bool(msg.data)
@@ -196,6 +215,12 @@ class TeleopNode:
         if cmd.following != self.following:  # nothing in flight survives a stop or a start
             self.channel.reset()
             self.following = cmd.following
+            self.sent.clear()
+            self.commanded.clear()
+            self.mtm_last = self.psm_last = None
+        if not cmd.following:
+            self.mtm_samples.clear()
+            self.cf_samples.clear()
         stamp = self.node.get_clock().now().nanoseconds
         if cmd.psm_hold:
             self.pub_hold.publish(self._Empty())
@@ -212,7 +237,10 @@ class TeleopNode:
             cv.set_stamp(self.msg_cp.header, stamp)
             cv.fill_pose(self.msg_cp.pose, T_cmd)
             self.pub_servo_cp.publish(self.msg_cp)
+            self.commanded.append((stamp, T_cmd[:3, 3].copy()))
             self._jaw(stamp)
+        if cmd.following:
+            self._observe_psm()
         if self.p["force_feedback"]:
             self._feedback(t.state, stamp, now, dt)
         if cmd.changed:
@@ -262,10 +290,49 @@ class TeleopNode:
                 self.dropped += 1
                 self._say(self.pub_error, f"feedback dropped ({self.dropped} so far): {exc}")
             self.channel.send_feedback(now, w[:3])
-            w[:3] = self.channel.feedback(now, self.v_mtm, dt)
+            self._observe()
+            v_age = max(stamp - self.v_stamp_ns, 0) * 1e-9
+            w[:3] = self.channel.feedback(now, self.v_mtm, dt, v_age=v_age)
+            self.sent.append((stamp, w[:3].copy()))
         cv.set_stamp(self.msg_cf.header, stamp)
         cv.fill_wrench(self.msg_cf.wrench, w)
         self.pub_cf.publish(self.msg_cf)
+
+    def _observe_psm(self) -> None:
+        """The PSM port's energy, per contact force sample since the last period: the force
+        against the command's motion since the previous sample (the command last sent before
+        each sample was measured). A stalled force stream credits nothing meanwhile."""
+        commanded = self.commanded
+        for stamp, f in self.cf_samples:
+            if self.psm_last is not None and stamp <= self.psm_last[0]:
+                continue
+            while len(commanded) > 1 and commanded[1][0] <= stamp:
+                commanded.popleft()
+            if not commanded or commanded[0][0] > stamp:
+                continue  # no command yet when it was measured
+            p = commanded[0][1]
+            if self.psm_last is not None:
+                self.channel.observe_psm(f, p - self.psm_last[1])
+            self.psm_last = (stamp, p)
+        self.cf_samples.clear()
+
+    def _observe(self) -> None:
+        """The MTM port's energy, per MTM sample since the last period: the tip's motion from
+        the previous sample under the force last sent before that sample was measured (by the
+        stamps: the sims stamp with the ROS clock, as this node does; zero before any was
+        sent). A stall of this node loses none of it: the samples wait here."""
+        sent = self.sent
+        for stamp, p in self.mtm_samples:
+            last = self.mtm_last
+            if last is not None and stamp <= last[0]:
+                continue  # not newer than the last one counted
+            if last is not None:
+                while len(sent) > 1 and sent[1][0] <= last[0]:
+                    sent.popleft()  # the oldest stays: it acts until the next arrives
+                f = sent[0][1] if sent and sent[0][0] <= last[0] else np.zeros(3)
+                self.channel.observe(f, p - last[1])
+            self.mtm_last = (stamp, p)
+        self.mtm_samples.clear()
 
     def _publish_state(self) -> None:
         t = self.teleop
@@ -296,7 +363,7 @@ def main(args: list[str] | None = None) -> int:
         except ValueError as exc:
             node.get_logger().error(f"dvrk-teleop: {exc}")
             return EXIT_BAD_INPUT
-        spin(node, lambda text: teleop._say(teleop.pub_warning, text))
+        spin(node, lambda text: teleop._say(teleop.pub_warning, text), events=True)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -55,7 +55,9 @@ class TeleopChannel:
     comparison). The energy each end takes in travels with its signal.
 
     Per period, in this order: `send_command` (the MTM's end), `command` (the PSM's end),
-    `send_feedback` (the PSM's end), `feedback` (the MTM's end)."""
+    `observe_psm` (the PSM command's motion against the contact force, per force sample),
+    `send_feedback` (the PSM's end), `observe` (the MTM's motion under the force it had, per
+    sample), `feedback` (the MTM's end)."""
 
     def __init__(
         self, *, delay: float = 0.0, feedback_delay: float = 0.0, passivity: bool = True,
@@ -97,16 +99,29 @@ class TeleopChannel:
         """f_fb (3,) [N]: the feedback force the mapping computed, MTM base."""
         self.to_mtm.send(t, (np.array(f_fb, dtype=float), self.psm_end.port.e_in))
 
-    def feedback(self, t: float, v_m, dt: float) -> np.ndarray:
+    def observe_psm(self, f_e, dp) -> None:
+        """The PSM's command (as `command` gave it) moved dp (3,) [m] (PSM base) up to a
+        contact force sample f_e (3,) [N]: the PSM port's energy
+        (`passivity.SlavePassivity.observe`)."""
+        if self.passivity:
+            self.psm_end.observe(f_e, dp)
+
+    def observe(self, f, dx) -> None:
+        """The MTM's tip moved dx (3,) [m] (MTM base) while the force f (3,) [N] it was sent
+        acted on it: the MTM port's energy (`passivity.MasterPassivity.observe`)."""
+        if self.passivity:
+            self.mtm_end.observe(f, dx)
+
+    def feedback(self, t: float, v_m, dt: float, *, v_age: float = 0.0) -> np.ndarray:
         """(3,) the force for the MTM now [N] (zero before the first arrives); v_m (3,) [m/s]
-        the MTM tip's measured velocity, MTM base."""
+        the MTM tip's measured velocity, MTM base, v_age [s] old; dt [s] until the next."""
         got = self.to_mtm.receive(t)
         if got is None:
             return np.zeros(3)
         f, e_in_psm = got
         if not self.passivity:
             return f
-        return self.mtm_end.force(f, v_m, e_in_psm, dt)
+        return self.mtm_end.force(f, v_m, e_in_psm, dt, v_age=v_age)
 
     @property
     def observed(self) -> tuple[float, float]:

@@ -18,10 +18,11 @@ PSM's power expressed at the MTM's scale (ideal, undelayed, the two cancel: a lo
 channel). Each port sums the energy that came in (E_in) and went out (E_out) and sends its
 E_in with its signal to the other side. A side's observed energy, W = E_in(other side,
 delayed) - E_out(this side) [J], negative means the delay generated energy; its controller
-then dissipates exactly that much this period: a series damper on the MTM's force
-(f = f_fb - alpha v_m, alpha <= max_damping [N s/m]), a parallel one on the PSM's command (its
-position moved back along f_e, at most as fast as the command moves). Both observers at or
-above zero make the whole channel passive: E_in_m + E_in_s - E_out_m - E_out_s >= 0.
+then keeps the side's output within what came in: a series damper on the MTM's force that
+only scales it down (f = lam f_fb, lam in [0, 1], its damping alpha <= max_damping [N s/m];
+`MasterPassivity` says why), a parallel one on the PSM's command (its position moved back
+along f_e, at most as fast as the command moves). Both observers at or above zero make the
+whole channel passive: E_in_m + E_in_s - E_out_m - E_out_s >= 0.
 
 The PSM's command offset (the position the controller gave up) is released back, at
 `drift_rate`, only while the tip is free (|f_e| under `free_force`): there moving the command
@@ -44,16 +45,34 @@ class PortEnergy:
 
     def add(self, power: float, dt: float) -> None:
         """power [W] into the channel over dt [s]."""
-        if power >= 0.0:
-            self.e_in += power * dt
+        self.add_work(power * dt)
+
+    def add_work(self, work: float) -> None:
+        """work [J] into the channel (negative: out of it)."""
+        if work >= 0.0:
+            self.e_in += work
         else:
-            self.e_out -= power * dt
+            self.e_out -= work
 
 
 class MasterPassivity:
-    """The force-feedback path at the MTM: observer and series damper.
+    """The force-feedback path at the MTM: observer and a series damper that only takes force
+    away when its velocity is late.
 
-    max_damping [N s/m] bounds the damper; max_force [N] the whole force's norm (the feedback
+    The observer counts the work of the force the MTM actually had on the motion it actually
+    made (`observe`: per sample of its tip, by the samples' stamps), not a velocity times the
+    caller's period: late or missed periods of a loaded machine then lose no energy, and a
+    simulator running slower than the wall clock (its velocities per simulated second) counts
+    none twice. The controller (`force`) is the series damper f = f_fb - alpha v_m, given
+    this period's velocity (lockstep). Over DDS the MTM's velocity is tens of milliseconds
+    old when the damper acts, and a damper acting that late on a 1 kg handle is itself a
+    source of energy (stable only while alpha tau / m < pi / 2: 100 N s/m at 50 ms is 5), so
+    with a velocity older than the period it is held to alpha <= (f_fb . v_m) / |v_m|^2,
+    that is f = lam f_fb, lam in [0, 1]: scaling the channel's own force down can never give
+    the MTM more than the channel's force would, whatever its velocity is by now, and what
+    the MTM is given stays bounded by what came in (the observer at or above zero).
+
+    max_damping [N s/m] bounds alpha; max_force [N] the whole force's norm (the feedback
     bound: the MTM's torques never exceed what the feedback alone could command)."""
 
     def __init__(self, *, max_damping: float, max_force: float):
@@ -66,33 +85,56 @@ class MasterPassivity:
 
     def reset(self) -> None:
         self.port = PortEnergy()
+        self.e_in_psm = 0.0  # [J] the PSM port's E_in, as last received
         self.observed = 0.0  # [J] W_m after the last period
         self.damping = 0.0  # [N s/m] the last alpha
-        self.deficit = 0.0  # [J] what the bounded damper could not take this period
+        self.scale = 1.0  # the last lam
+        self.deficit = 0.0  # [J] below zero, what the observer found generated
 
-    def force(self, f_fb, v_m, e_in_psm: float, dt: float) -> np.ndarray:
+    def observe(self, f, dx) -> None:
+        """The MTM's tip moved dx (3,) [m] (MTM base) under the feedback force f (3,) [N]."""
+        self.port.add_work(-float(np.dot(f, dx)))
+        self._update()
+
+    def force(self, f_fb, v_m, e_in_psm: float, dt: float, *, v_age: float = 0.0) -> np.ndarray:
         """(3,) the force to send the MTM [N] for the channel's f_fb (3,) [N], the MTM tip's
-        velocity v_m (3,) [m/s], the PSM port's E_in as received (delayed) [J], over dt [s]."""
+        velocity v_m (3,) [m/s] measured v_age [s] ago, the PSM port's E_in as received
+        (delayed) [J], for the next dt [s]."""
         f = np.array(f_fb, dtype=float)
         v = np.asarray(v_m, dtype=float)
-        # What W would be if f went out unchanged this period.
-        W = e_in_psm - self.port.e_out - max(float(f @ v), 0.0) * dt
+        self.e_in_psm = float(e_in_psm)
+        self._update()
+        power = float(f @ v)  # [W] out of the channel if f went out unchanged
         vv = float(v @ v)
-        self.damping = 0.0
+        W = self.observed - max(power, 0.0) * dt  # what W would be after this period
+        self.scale, self.damping = 1.0, 0.0
         if W < 0.0 and vv > 0.0:
-            self.damping = min(-W / (vv * dt), self.max_damping)
-            f -= self.damping * v
+            if v_age <= dt:  # the velocity is this period's: the series damper, at its bound
+                self.damping = min(-W / (vv * dt), self.max_damping)
+                f -= self.damping * v
+            elif power > 0.0:  # a late velocity: only take the channel's force away
+                lam = max(self.observed, 0.0) / (power * dt)
+                self.scale = max(lam, 1.0 - self.max_damping * vv / power)
+                self.damping = (1.0 - self.scale) * power / vv
+                f *= self.scale
         norm = float(np.linalg.norm(f))
         if norm > self.max_force:  # scaling down never raises the output
             f *= self.max_force / norm
-        self.port.add(-float(f @ v), dt)
-        self.observed = e_in_psm - self.port.e_out
-        self.deficit = max(-self.observed, 0.0)
         return f
+
+    def _update(self) -> None:
+        self.observed = self.e_in_psm - self.port.e_out
+        self.deficit = max(-self.observed, 0.0)
 
 
 class SlavePassivity:
     """The position-command path at the PSM: observer and parallel damper on the command.
+
+    The observer (`observe`) counts each measured contact force on the command's motion
+    since the previous force sample, per sample by the samples' stamps: a force stream that
+    stalls (a loaded simulator was seen silent for 0.45 s) credits nothing until its next
+    sample, where a held force would have been credited with all the command's motion
+    meanwhile (the PSM long off the block: 0.09 J that never was, spent on the MTM).
 
     power_scale = force_scale / scale; drift_rate [m/s] the fastest the given-up offset is
     released while free; free_force [N] the contact force under which the tip counts free."""
@@ -105,6 +147,7 @@ class SlavePassivity:
 
     def reset(self) -> None:
         self.port = PortEnergy()
+        self.e_in_mtm = 0.0  # [J] the MTM port's E_in, as last received
         self.observed = 0.0  # [J] W_s after the last period
         self.offset = np.zeros(3)  # [m] added to the command (what the controller gave up)
         self.previous: np.ndarray | None = None  # (3,) the last command as received
@@ -116,6 +159,8 @@ class SlavePassivity:
         (delayed) [J], over dt [s]."""
         p = np.asarray(p_cmd, dtype=float)
         f = np.asarray(f_e, dtype=float)
+        self.e_in_mtm = float(e_in_mtm)
+        self.observed = self.e_in_mtm - self.port.e_out
         v_cmd = np.zeros(3) if self.previous is None else (p - self.previous) / dt
         self.previous = p.copy()
         v = v_cmd.copy()
@@ -131,6 +176,10 @@ class SlavePassivity:
             self.damping = min(beta, float(np.linalg.norm(v)) / np.sqrt(ff))
             v += self.damping * f
         self.offset += (v - v_cmd) * dt
-        self.port.add(self.k * float(f @ v), dt)
-        self.observed = e_in_mtm - self.port.e_out
         return p + self.offset
+
+    def observe(self, f_e, dp) -> None:
+        """The PSM's command moved dp (3,) [m] (PSM base) while the contact force measured at
+        the end of that motion was f_e (3,) [N]."""
+        self.port.add_work(self.k * float(np.dot(f_e, dp)))
+        self.observed = self.e_in_mtm - self.port.e_out
