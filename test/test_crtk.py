@@ -15,17 +15,13 @@ import time
 
 import numpy as np
 import pytest
-
-rclpy = pytest.importorskip("rclpy")
-crtk_msgs = pytest.importorskip("crtk_msgs", reason="crtk_msgs is built by ./dev (interfaces/)")
-
-from crtk_msgs.msg import OperatingState, StringStamped  # noqa: E402
-from crtk_msgs.srv import QueryInverseKinematics  # noqa: E402
-from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Bool, String  # noqa: E402
+from crtk_msgs.msg import OperatingState, StringStamped
+from crtk_msgs.srv import QueryInverseKinematics
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, String
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(

@@ -12,20 +12,17 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import time
 
 import numpy as np
 import pytest
-
-rclpy = pytest.importorskip("rclpy")
-crtk_msgs = pytest.importorskip("crtk_msgs", reason="crtk_msgs is built by ./dev (interfaces/)")
-
-from crtk_msgs.msg import CartesianImpedance, OperatingState, StringStamped  # noqa: E402
-from crtk_msgs.srv import QueryForwardKinematics, QueryInverseKinematics  # noqa: E402
-from geometry_msgs.msg import PoseStamped, Quaternion, TwistStamped, WrenchStamped  # noqa: E402
-from ros_testing import console_script  # noqa: E402
-from sensor_msgs.msg import JointState, Joy  # noqa: E402
-from std_msgs.msg import Bool, Empty, Float64, Float64MultiArray, String  # noqa: E402
-from test_crtk import LATCHED, QOS, ArmClient, planned_duration  # noqa: E402
+from crtk_msgs.msg import CartesianImpedance, OperatingState, StringStamped
+from crtk_msgs.srv import QueryForwardKinematics, QueryInverseKinematics
+from geometry_msgs.msg import PoseStamped, Quaternion, TwistStamped, WrenchStamped
+from ros_testing import console_script
+from sensor_msgs.msg import JointState, Joy
+from std_msgs.msg import Bool, Empty, Float64, Float64MultiArray, String
+from test_crtk import LATCHED, QOS, ArmClient, planned_duration
 
 # What each class of dvrk_python 2.4 connects to under /<arm>/: (topic, type) it publishes
 # (the arm must subscribe) and subscribes (the arm must publish), and its services.
@@ -309,6 +306,31 @@ def test_psm_connects_as_dvrk_psm_and_its_jaw_opens_and_closes(start_node, peer)
     assert sim.running()
 
 
+def test_a_latched_state_command_sent_before_the_arm_is_there_is_taken(start_node, peer):
+    """dvrk_python's client publishes state_command latched, at once, and waits for the state
+    to change (its "failed to home PSM1 within 10.0 seconds" when the arm dropped it): the arm
+    takes what a latched publisher sent before discovery, and nothing replays it later."""
+    states = []
+    node = peer.node
+    node.create_subscription(OperatingState, "/PSM1/operating_state", states.append, LATCHED)
+    latched = node.create_publisher(StringStamped, "/PSM1/state_command", LATCHED)
+    latched.publish(StringStamped(string="enable"))  # no arm yet
+    sim = start_node("dvrk-sim", robot="psm", arm="PSM1", use_sim_time=True)  # starts DISABLED
+    peer.spin_until(
+        lambda: states and states[-1].state == "ENABLED", 30.0, "ENABLED by the latched enable",
+        (sim,),
+    )  # fmt: skip
+    volatile = node.create_publisher(StringStamped, "/PSM1/state_command", QOS)
+    peer.spin_until(lambda: volatile.get_subscription_count() > 0, 30.0, "the arm", (sim,))
+    volatile.publish(StringStamped(string="disable"))
+    peer.spin_until(lambda: states[-1].state == "DISABLED", 30.0, "DISABLED", (sim,))
+    n = len(states)
+    end = time.monotonic() + 1.0
+    peer.spin_until(lambda: time.monotonic() > end, 5.0, "a second", (sim,))
+    assert all(s.state == "DISABLED" for s in states[n - 1 :]), [s.state for s in states]
+    assert sim.running()
+
+
 def test_the_controller_takes_servo_ci_as_its_seed_law_gains(start_node, peer):
     from rcl_interfaces.srv import GetParameters
 
@@ -403,7 +425,10 @@ def test_dvrk_pedal_publishes_the_consoles_pedals(peer, ros_domain):
         Bool, "/console/clutch", lambda m: presses["bool"].append(m.data), QOS
     )
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
-    tap = subprocess.Popen([*console_script("dvrk-pedal"), "clutch", "tap"], env=env)
+    # (--wait: discovery on a loaded machine can take longer than the default)
+    tap = subprocess.Popen(
+        [*console_script("dvrk-pedal"), "clutch", "tap", "--wait", "30"], env=env
+    )
     peer.spin_until(lambda: tap.poll() is not None, 30, "dvrk-pedal clutch tap")
     assert tap.returncode == 0
     peer.spin_until(lambda: len(presses["joy"]) >= 2, 5, "press and release")

@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("action", nargs="?", default="tap", help="press, release or tap (tap)")
     parser.add_argument("--serve", action="store_true", help="hold every pedal's topic up")
     parser.add_argument(
-        "--wait", type=float, default=2.0, help="[s] wait this long for a subscriber (2)"
+        "--wait", type=float, default=10.0, help="[s] wait this long for a subscriber (10)"
     )
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     if not args.serve and args.name not in PEDALS:

@@ -23,6 +23,8 @@ from sim_bridge.arm import Refused
 from sim_bridge.motion import Unreachable, inverse_kinematics
 from sim_bridge.world import CommandError
 
+STATE_COPIES_KEPT = 1000  # state_command keys remembered to tell copies apart
+
 
 class CrtkAdapter(StatePublisher):
     """Publishers (StatePublisher), subscriptions and services of the dVRK arm interface."""
@@ -98,9 +100,21 @@ class CrtkAdapter(StatePublisher):
         node, ns = self.sim.node, self.sim.ns
         self.pub_state = node.create_publisher(OperatingState, f"{ns}/operating_state", _latched())
         self.msg_state = OperatingState()
-        self.sub_state = node.create_subscription(
-            StringStamped, f"{ns}/state_command", self._on_state_command, self.sim.qos
-        )
+        # state_command from both kinds of publisher: the dVRK's Python client publishes it
+        # latched, at once, and waits for the state to change; a volatile subscription alone
+        # loses what was sent before discovery (its home then "failed within 10 s"), a latched
+        # one alone matches no volatile publisher. A latched publisher's message reaches both:
+        # taken once (by stamp and text, counted per subscription).
+        self._state_copies = {}
+        self.sub_state = [
+            node.create_subscription(
+                StringStamped,
+                f"{ns}/state_command",
+                lambda msg, k=k: self._on_state_command(msg, k),
+                qos,
+            )
+            for k, qos in enumerate((self.sim.qos, _latched(depth=10)))
+        ]
         self.sub_ci = node.create_subscription(
             CartesianImpedanceMsg, f"{ns}/servo_ci", self._on_servo_ci, self.sim.qos
         )
@@ -246,7 +260,14 @@ class CrtkAdapter(StatePublisher):
             return
         self.gripper = float(np.clip(msg.data, *self.gripper_range))
 
-    def _on_state_command(self, msg) -> None:
+    def _on_state_command(self, msg, subscription: int) -> None:
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.string)
+        copies = self._state_copies.setdefault(key, [0, 0])
+        copies[subscription] += 1
+        if copies[subscription] <= copies[1 - subscription]:
+            return  # the other subscription's copy of a latched publisher's message
+        if len(self._state_copies) > STATE_COPIES_KEPT:
+            self._state_copies = {key: copies}
         self.sim.command("state_command", self.sim.core.state_command, msg.string)
 
     # --- services -----------------------------------------------------------------------
@@ -295,11 +316,13 @@ class CrtkAdapter(StatePublisher):
         self.pub_ratio.publish(self._Float64(data=float(ratio)))
 
 
-def _latched():
+def _latched(depth: int = 1):
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
 
 
