@@ -8,11 +8,12 @@ and the forces and damping the MTM was sent against their bounds."""
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 import pytest
 
-from dvrk_impedance.teleop.channel import DelayLine, TeleopChannel, check_delay
+from dvrk_impedance.teleop.channel import DelayLine, StampedPairs, TeleopChannel, check_delay
 from dvrk_impedance.teleop.passivity import MasterPassivity
 
 DT = 0.001  # [s]
@@ -21,16 +22,23 @@ K_WALL = 300.0  # [N/m] the PSM's servo against the block, seen at the MTM's sca
 V0 = 0.05  # [m/s] toward the wall
 
 
-def bounce(*, delay: float, passivity: bool, max_damping: float = 100.0, max_force: float = 5.0):
+def bounce(
+    *, delay: float, passivity: bool, max_damping: float = 100.0, max_force: float = 5.0,
+    v_late: float = 0.0, v_age: float | None = None,
+):  # fmt: skip
     """The MTM coasts into the wall (at x = 0) and back; the PSM's position command is the
     MTM's (scale 1), its contact force a spring on the command's penetration (an ideal servo),
-    fed back at scale 1. Returns (speed after, forces sent (N, 3), damping per period)."""
+    fed back at scale 1. The channel sees the MTM's velocity v_late [s] late (over DDS), and is
+    told it is v_age old (v_late unless given). Returns (speed after, forces sent (N, 3),
+    damping per period)."""
     ch = TeleopChannel(
         delay=delay, passivity=passivity, max_damping=max_damping, max_force=max_force,
         power_scale=1.0,
     )  # fmt: skip
     x, v = -0.005, V0
     x_sd_last = None
+    seen = deque([V0] * (round(v_late / DT) + 1), maxlen=round(v_late / DT) + 1)
+    v_age = v_late if v_age is None else v_age
     f_e = np.zeros(3)
     sent, damping = [], []
     for k in range(4000):
@@ -46,7 +54,8 @@ def bounce(*, delay: float, passivity: bool, max_damping: float = 100.0, max_for
                 ch.observe_psm(f_e, [x_sd - x_sd_last, 0.0, 0.0])
             x_sd_last = x_sd
         ch.send_feedback(t, f_e)
-        f = ch.feedback(t, np.array([v, 0.0, 0.0]), DT)
+        seen.append(v)
+        f = ch.feedback(t, np.array([seen[0], 0.0, 0.0]), DT, v_age=v_age)
         sent.append(f)
         damping.append(ch.mtm_end.damping)
         v += f[0] / MASS * DT  # semi-implicit Euler: itself energy-neutral on a spring
@@ -74,6 +83,50 @@ def test_delay_makes_the_bounce_gain_energy_and_the_layer_stops_it():
         # instead, v_k for a motion at v_k+1, it was 1.011 V0 at 50 ms).
         assert passive <= 1.001 * V0
         assert np.all(np.linalg.norm(forces, axis=1) <= 5.0 + 1e-9)
+
+
+@pytest.mark.parametrize("delay", [0.05, 0.3])
+def test_a_damper_on_a_late_velocity_makes_energy_the_layer_told_its_age_does_not(delay):
+    """Over DDS the MTM's velocity is old when the damper acts on it: 20..200 ms here."""
+    for v_late in (0.02, 0.1, 0.2):
+        told, forces, _ = bounce(delay=delay, passivity=True, v_late=v_late)
+        fooled, _, _ = bounce(delay=delay, passivity=True, v_late=v_late, v_age=0.0)
+        print(f"delay {delay}, velocity {v_late} s late: {told:.4f} m/s told, {fooled:.4f} not")
+        assert told <= 1.001 * V0, v_late
+        assert np.all(np.linalg.norm(forces, axis=1) <= 5.0 + 1e-9)
+    assert fooled > 5 * V0  # the damper on a 0.2 s old velocity: an energy source
+
+
+def test_a_stalled_force_stream_credits_nothing_until_its_next_sample():
+    """The PSM port: each contact force sample against the command's motion since the
+    previous sample. Commands every 5 ms at 1 cm/s; force samples every 10 ms at 10 N, then
+    none for 0.3 s (a stalled simulator; the PSM left the block meanwhile), then 0 N."""
+    port = StampedPairs()
+    ms = 1_000_000
+    credited = 0.0
+    for k in range(120):  # 0.6 s
+        t = 5 * k * ms
+        port.sent(t, [0.0, 0.0, 0.01 * t * 1e-9])
+        if k % 2 == 0 and not 40 <= k < 100:  # the stream stalls from 0.2 s to 0.5 s
+            port.measured(t, [0.0, 0.0, 10.0 if k < 40 else 0.0])
+        credited += sum(float(f @ dp) for f, dp in port.forces())
+    # 10 N on the command's 1.9 mm up to the stall, nothing for its 3.1 mm during it (a held
+    # 10 N would have credited 31 mJ more: the energy that spun the MTM up over DDS).
+    assert credited == pytest.approx(10.0 * 0.01 * 0.19, rel=1e-6)
+    port.measured(600 * ms, [0.0, 0.0, 1.0])  # newer: counted
+    port.measured(590 * ms, [0.0, 0.0, 1.0])  # older than the last counted: not again
+    assert len(port.forces()) == 1
+
+
+def test_the_mtm_port_counts_each_motion_under_the_force_it_had():
+    port = StampedPairs()
+    port.measured(0, [0.0, 0.0, 0.0])
+    port.sent(5, [0.0, 0.0, 2.0])
+    port.measured(10, [0.0, 0.0, 0.001])  # moved under no force yet (sent after the sample)
+    port.measured(20, [0.0, 0.0, 0.003])  # under the 2 N sent at 5
+    pairs = port.motions()
+    work = [float(f @ dx) for f, dx in pairs]
+    assert work == pytest.approx([0.0, 2.0 * 0.002])
 
 
 def test_the_damper_is_bounded_and_so_is_the_force():

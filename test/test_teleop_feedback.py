@@ -224,7 +224,7 @@ def test_force_feedback_contact_is_felt_and_stable(
         state_rate=100.0,
         force_scale=FORCE_SCALE,
         max_force=MAX_FORCE,
-        period=0.005,
+        period=0.01,
         delay=delay,
     )
     rig.procs.append(recorder)
@@ -286,6 +286,7 @@ def test_force_feedback_contact_is_felt_and_stable(
     figures = {
         "delay_s": delay,
         "loaded": loaded,
+        "lockstep_peak_n": lockstep_peak,
         "peak_contact_n": float(contact.max()),
         "peak_feedback_n": float(felt.max()),
         "feedback_over_contact": float(ratio),
@@ -303,9 +304,9 @@ def test_force_feedback_contact_is_felt_and_stable(
         figure = figure.with_name(f"{figure.stem}_{delay}s{'_loaded' * loaded}{figure.suffix}")
         plot(figure, t_start, t_f, contact, felt, t_vm, speed, energy, t_w, channel)
     assert contact.max() > 3.0 and felt.max() > 0.3
-    # Pressing at rest, the hand's push is what the MTM feels: HAND_F / FORCE_SCALE at the
-    # PSM. Its peak within 1.5x of that (the loops that diverged here peaked at 30-80 N).
-    assert contact.max() < 1.5 * HAND_F / FORCE_SCALE
+    # The bound: within 1.5x the same contact's peak in lockstep, undelayed (the
+    # loops that diverged here peaked at 30-80 N).
+    assert contact.max() < 1.5 * lockstep_peak
     commanded = HAND_F / hand_damping(held_mtm)  # [m/s] the free hand's speed
     assert 0.6 * commanded < np.median(before) < 1.4 * commanded
     assert speed[pushing].max() < 1.5 * commanded  # never faster than the hand drives it

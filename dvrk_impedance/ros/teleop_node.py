@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import sys
 import time
-from collections import deque
 
 import numpy as np
 
@@ -36,7 +35,7 @@ from dvrk_impedance.teleop import (
     feedback_wrench,
     jaw_command,
 )
-from dvrk_impedance.teleop.channel import TeleopChannel
+from dvrk_impedance.teleop.channel import StampedPairs, TeleopChannel
 from dvrk_impedance.teleop.parameters import PARAMETERS, settings_from
 from dvrk_impedance.topics import controller_servo_cf
 
@@ -61,15 +60,10 @@ class TeleopNode:
         )  # fmt: skip
         self.v_mtm = np.zeros(3)  # [m/s] the MTM tip's measured velocity, MTM base
         self.v_stamp_ns = 0  # [ns] its stamp
-        # The passivity observers' samples, (stamp [ns], (3,)) each, paired by their stamps:
-        # the MTM tip's positions [m] as they arrive with the forces sent it [N], the PSM's
-        # contact forces [N] as they arrive with the positions commanded it [m].
-        self.mtm_samples: list[tuple[int, np.ndarray]] = []
-        self.mtm_last: tuple[int, np.ndarray] | None = None
-        self.sent: deque[tuple[int, np.ndarray]] = deque(maxlen=1000)
-        self.cf_samples: list[tuple[int, np.ndarray]] = []
-        self.psm_last: tuple[int, np.ndarray] | None = None
-        self.commanded: deque[tuple[int, np.ndarray]] = deque(maxlen=1000)
+        # The passivity observers' samples, paired by their stamps (the sims stamp with the
+        # ROS clock, as this node does): the MTM's tip positions with the forces sent it, the
+        # PSM's contact forces with the positions commanded it.
+        self.mtm_port, self.psm_port = StampedPairs(), StampedPairs()
         self.following = False  # the channel carries commands (reset on every change)
         self.last_tick: float | None = None
         mtm, psm = f"/{p['mtm']}", f"/{p['psm']}"
@@ -159,9 +153,8 @@ class TeleopNode:
         return True
 
     def _on_mtm_cp(self, msg) -> None:
-        if self._pose(self.teleop.mtm, msg):
-            p = self.teleop.mtm.pose[:3, 3].copy()
-            self.mtm_samples.append((cv.stamp_ns(msg.header.stamp), p))
+        if self._pose(self.teleop.mtm, msg) and self.following and self.channel.passivity:
+            self.mtm_port.measured(cv.stamp_ns(msg.header.stamp), self.teleop.mtm.pose[:3, 3])
 
     def _op(self, arm, msg) -> None:
         arm.state, arm.is_homed, arm.is_busy = msg.state, msg.is_homed, msg.is_busy
@@ -178,7 +171,8 @@ class TeleopNode:
         w = cv.wrench_vector(msg.wrench)
         if np.all(np.isfinite(w)):
             self.cf_psm = w
-            self.cf_samples.append((cv.stamp_ns(msg.header.stamp), w[:3].copy()))
+            if self.following and self.channel.passivity:
+                self.psm_port.measured(cv.stamp_ns(msg.header.stamp), w[:3])
             return
         self.dropped += 1
         self._say(
@@ -215,12 +209,9 @@ class TeleopNode:
         if cmd.following != self.following:  # nothing in flight survives a stop or a start
             self.channel.reset()
             self.following = cmd.following
-            self.sent.clear()
-            self.commanded.clear()
-            self.mtm_last = self.psm_last = None
-        if not cmd.following:
-            self.mtm_samples.clear()
-            self.cf_samples.clear()
+        if not cmd.following:  # nothing counted across a stop or a start
+            self.mtm_port.clear()
+            self.psm_port.clear()
         stamp = self.node.get_clock().now().nanoseconds
         if cmd.psm_hold:
             self.pub_hold.publish(self._Empty())
@@ -237,10 +228,10 @@ class TeleopNode:
             cv.set_stamp(self.msg_cp.header, stamp)
             cv.fill_pose(self.msg_cp.pose, T_cmd)
             self.pub_servo_cp.publish(self.msg_cp)
-            self.commanded.append((stamp, T_cmd[:3, 3].copy()))
+            self.psm_port.sent(stamp, T_cmd[:3, 3])
             self._jaw(stamp)
-        if cmd.following:
-            self._observe_psm()
+        for f_e, dp in self.psm_port.forces():
+            self.channel.observe_psm(f_e, dp)
         if self.p["force_feedback"]:
             self._feedback(t.state, stamp, now, dt)
         if cmd.changed:
@@ -290,49 +281,14 @@ class TeleopNode:
                 self.dropped += 1
                 self._say(self.pub_error, f"feedback dropped ({self.dropped} so far): {exc}")
             self.channel.send_feedback(now, w[:3])
-            self._observe()
+            for f, dx in self.mtm_port.motions():
+                self.channel.observe(f, dx)
             v_age = max(stamp - self.v_stamp_ns, 0) * 1e-9
             w[:3] = self.channel.feedback(now, self.v_mtm, dt, v_age=v_age)
-            self.sent.append((stamp, w[:3].copy()))
+            self.mtm_port.sent(stamp, w[:3])
         cv.set_stamp(self.msg_cf.header, stamp)
         cv.fill_wrench(self.msg_cf.wrench, w)
         self.pub_cf.publish(self.msg_cf)
-
-    def _observe_psm(self) -> None:
-        """The PSM port's energy, per contact force sample since the last period: the force
-        against the command's motion since the previous sample (the command last sent before
-        each sample was measured). A stalled force stream credits nothing meanwhile."""
-        commanded = self.commanded
-        for stamp, f in self.cf_samples:
-            if self.psm_last is not None and stamp <= self.psm_last[0]:
-                continue
-            while len(commanded) > 1 and commanded[1][0] <= stamp:
-                commanded.popleft()
-            if not commanded or commanded[0][0] > stamp:
-                continue  # no command yet when it was measured
-            p = commanded[0][1]
-            if self.psm_last is not None:
-                self.channel.observe_psm(f, p - self.psm_last[1])
-            self.psm_last = (stamp, p)
-        self.cf_samples.clear()
-
-    def _observe(self) -> None:
-        """The MTM port's energy, per MTM sample since the last period: the tip's motion from
-        the previous sample under the force last sent before that sample was measured (by the
-        stamps: the sims stamp with the ROS clock, as this node does; zero before any was
-        sent). A stall of this node loses none of it: the samples wait here."""
-        sent = self.sent
-        for stamp, p in self.mtm_samples:
-            last = self.mtm_last
-            if last is not None and stamp <= last[0]:
-                continue  # not newer than the last one counted
-            if last is not None:
-                while len(sent) > 1 and sent[1][0] <= last[0]:
-                    sent.popleft()  # the oldest stays: it acts until the next arrives
-                f = sent[0][1] if sent and sent[0][0] <= last[0] else np.zeros(3)
-                self.channel.observe(f, p - last[1])
-            self.mtm_last = (stamp, p)
-        self.mtm_samples.clear()
 
     def _publish_state(self) -> None:
         t = self.teleop

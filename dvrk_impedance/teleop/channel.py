@@ -48,6 +48,71 @@ class DelayLine:
         self.last = None
 
 
+class StampedPairs:
+    """One port's energy over a transport, per sample by the stamps: what was sent the arm
+    (`sent`: stamp, (3,)), and what the arm measured (`measured`: stamp, (3,)), paired with
+    what it had been sent by then. For the MTM: the forces sent, the tip positions measured
+    (each motion since the previous sample, under the force sent last before that sample);
+    for the PSM: the positions commanded, the contact forces measured (each force against the
+    command's motion since the previous force sample). Samples wait in `measured` until
+    `pairs` takes them (a stalled caller loses none); a stalled measurement stream yields
+    nothing until its next sample. Stamps: one clock on both sides [ns]."""
+
+    def __init__(self, maxlen: int = 1000):
+        self._sent: deque = deque(maxlen=maxlen)
+        self._measured: list = []
+        self._last: tuple | None = None  # (stamp, the value paired with it)
+
+    def clear(self) -> None:
+        self._sent.clear()
+        self._measured.clear()
+        self._last = None
+
+    def sent(self, stamp: int, x) -> None:
+        self._sent.append((stamp, np.array(x, dtype=float)))
+
+    def measured(self, stamp: int, y) -> None:
+        self._measured.append((stamp, np.array(y, dtype=float)))
+
+    def _at(self, stamp: int):
+        """The last value sent at or before stamp (None before the first)."""
+        sent = self._sent
+        while len(sent) > 1 and sent[1][0] <= stamp:
+            sent.popleft()  # the oldest stays: it holds until the next
+        return sent[0][1] if sent and sent[0][0] <= stamp else None
+
+    def motions(self):
+        """MTM: [(force (3,) [N], its tip's motion dx (3,) [m])] since the last call; a force
+        is zero before one was sent."""
+        out = []
+        for stamp, p in self._measured:
+            last = self._last
+            if last is not None and stamp <= last[0]:
+                continue  # not newer than the last one counted
+            if last is not None:
+                f = self._at(last[0])
+                out.append((np.zeros(3) if f is None else f, p - last[1]))
+            self._last = (stamp, p)
+        self._measured.clear()
+        return out
+
+    def forces(self):
+        """PSM: [(contact force (3,) [N], the command's motion dp (3,) [m])] since the last
+        call; a force measured before any command is skipped."""
+        out = []
+        for stamp, f in self._measured:
+            if self._last is not None and stamp <= self._last[0]:
+                continue
+            p = self._at(stamp)
+            if p is None:
+                continue
+            if self._last is not None:
+                out.append((f, p - self._last[1]))
+            self._last = (stamp, p)
+        self._measured.clear()
+        return out
+
+
 class TeleopChannel:
     """Both directions of the MTM-PSM channel, delayed by `delay` [s] each way (the feedback
     by `feedback_delay` more), made passive by `passivity.MasterPassivity` at the MTM's end

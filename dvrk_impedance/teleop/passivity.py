@@ -112,8 +112,12 @@ class MasterPassivity:
             if v_age <= dt:  # the velocity is this period's: the series damper, at its bound
                 self.damping = min(-W / (vv * dt), self.max_damping)
                 f -= self.damping * v
+            elif self.observed <= 0.0:  # a late velocity, energy made: no force at all
+                self.scale = 0.0
+                self.damping = max(power, 0.0) / vv
+                f *= 0.0
             elif power > 0.0:  # a late velocity: only take the channel's force away
-                lam = max(self.observed, 0.0) / (power * dt)
+                lam = self.observed / (power * dt)
                 self.scale = max(lam, 1.0 - self.max_damping * vv / power)
                 self.damping = (1.0 - self.scale) * power / vv
                 f *= self.scale
