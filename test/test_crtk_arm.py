@@ -122,21 +122,29 @@ def test_servo_cp_holds_pose_and_unreachable_is_refused(rig, mtm):
         inverse_kinematics(mtm, far, mtm.home)
 
 
-def test_servo_cf_is_jacobian_transpose_plus_gravity(rig, mtm):
+def test_servo_cf_exerts_the_wrench_at_the_tip(rig, mtm):
+    """servo_cf w (spatial or body axes) over the arm's gravity compensation: MuJoCo pushing
+    -w at the tip (its own lever, its own tip axes) is balanced, the arm stays at rest; the
+    same push with no command sets it moving."""
     world, arm = rig
     arm.state_command("enable")
-    q = world.measured_js()[0]
-    w = np.array([1.0, -2.0, 0.5, 0.01, 0.0, -0.02])
-    arm.servo_cf(w, body=False)
-    np.testing.assert_allclose(arm.update(q, np.zeros(7)), mtm.jacobian(q).T @ w, atol=1e-12)
     arm.use_gravity_compensation = True
-    expected = mtm.jacobian(q).T @ w + mtm.gravity(q)
-    np.testing.assert_allclose(arm.update(q, np.zeros(7)), expected, atol=1e-12)
-    R = mtm.forward_kinematics(q)[:3, :3]
-    arm.servo_cf(w, body=True)  # body axes: rotated to the base before J^T
-    spatial = np.concatenate((R @ w[:3], R @ w[3:]))
-    expected = mtm.jacobian(q).T @ spatial + mtm.gravity(q)
-    np.testing.assert_allclose(arm.update(q, np.zeros(7)), expected, atol=1e-12)
+    w = np.array([1.0, -2.0, 0.5, 0.01, 0.0, -0.02])
+
+    def speed_after_push(command, body, push_in_tip_axes):
+        world.reset()
+        R = world.measured_cp()[:3, :3]  # MuJoCo's tip site
+        push = -w if not push_in_tip_axes else -np.concatenate((R @ w[:3], R @ w[3:]))
+        arm.servo_cf(command, body=body)
+        world.set_applied_wrench(push)
+        run(world, arm, 20)
+        return np.abs(world.measured_js()[1]).max()
+
+    for body in (False, True):
+        balanced = speed_after_push(w, body, body)
+        free = speed_after_push(np.zeros(6), body, body)
+        assert free > 1e-2, free  # the push alone moves the arm
+        assert balanced < 1e-3 * free, (body, balanced, free)
 
 
 def test_disable_brakes_and_tracking_error_faults(rig, mtm):
