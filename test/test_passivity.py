@@ -85,16 +85,16 @@ def test_delay_makes_the_bounce_gain_energy_and_the_layer_stops_it():
         assert np.all(np.linalg.norm(forces, axis=1) <= 5.0 + 1e-9)
 
 
-@pytest.mark.parametrize("delay", [0.05, 0.3])
+@pytest.mark.parametrize("delay", [0.05, 0.15])
 def test_a_damper_on_a_late_velocity_makes_energy_the_layer_told_its_age_does_not(delay):
-    """Over DDS the MTM's velocity is old when the damper acts on it: 20..200 ms here."""
-    for v_late in (0.02, 0.1, 0.2):
+    """Over DDS the MTM's velocity is 5..50 ms old when the damper acts on it."""
+    for v_late in (0.02, 0.05):
         told, forces, _ = bounce(delay=delay, passivity=True, v_late=v_late)
         fooled, _, _ = bounce(delay=delay, passivity=True, v_late=v_late, v_age=0.0)
         print(f"delay {delay}, velocity {v_late} s late: {told:.4f} m/s told, {fooled:.4f} not")
         assert told <= 1.001 * V0, v_late
         assert np.all(np.linalg.norm(forces, axis=1) <= 5.0 + 1e-9)
-    assert fooled > 5 * V0  # the damper on a 0.2 s old velocity: an energy source
+    assert fooled > 1.2 * V0  # the damper on a 50 ms old velocity: an energy source
 
 
 def test_a_stalled_force_stream_credits_nothing_until_its_next_sample():

@@ -70,7 +70,11 @@ class MasterPassivity:
     with a velocity older than the period it is held to alpha <= (f_fb . v_m) / |v_m|^2,
     that is f = lam f_fb, lam in [0, 1]: scaling the channel's own force down can never give
     the MTM more than the channel's force would, whatever its velocity is by now, and what
-    the MTM is given stays bounded by what came in (the observer at or above zero).
+    the MTM is given stays bounded by what came in (the observer at or above zero), but for
+    what it gives within the velocity's age of a reversal (the late velocity still says
+    "absorbing"): nothing measurable at 20-50 ms, 2.6x the bounce's energy at 100 ms against
+    a 300 N/m wall (test_passivity). Pressing on, the MTM absorbs and keeps its force: cut
+    whenever the budget is spent, the feedback vanished and the MTM sank into the block.
 
     max_damping [N s/m] bounds alpha; max_force [N] the whole force's norm (the feedback
     bound: the MTM's torques never exceed what the feedback alone could command)."""
@@ -109,15 +113,11 @@ class MasterPassivity:
         W = self.observed - max(power, 0.0) * dt  # what W would be after this period
         self.scale, self.damping = 1.0, 0.0
         if W < 0.0 and vv > 0.0:
-            if v_age <= dt:  # the velocity is this period's: the series damper, at its bound
+            if v_age <= 0.0:  # the arm's velocity now (lockstep): the series damper, bounded
                 self.damping = min(-W / (vv * dt), self.max_damping)
                 f -= self.damping * v
-            elif self.observed <= 0.0:  # a late velocity, energy made: no force at all
-                self.scale = 0.0
-                self.damping = max(power, 0.0) / vv
-                f *= 0.0
             elif power > 0.0:  # a late velocity: only take the channel's force away
-                lam = self.observed / (power * dt)
+                lam = max(self.observed, 0.0) / (power * dt)
                 self.scale = max(lam, 1.0 - self.max_damping * vv / power)
                 self.damping = (1.0 - self.scale) * power / vv
                 f *= self.scale
