@@ -1,5 +1,6 @@
 """The teleoperation scenario with force feedback, over real DDS in realtime: a scripted hand
-(a steady push through a damper, on /MTMR/sim/applied_wrench) moves the MTM; the PSM follows
+(a steady push on /MTMR/sim/applied_wrench, its damping the held MTM's own) moves the MTM;
+the PSM follows
 at the scale into a static block (config/scenes/psm_box.yaml); the feedback wrench on the MTM
 rises with the PSM's contact force, the MTM slows, and the coupled loop stays stable, with
 dvrk-teleop's `delay` added each way (0 and 150 ms; 50 and 300 ms with DVRK_TELEOP_SWEEP=1)
@@ -7,7 +8,8 @@ through its passivity layer, and once more with a busy loop sharing the machine.
 undelayed run records both arms into one bag that one dvrk-analyze run reports.
 
 Compared: what the PSM simulator measured (spatial/measured_cf) with what the teleop sent the
-MTM (spatial/servo_cf); each simulator's own tip velocity. Figure: $TELEOP_FIGURE if set."""
+MTM (spatial/servo_cf); each simulator's own tip velocity; the contact peak against the same
+contact's in lockstep (experiments.teleop_inprocess). Figure: $TELEOP_FIGURE if set."""
 
 from __future__ import annotations
 
@@ -203,10 +205,11 @@ if os.environ.get("DVRK_TELEOP_SWEEP"):
 
 @pytest.mark.skipif(
     not os.environ.get("DVRK_TELEOP_FEEDBACK"),
-    reason="opt-in (DVRK_TELEOP_FEEDBACK=1): on the loaded 2-core machine (load 8 on 2 cores, "
-    "simulators at 0.5-0.8x real time) the contact peaked at 14 N (0 ms), 43 N (150 ms) and 58 N "
-    "(150 ms, busy loop) with the passivity layer on: the transport's own latency between the "
-    "teleop node and the arms is outside what its observers see",
+    reason="opt-in (DVRK_TELEOP_FEEDBACK=1): on the loaded 2-core machine (simulators at "
+    "0.4-0.9x real time, stalls of 0.1-0.5 s, the PSM 0.12-0.34 s behind its command, 0.04 s "
+    "in lockstep) the contact peaked at 6.7-9.8 N (0 ms), 7.9-21 N (150 ms) and 14-22 N "
+    "(150 ms, busy loop) against 8.75 N (1.5x the lockstep peak); MTM speed and channel "
+    "energy mostly within bounds, the 150 ms runs not at rest at the end",
 )
 @pytest.mark.parametrize("delay, loaded", CASES, ids=[f"{d}s{'-loaded' * b}" for d, b in CASES])
 def test_force_feedback_contact_is_felt_and_stable(
