@@ -64,16 +64,16 @@ class MasterPassivity:
     caller's period: late or missed periods of a loaded machine then lose no energy, and a
     simulator running slower than the wall clock (its velocities per simulated second) counts
     none twice. The controller (`force`) is the series damper f = f_fb - alpha v_m, given
-    this period's velocity (lockstep). Over DDS the MTM's velocity is tens of milliseconds
-    old when the damper acts, and a damper acting that late on a 1 kg handle is itself a
-    source of energy (stable only while alpha tau / m < pi / 2: 100 N s/m at 50 ms is 5), so
-    with a velocity older than the period it is held to alpha <= (f_fb . v_m) / |v_m|^2,
+    the arm's velocity now (v_age 0: lockstep). Over DDS the MTM's velocity is 5-50 ms old
+    when the damper acts, and a damper acting that late on a 1 kg handle is itself a source
+    of energy (stable only while alpha tau / m < pi / 2: 100 N s/m at 50 ms on 1.15 kg is
+    4.3), so with any older velocity it is held to alpha <= (f_fb . v_m) / |v_m|^2,
     that is f = lam f_fb, lam in [0, 1]: scaling the channel's own force down can never give
     the MTM more than the channel's force would, whatever its velocity is by now, and what
     the MTM is given stays bounded by what came in (the observer at or above zero), but for
     what it gives within the velocity's age of a reversal (the late velocity still says
-    "absorbing"): nothing measurable at 20-50 ms, 2.6x the bounce's energy at 100 ms against
-    a 300 N/m wall (test_passivity). Pressing on, the MTM absorbs and keeps its force: cut
+    "absorbing"): nothing measurable at 20-50 ms (test_passivity), 2.6x the bounce's energy
+    at 100 ms against a 300 N/m wall. Pressing on, the MTM absorbs and keeps its force: cut
     whenever the budget is spent, the feedback vanished and the MTM sank into the block.
 
     max_damping [N s/m] bounds alpha; max_force [N] the whole force's norm (the feedback
