@@ -226,3 +226,13 @@ def test_dropping_the_damping_fails_the_push_check(monkeypatch):
     monkeypatch.setattr(CartesianImpedance, "_refresh", undamped)
     with pytest.raises(AssertionError, match="deflection|overshoot"):  # rings: not settled
         check_push(impedance(load("mtm")))
+
+
+def test_waypoints_not_in_triples_are_refused_naming_them(mtm):
+    c = Controller(mtm, {"mode": "impedance"})
+    before = dict(c.params)
+    with pytest.raises(
+        ValueError, match=r"waypoints: expected \[dx, dy, dz\] triples \[m\], got 4"
+    ):
+        c.configure({"waypoints": [0.05, 0.0, 0.0, 0.01]})
+    assert c.params == before and c.waypoints is None

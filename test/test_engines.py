@@ -40,11 +40,13 @@ def _one_run(name, label, duration):
 
 # One DDS equivalence check per scenario family (the scenarios themselves run in-process in
 # test_scenarios, but disturbance_mtm over DDS): a push and its return, a hold of the KUKA,
-# a push against selective stiffness.
+# a push against selective stiffness, the target turned by the tip (gain_sweep's waypoints:
+# both ends reached at K 140 N/m within the 1.6 s, decided in the controller's period).
 FAMILIES = {
     "disturbance": ("disturbance_mtm", "disturbance_mtm", 1.6),
     "hold": ("gravity_hold", "kuka_q1", 1.2),
     "stiffness": ("selective_stiffness", "selective_stiffness", 3.0),  # its check's windows
+    "waypoints": ("gain_sweep", "K140", 1.6),
 }
 
 

@@ -83,7 +83,6 @@ RunStatus run_periods(const WorldLayout& w, WorldState& s, Controller& c, Run& r
       run.state_written = true;
       record_link_frames(run.frames, w.d, t_ns, run.recording);
       if (t_ns >= run.end_ns) return RunStatus::done;
-      if (run.waypoints.active) advance_waypoints(run.waypoints, t_ns * 1e-9, oMtip, c);
       if (t_ns >= pause_ns) return RunStatus::paused;
     } else {  // resumed after a pause: the state of this period as recorded
       measured_js(w, q, v, effort);
@@ -94,6 +93,9 @@ RunStatus run_periods(const WorldLayout& w, WorldState& s, Controller& c, Run& r
     run.has_last = true;
     run.last_ns = t_ns;
     update_controller(c, t_ns * 1e-9, q, v, std::min(dt, 0.1));
+    // The controller's waypoints (Controller._advance_waypoints): the tip of the state just
+    // answered may turn the target, held from the next period on.
+    if (run.waypoints.active) advance_waypoints(run.waypoints, t_ns * 1e-9, c.data.terms.oMee, c);
     record_message(run.recording, run.topics.servo_jf, t_ns, t_ns, c.tau.data(),
                    static_cast<int>(c.tau.size()));
     record_pose(run, run.topics.setpoint_cp, t_ns, c.target.oMd);

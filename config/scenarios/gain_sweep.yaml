@@ -1,7 +1,8 @@
 # The original work's gain sweep: the paper's plain impedance law (no feed-forward) drives the
 # MTM's tip three times back and forth along a 5 cm stroke; the target jumps to the other end
-# each time the tip gets within 2 mm of it (the turn-around the paper implies), so a soft arm,
-# lagging its target by a whole stroke, takes longer. The paper: about 5 s falling to 2.5 s
+# each time the tip gets within 2 mm of it (the turn-around the paper implies; the waypoints
+# are the controller's parameters), so a soft arm, lagging its target by a whole stroke, takes
+# longer. The paper: about 5 s falling to 2.5 s
 # as the stiffness rises.
 name: gain_sweep
 title: Three loops of a 5 cm stroke, the target turning when the tip reaches each end - completion time falls as stiffness grows (paper - about 5 s to 2.5 s)
@@ -11,11 +12,12 @@ paper: >-
   halving over a fourfold stiffness, as a critically damped arm gives, whose stroke time goes
   as 1 / omega_n = sqrt(Lambda_xx / K) (Lambda_xx about 1.1 kg at this pose). Where they
   differ: the paper gives neither its stiffness values nor how close to an end counts as
-  reached, so K and the 2 mm band are ours, chosen to land in the paper's range; the times
-  also carry the few milliseconds (at most about 25) dvrk-run takes to see the tip arrive,
-  which are wall-clock, so reruns differ by a few hundredths of a second. On a clock-driven
-  line (gain_sweep_timed, K = 100, 300, 900 N/m) completion only moves by the tip's lag,
-  7.20 to 6.82 s: the target's timetable dominates, and the paper's effect cannot show.
+  reached, so K and the 2 mm band are ours, chosen to land in the paper's range; the
+  controller turns the target in its own period, one period after the tip of the state it
+  answered is within the band, so reruns are identical over DDS and in-process. On a
+  clock-driven line (gain_sweep_timed, K = 100, 300, 900 N/m) completion only moves by the
+  tip's lag, 7.20 to 6.82 s: the target's timetable dominates, and the paper's effect cannot
+  show.
 robot: mtm
 duration: 7.0
 controller:

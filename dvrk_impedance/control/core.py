@@ -24,7 +24,7 @@ from dvrk_impedance.control.parameters import (
     TRAJECTORY,
     robot_key,
 )
-from dvrk_impedance.control.targets import CartesianTarget, JointTarget
+from dvrk_impedance.control.targets import CartesianTarget, JointTarget, Waypoints
 from dvrk_impedance.parameter_spec import check_all
 from dvrk_impedance.parameter_spec import defaults as spec_defaults
 
@@ -66,6 +66,7 @@ class Controller:
         self.params = {}
         self.laws = {}
         self.target_generator = None
+        self.waypoints: Waypoints | None = None  # the target's waypoints, see targets
         self.t0 = None  # time of the trajectory's start [s]
         self.joint_hold = None
         self.tau = np.zeros(self.n)
@@ -183,6 +184,11 @@ class Controller:
                 raise ValueError(f"{name}: read-only (set it at start-up)")
         checked = check_all(PARAMETERS, changes, {"joints": self.n})
         values = {**self.params, **checked}
+        if len(values["waypoints"]) % 3:
+            raise ValueError(
+                f"waypoints: expected [dx, dy, dz] triples [m], got {len(values['waypoints'])} "
+                "values"
+            )
         if self._periods is not None and not initial:
             self._periods.pull(self)  # the filters and limiter as the compiled periods left them
         changed = {k for k in checked if initial or checked[k] != self.params.get(k)}
@@ -202,6 +208,7 @@ class Controller:
             self.joint_hold = None
         if initial or TRAJECTORY in kinds:
             self.target_generator = None  # rebuilt from the current target at the next cycle
+            self.waypoints = self._make_waypoints()
         if self._periods is not None:
             if initial or TRAJECTORY in kinds:
                 self._make_trajectory(np.eye(4))  # refused here, not in a compiled period
@@ -212,6 +219,14 @@ class Controller:
             )
 
     # --- targets --------------------------------------------------------------------------
+
+    def _make_waypoints(self) -> Waypoints | None:
+        v = self.params
+        if not v["waypoints"]:
+            return None
+        return Waypoints(
+            v["waypoints"], v["waypoint_band"], v["waypoint_loops"], v["waypoint_delay"]
+        )
 
     def _make_trajectory(self, oMstart):
         v = self.params
@@ -243,6 +258,7 @@ class Controller:
         back: a simulator reset)."""
         self._target = None
         self.target_generator = None
+        self.waypoints = self._make_waypoints()
         if self._periods is not None:
             self._periods.restart_target()
 
@@ -271,6 +287,8 @@ class Controller:
         """Torque (n,) [N m] for the state at time t [s] (q (n,) [rad], v (n,) [rad/s])."""
         if self._periods is not None:  # the binding converts q and v (float64, (n,))
             self.tau = tau = self._periods.update(t, q, v, self.dt if dt is None else dt)
+            if self.waypoints is not None:
+                self._advance_waypoints(t, self._periods.core.data.oMee)
             return tau
         q = np.asarray(q, dtype=float)
         v = np.asarray(v, dtype=float)
@@ -297,7 +315,16 @@ class Controller:
         if self._servo_cf is not None:
             tau = tau + terms.J.T @ self._servo_cf
         self.tau = tau
+        if self.waypoints is not None:
+            self._advance_waypoints(t, terms.oMee)
         return tau
+
+    def _advance_waypoints(self, t: float, oMtip: np.ndarray) -> None:
+        """After the period: the tip of the state just answered may turn the target (held
+        from the next period on)."""
+        oMd = self.waypoints.advance(t, oMtip)
+        if oMd is not None:
+            self.servo_cp(oMd)
 
 
 __all__ = [

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["CartesianTarget", "JointTarget"]
+__all__ = ["CartesianTarget", "JointTarget", "Waypoints"]
 
 
 @dataclass
@@ -49,3 +49,38 @@ class JointTarget:
                 "JointTarget: expected q_d, v_d, a_d of equal shape (n,), got "
                 f"{self.q_d.shape}, {self.v_d.shape}, {self.a_d.shape}"
             )
+
+
+class Waypoints:
+    """The original work's loops: the target at one waypoint (offsets (k, 3) [m] from the
+    tip's position at the first period, its orientation kept) until the tip is within `band`
+    [m] of it, then at the next, `loops` times through the list, from time `delay` [s] on.
+    Where the tip is decides the turn, in the controller's own period (the tip of the state
+    it answered; the new target holds from the next period), never a clock outside the loop."""
+
+    def __init__(self, offsets, band: float, loops: int = 1, delay: float = 0.0):
+        self.offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)
+        self.band, self.delay = float(band), float(delay)
+        self.left = int(loops) * len(self.offsets)
+        self.oMstart: np.ndarray | None = None
+        self.goal: np.ndarray | None = None
+        self.k = 0
+
+    def advance(self, t: float, oMtip: np.ndarray) -> np.ndarray | None:
+        """The new desired pose (4, 4) when the target turns at time t [s] with the tip at
+        oMtip (4, 4); None while it holds."""
+        if self.oMstart is None:
+            self.oMstart = np.array(oMtip, dtype=float)
+        if self.left == 0 or t < self.delay:
+            return None
+        if self.goal is not None:
+            if np.linalg.norm(oMtip[:3, 3] - self.goal) > self.band:
+                return None
+            self.left -= 1
+            if self.left == 0:
+                return None
+        self.goal = self.oMstart[:3, 3] + self.offsets[self.k % len(self.offsets)]
+        self.k += 1
+        oMd = self.oMstart.copy()
+        oMd[:3, 3] = self.goal
+        return oMd

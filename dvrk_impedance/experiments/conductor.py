@@ -1,17 +1,13 @@
-"""dvrk-run's own node on a run's ROS domain: follows the simulated clock, fires the
-scenario's gain changes and, for a run with `waypoints`, moves the target from one end of a
-stroke to the other each time the tip gets there (the original work's loops: the turn-around
-is when the tip reaches the end, not when a clock says so)."""
+"""dvrk-run's own node on a run's ROS domain: follows the simulated clock and fires the
+scenario's gain changes. (A run's `waypoints` are the controller's parameters: it turns the
+target in its own period, from the tip of the state it answers.)"""
 
 from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from dvrk_impedance.control.core import SPECS
 from dvrk_impedance.parameter_spec import convert
-from dvrk_impedance.topics import controller_servo_cp
 
 
 def typed(name: str, value):
@@ -49,7 +45,6 @@ class Conductor:
         self._SetParameters = SetParameters
         self.pending = []
         self.refused = []
-        self.waypoints = Waypoints(self.node, run) if run.waypoints else None
 
     def _clock(self, msg):
         self.t = msg.clock.sec + msg.clock.nanosec * 1e-9
@@ -77,8 +72,6 @@ class Conductor:
                     raise RuntimeError(f"{p.name} exited early:\n{p.log.read_text()[-2000:]}")
             while events and self.t >= events[0]["at"]:
                 self.fire(events.pop(0))
-            if self.waypoints is not None:
-                self.waypoints.advance(self.t)
             self.executor.spin_once(timeout_sec=0.02)
         for future in self.pending:
             self.executor.spin_until_future_complete(future, timeout_sec=5.0)
@@ -90,57 +83,3 @@ class Conductor:
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
-
-
-class Waypoints:
-    """The target at one waypoint (offsets from the tip's first measured position, the first
-    orientation kept) until the tip is within `band` of it, then at the next, `loops` times
-    through the list; sent as servo_cp, a pose for the controller to hold."""
-
-    def __init__(self, node, run):
-        from geometry_msgs.msg import PoseStamped
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-        spec = run.waypoints
-        self.offsets = np.array(spec["offsets"], dtype=float)
-        self.band, self.left = float(spec["band"]), int(spec.get("loops", 1)) * len(self.offsets)
-        self.delay = float(spec.get("delay", 0.0))
-        self.start, self.tip, self.goal, self.k = None, None, None, 0
-        self.msg = PoseStamped()
-        self.msg.header.frame_id = f"{run.arm}_base"
-        ns = f"/{run.arm}"
-        # Best effort, depth 1: a reader that lags must never hold the lockstep back.
-        node.create_subscription(
-            PoseStamped,
-            f"{ns}/measured_cp",
-            self._on_cp,
-            QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
-        )
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.pub = node.create_publisher(PoseStamped, controller_servo_cp(run.arm), reliable)
-        self.reached: list[float] = []  # simulated times the conductor saw the tip arrive
-
-    def _on_cp(self, msg):
-        p = msg.pose.position
-        self.tip = np.array([p.x, p.y, p.z])
-        if self.start is None:
-            self.start = self.tip.copy()
-            self.msg.pose.orientation = msg.pose.orientation
-
-    def advance(self, t: float) -> None:
-        if self.start is None or self.left == 0 or t < self.delay:
-            return
-        if self.goal is None and not self.pub.get_subscription_count():
-            return  # the controller is not listening yet: the first goal would be lost
-        if self.goal is not None and np.linalg.norm(self.tip - self.goal) > self.band:
-            return
-        if self.goal is not None:
-            self.reached.append(t)
-            self.left -= 1
-            if self.left == 0:
-                return
-        self.goal = self.start + self.offsets[self.k % len(self.offsets)]
-        self.k += 1
-        p = self.msg.pose.position
-        p.x, p.y, p.z = self.goal.tolist()
-        self.pub.publish(self.msg)

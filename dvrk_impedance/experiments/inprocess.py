@@ -18,8 +18,6 @@ from __future__ import annotations
 from pathlib import Path
 from types import SimpleNamespace
 
-import numpy as np
-
 from dvrk_impedance.bags import BagWriter
 from dvrk_impedance.bags.cdr import Template
 from dvrk_impedance.control.core import Controller
@@ -48,34 +46,6 @@ def _shell(frame_id: str, msg_type: str, names=()):
     if msg_type == TWIST:
         return v(header=header, twist=v(linear=v(**xyz), angular=v(**xyz)))
     return v(header=header, wrench=v(force=v(**xyz), torque=v(**xyz)))
-
-
-class _Waypoints:
-    """The conductor's waypoints (experiments.conductor.Waypoints), applied in the loop: the
-    target at one waypoint until the tip is within `band` of it, then at the next."""
-
-    def __init__(self, spec: dict):
-        self.offsets = np.array(spec["offsets"], dtype=float)
-        self.band, self.left = float(spec["band"]), int(spec.get("loops", 1)) * len(self.offsets)
-        self.delay = float(spec.get("delay", 0.0))
-        self.oMstart, self.goal, self.k = None, None, 0
-
-    def advance(self, t: float, oMtip: np.ndarray, controller) -> None:
-        if self.oMstart is None:
-            self.oMstart = oMtip.copy()
-        if self.left == 0 or t < self.delay:
-            return
-        if self.goal is not None:
-            if np.linalg.norm(oMtip[:3, 3] - self.goal) > self.band:
-                return
-            self.left -= 1
-            if self.left == 0:
-                return
-        self.goal = self.oMstart[:3, 3] + self.offsets[self.k % len(self.offsets)]
-        self.k += 1
-        oMd = self.oMstart.copy()
-        oMd[:3, 3] = self.goal
-        controller.servo_cp(oMd)
 
 
 def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
@@ -120,7 +90,6 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
     )
     pushes = [(at, world.check_wrench(w)) for at, w in pushes]
     gains = [e for e in run.events if "set" in e]
-    waypoints = _Waypoints(run.waypoints) if run.waypoints else None
     end_ns = round(run.duration * 1e9)
     with BagWriter(bag_path) as bag:
         for topic, kind in topics.items():
@@ -158,8 +127,6 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
             frames.record(t_ns)
             if t_ns >= end_ns:
                 break
-            if waypoints is not None:
-                waypoints.advance(t_ns * 1e-9, oMtip, controller)
             # The controller node's answer, stamped like the state it answers.
             configure(t_ns)
             dt = controller.dt
@@ -202,9 +169,9 @@ def _compiled_run(bag, world, controller, topics, template, pushes, run):
     )
     for at, wrench in pushes:
         compiled.add_push(at, wrench)
-    if run.waypoints:
-        w = _Waypoints(run.waypoints)
-        compiled.set_waypoints([o for o in w.offsets], w.band, w.delay, w.left)
+    w = controller.waypoints  # the controller's own, from its parameters
+    if w is not None:
+        compiled.set_waypoints(list(w.offsets), w.band, w.delay, w.left)
     compiled.end_ns = round(run.duration * 1e9)
     compiled.nominal_dt = controller.dt
     return compiled

@@ -6,9 +6,10 @@ gains, modes or configurations) and `quick` the overrides the test suite uses. `
 a scenario into runs after validating all of it, so that a bad file fails before any process
 starts, naming the file and the key; :mod:`.checks` turns the runs' bags into a verdict.
 
-`waypoints: {offsets: [[dx, dy, dz], ...], band, loops}` [m] has dvrk-run move the target
-(servo_cp) to each offset from the tip's first position in turn, the next once the tip is
-within `band` of it (the original work's loops).
+`waypoints: {offsets: [[dx, dy, dz], ...], band, loops, delay}` [m, s] become the
+controller's waypoint parameters: the target at each offset from the tip's first position in
+turn, the next once the tip is within `band` of it (the original work's loops), decided in the
+controller's period, so that a run over DDS is the in-process one.
 
 Event kinds: `push: [fx, fy, fz]` or `[fx, fy, fz, tx, ty, tz]` [N, N m] at the tip in the
 base frame (zero clears it), `set: {parameter: value}` on the controller.
@@ -231,6 +232,19 @@ def _events(error, where: str, events, duration: float) -> None:
             _controller_types(error, f"{here}.set", event["set"])
 
 
+def waypoint_parameters(spec: dict | None) -> dict:
+    """A scenario's `waypoints` block as the controller's parameters (the controller turns
+    the target, in its period, over DDS and in-process alike)."""
+    if not spec:
+        return {}
+    return {
+        "waypoints": [float(x) for offset in spec["offsets"] for x in offset],
+        "waypoint_band": float(spec["band"]),
+        "waypoint_loops": int(spec.get("loops", 1)),
+        "waypoint_delay": float(spec.get("delay", 0.0)),
+    }
+
+
 def _waypoints(error, where: str, spec) -> None:
     if spec is None:
         return
@@ -406,7 +420,11 @@ def plan_document(doc, *, path: Path, quick: bool = False) -> Scenario:
                 label=str(variant.get("label", path.stem)),
                 robot=values["robot"],
                 duration=float(values["duration"]),
-                controller={"robot": values["robot"], **values["controller"]},
+                controller={
+                    "robot": values["robot"],
+                    **values["controller"],
+                    **waypoint_parameters(values["waypoints"]),
+                },
                 initial_joint_positions=values["initial_joint_positions"],
                 scene=str(_scene_path(values["scene"])) if values["scene"] else "",
                 events=sorted(values["events"], key=lambda e: e["at"]),

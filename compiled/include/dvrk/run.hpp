@@ -11,7 +11,7 @@
 
 namespace dvrk {
 
-// The conductor's waypoints (experiments.inprocess._Waypoints): the target at one offset from
+// The controller's waypoints (control.targets.Waypoints): the target at one offset from
 // the start until the tip is within `band` of it, then at the next.
 struct Waypoints {
   bool active = false;
