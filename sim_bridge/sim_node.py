@@ -98,6 +98,7 @@ class Simulator:
         # each); who listens is re-read every LISTENERS_PERIOD.
         self._watched: list = []
         self._listened: set[int] = set()
+        self._unheard: set[int] = set()  # watched publishers without subscribers
         self._listeners_at = -1e9
         self.listened_generation = 0
         self._recorded: set[int] = set()
@@ -183,13 +184,19 @@ class Simulator:
         re-reads (an adapter may cache what it derives from the set until it changes)."""
         now = time.perf_counter()
         if now - self._listeners_at >= LISTENERS_PERIOD:
-            listened = {id(p) for p in self._watched if p.get_subscription_count()}
-            listened |= self._recorded
+            subscribed = {id(p) for p in self._watched if p.get_subscription_count()}
+            self._unheard = {id(p) for p in self._watched} - subscribed
+            listened = subscribed | self._recorded
             if listened != self._listened:
                 self._listened = listened
                 self.listened_generation += 1
             self._listeners_at = now
         return self._listened
+
+    def heard(self, publisher) -> bool:
+        """Whether to publish on `publisher`: not watched, or subscribed to (a recorded topic
+        nobody subscribes to is recorded, not published: each publish costs ~40-80 us)."""
+        return id(publisher) not in self._unheard
 
     def recorded(self, topic: str, msg_type: str, publisher=None) -> None:
         """`topic` is part of the record (when recording): published every state."""

@@ -195,13 +195,15 @@ class StatePublisher:
 
     def _publish(self, topic: str) -> None:
         pub, msg = self.pubs[topic], self.msgs[topic]
-        pub.publish(msg)
+        if self.sim.heard(pub):
+            pub.publish(msg)
         self.sim.record(pub, msg)
 
     def _publish_values(self, topic: str, stamp: int, *runs) -> None:
         """A templated topic: its bytes at `stamp` [ns] with these float64 runs."""
         pub, data = self.pubs[topic], self.templates[topic].fill(stamp, *runs)
-        pub.publish(data)
+        if self.sim.heard(pub):
+            pub.publish(data)
         self.sim.record(pub, data)
 
     # --- events -------------------------------------------------------------------------

@@ -60,7 +60,8 @@ class SimControl:
             msg, pub = self.msg_objects[name], self.pub_objects[name]
             cv.set_stamp(msg.header, stamp)
             cv.fill_pose(msg.pose, poses[name])
-            pub.publish(msg)
+            if sim.heard(pub):
+                pub.publish(msg)
             sim.record(pub, msg)
 
     def publish_rate(self, rate: float) -> None:
