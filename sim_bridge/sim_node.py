@@ -389,7 +389,7 @@ def main(args: list[str] | None = None) -> int:
     if done is not None:
         return done
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     from dvrk_impedance.model.robot import DescriptionError
@@ -411,14 +411,13 @@ def main(args: list[str] | None = None) -> int:
         except (ValueError, DescriptionError, OSError, yaml.YAMLError) as exc:
             node.get_logger().error(f"dvrk-sim: {exc}")
             return EXIT_BAD_INPUT
-        if sim.mode == "lockstep":
-            # Its spin_once costs a fraction of SingleThreadedExecutor's: lockstep's round
-            # trip is the throughput. (Its spin() is not used: it never fires callbacks here.)
-            from rclpy.experimental import EventsExecutor
+        # Its spin_once costs a fraction of SingleThreadedExecutor's: lockstep's round trip is
+        # the throughput, and in realtime the executor thread, sharing the GIL with the
+        # physics, took a third of the servo_jf stream with SingleThreadedExecutor (its
+        # queue overflowed). (Its spin() is not used: it never fires callbacks here.)
+        from rclpy.experimental import EventsExecutor
 
-            executor = EventsExecutor()
-        else:
-            executor = SingleThreadedExecutor()
+        executor = EventsExecutor()
         executor.add_node(node)
         try:
             if sim.mode == "lockstep":

@@ -22,7 +22,7 @@ from geometry_msgs.msg import PoseStamped, Quaternion, TwistStamped, WrenchStamp
 from ros_testing import console_script
 from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Bool, Empty, Float64, Float64MultiArray, String
-from test_crtk import LATCHED, QOS, ArmClient, planned_duration
+from test_crtk import LATCHED, QOS, ArmClient, planned_duration, pose_of
 
 # What each class of dvrk_python 2.4 connects to under /<arm>/: (topic, type) it publishes
 # (the arm must subscribe) and subscribes (the arm must publish), and its services.
@@ -292,6 +292,18 @@ def test_psm_connects_as_dvrk_psm_and_its_jaw_opens_and_closes(start_node, peer)
     c.move("move_jp", six)
     c.wait(lambda: abs(np.delete(c.q(), jaw)[2] - six[2]) < 1e-3, "the insertion", 10)
     assert abs(c.last["jaw/measured_js"].position[0]) < 0.01
+    # local/query_cp with the PSM's six kinematic joints (the dVRK's examples send six): the
+    # pose MuJoCo measures at the tip; an inner link's frame (fewer joints) is refused.
+    fk = peer.node.create_client(QueryForwardKinematics, "/PSM1/local/query_cp")
+    c.wait(fk.service_is_ready, "local/query_cp")
+    answers = []
+    for jp in (np.delete(c.q(), jaw), np.delete(c.q(), jaw)[:3]):
+        future = fk.call_async(QueryForwardKinematics.Request(jp=[float(x) for x in jp]))
+        c.wait(future.done, "the forward kinematics answer")
+        answers.append(future.result())
+    assert answers[0].result, answers[0].message
+    np.testing.assert_allclose(pose_of(answers[0].cp), c.cp(), atol=1e-3)  # (two samples)
+    assert not answers[1].result and "expected 6" in answers[1].message, answers[1].message
     n = len(c.errors)
     c.joints("jaw/servo_jp", [1.5])
     c.said("jaw/servo_jp refused: position 1.5 rad outside the jaw's commanded", n, "the limit")

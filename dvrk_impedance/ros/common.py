@@ -39,8 +39,9 @@ def spin(node, report, *, events: bool = False) -> None:
 
     events: rclpy's EventsExecutor (a fraction of SingleThreadedExecutor's cost per callback,
     no wait set rebuilt each time: the control loop's round trip), through spin_once (its
-    spin() fires no callbacks here). Off for nodes with fast timers: one (the teleop's 2 ms)
-    was seen not to stop on SIGINT on a loaded machine."""
+    spin() fires no callbacks here). The controller and the teleoperation node use it (a 2 ms
+    timer was once seen not to stop on SIGINT on a loaded machine; the teleop's 10 ms one
+    stops cleanly in its tests)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 

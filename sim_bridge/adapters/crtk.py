@@ -273,11 +273,20 @@ class CrtkAdapter(StatePublisher):
     # --- services -----------------------------------------------------------------------
 
     def _on_query_cp(self, request, response):
-        robot = self.sim.kinematics
+        """The tip's pose at jp. As the dVRK's, jp may leave out what is not kinematic (the
+        PSM's jaw: 6 values, the jaw taken closed); fewer joints, the dVRK's frame of an
+        inner link, is refused: our link frames are not its DH frames."""
+        robot, n = self.sim.kinematics, self.sim.world.n
         q = np.asarray(request.jp, dtype=float)
-        if q.shape != (self.sim.world.n,) or not np.all(np.isfinite(q)):
+        if self.jaw is not None and q.shape == (n - 1,):
+            q = np.insert(q, self.jaw, 0.0)  # the jaw moves no frame of the tip's chain
+        if q.shape != (n,) or not np.all(np.isfinite(q)):
+            kinematic = n - (self.jaw is not None)
             response.result = False
-            response.message = f"jp: {q.size} values (finite), expected {self.sim.world.n}"
+            response.message = (
+                f"jp: {len(request.jp)} values (finite), expected {kinematic} (the "
+                "kinematic joints; an inner link's frame is not served)"
+            )
             return response
         cv.fill_pose(response.cp, robot.forward_kinematics(q))
         response.result, response.message = True, ""
