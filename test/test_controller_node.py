@@ -391,3 +391,39 @@ def test_first_command_answers_a_state_sampled_after_the_ready_report(start_node
         t += 0.001
         peer.executor.spin_once(timeout_sec=0.05)
     assert all(s >= 5.0 for s in answered), f"a homing state (4.9 s) was answered: {answered}"
+
+
+def test_a_state_sent_again_gets_the_same_answer(start_node, peer):
+    """A lockstep simulator sends its first state again until an answer arrives (the first
+    may have gone out before the match): the controller answers it alike, its state advanced
+    once per state. Here with waypoints, whose target turns after the first period: answered
+    twice, a second answer from the turned target would differ (the DDS run then differed from
+    the in-process one)."""
+    mtm = load("mtm")
+    node = peer.node
+    answers = []
+    sub = node.create_subscription(
+        JointState, "/MTMR/servo_jf",
+        lambda m: answers.append((stamp_seconds(m), np.array(m.effort))), QOS,
+    )  # fmt: skip
+    js_pub = node.create_publisher(JointState, "/MTMR/measured_js", QOS)
+    ctl = start_node(
+        "dvrk-controller", robot="mtm", mode="impedance", crtk_handshake=False,
+        waypoints=[0.05, 0.0, 0.0], **SIM_TIME,
+    )  # fmt: skip
+    peer.spin_until(
+        lambda: js_pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0,
+        60.0, "the controller matched both ways", (ctl,),
+    )  # fmt: skip
+    msg = JointState(name=list(mtm.joint_names), position=mtm.home.tolist())
+    msg.velocity, msg.effort = [0.0] * mtm.nv, [0.0] * mtm.nv
+    for n, t in ((1, 0.0), (2, 0.0), (3, 0.001)):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 0, round(t * 1e9)
+        js_pub.publish(msg)
+        peer.spin_until(lambda n=n: len(answers) >= n, 30.0, f"answer {n}", (ctl,))
+    (t0, first), (t1, again), (t2, next_) = answers
+    assert (t0, t1, t2) == (0.0, 0.0, 0.001), answers
+    assert np.array_equal(first, again), (first, again)
+    # The target turned once, after the first period: the next state's answer pulls along +x.
+    J = mtm.jacobian(mtm.home)
+    assert (np.linalg.pinv(J.T) @ (next_ - first))[0] > 1.0, next_ - first

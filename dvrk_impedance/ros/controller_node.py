@@ -78,6 +78,7 @@ class ControllerNode(Node):
         self._index = None  # measured_js order -> ours
         self._index_names = None
         self._last_stamp_ns = None
+        self._last_answer = None  # (servo_jf, setpoint_cp) bytes of the last state answered
         self._last_state_clock = None
         self._last_state_wall = None
         self._stale = False
@@ -317,6 +318,14 @@ class ControllerNode(Node):
         except ValueError as exc:
             self.report_warning(f"measured_js ignored: {exc}")
             return
+        if stamp_ns == self._last_stamp_ns and self._last_answer is not None:
+            # The same state again (a lockstep simulator re-sends its first one until an answer
+            # arrives: the first may have gone out before the match): the same answer, the
+            # controller's state (filters, limiter, waypoints) advanced once per state.
+            command, setpoint = self._last_answer
+            self.servo_jf.publish(command)
+            self.setpoint_cp.publish(setpoint)
+            return
         if self._last_stamp_ns is not None and stamp_ns < self._last_stamp_ns:
             # The arm's clock went back (simulator reset): restart from the measured pose.
             self.controller.restart_target()
@@ -330,9 +339,11 @@ class ControllerNode(Node):
             self._stale = False
             self.get_logger().info("measured_js is back: commanding again")
         tau = self.controller.update(stamp_ns * 1e-9, q, v, dt=min(dt, 0.1))
-        self.servo_jf.publish(self._command.fill(stamp_ns, tau))
-        oMd = self.controller.target_pose
-        self.setpoint_cp.publish(self._setpoint.fill(stamp_ns, cv.pose_values(oMd)))
+        command = self._command.fill(stamp_ns, tau)
+        self.servo_jf.publish(command)
+        setpoint = self._setpoint.fill(stamp_ns, cv.pose_values(self.controller.target_pose))
+        self.setpoint_cp.publish(setpoint)
+        self._last_answer = (command, setpoint)
 
     def _check_stale(self):
         if self._last_state_wall is None or self._stale:
