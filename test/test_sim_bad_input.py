@@ -137,7 +137,11 @@ def test_a_reset_drops_the_ambf_commands(start_node, peer):
         t.body[ROOT].publish(body_cmd(types=[0], cmds=[0.3]))  # +0.3 N m on outer_yaw
         t.body["forearm"].publish(body_cmd(force=(0.0, 0.0, 5.0)))
         t.spin_for(0.05)
-    t.spin_for(0.05)  # the last commands in
+    # The last commands in before the reset: a topic and a service have no order between them,
+    # and a command still in flight when the reset runs is (rightly) applied after it. A
+    # quarter second of silence first (a CI run saw 0.05 s too short on a loaded machine),
+    # half the AMBF watchdog's 0.5 s (past it the simulator would zero them itself).
+    t.spin_for(0.25)
     n_root, n_forearm = len(t.states[ROOT]), len(t.states["forearm"])
     before = t.states[ROOT][-1].sim_step
     future = t.reset_client.call_async(Trigger.Request())
