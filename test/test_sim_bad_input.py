@@ -142,17 +142,22 @@ def test_a_reset_drops_the_ambf_commands(start_node, peer):
     # quarter second of silence first (a CI run saw 0.05 s too short on a loaded machine),
     # half the AMBF watchdog's 0.5 s (past it the simulator would zero them itself).
     t.spin_for(0.25)
-    n_root, n_forearm = len(t.states[ROOT]), len(t.states["forearm"])
-    before = t.states[ROOT][-1].sim_step
     future = t.reset_client.call_async(Trigger.Request())
     t.wait("the reset", future.done)
 
-    def after(body, n):
-        return [m for m in t.states[body][n:] if m.sim_step < before]  # the clock went back
+    def after(body):
+        """A body's states from the reset on: from where its clock went back (a body's stream
+        can lag another's by many states here, so no count or step taken at the call tells
+        the two apart)."""
+        states = t.states[body]
+        back = next(
+            (k for k in range(1, len(states)) if states[k].sim_step < states[k - 1].sim_step), None
+        )
+        return [] if back is None else states[back:]
 
-    t.wait("states after the reset", lambda: after(ROOT, n_root) and after("forearm", n_forearm))
-    assert not np.any(after(ROOT, n_root)[0].joint_efforts), after(ROOT, n_root)[0].joint_efforts
-    assert after("forearm", n_forearm)[0].wrench.force.z == 0.0
+    t.wait("states after the reset", lambda: after(ROOT) and after("forearm"))
+    assert not np.any(after(ROOT)[0].joint_efforts), after(ROOT)[0].joint_efforts
+    assert after("forearm")[0].wrench.force.z == 0.0
     # Dropped by the reset, not by AMBF's 0.5 s watchdog later.
     t.spin_for(0.8)
     assert not any("watchdog" in e for e in t.errors), t.errors
