@@ -61,6 +61,19 @@ def test_psm_moves_scale_times_the_mtm_through_the_registration(tmp_path):
     assert np.linalg.norm(tr.peer.tip_velocity[-100:], axis=1).max() < 1e-3  # settled
 
 
+def test_the_teleop_period_is_dvrk_teleops(tmp_path):
+    """period: the teleop every 10 control periods, as dvrk-teleop's timer over DDS: the
+    PSM's servo_cp at 100 Hz in the bag, and the PSM still follows at the scale."""
+    scenario = scenarios.plan_document(_doc(period=0.01), path=SCENARIO)
+    bag = tmp_path / "run.mcap"
+    counts = run_teleop(scenario.runs[0], bag)
+    following = counts["/PSM1/servo_cp"] * 0.01  # [s] commanded
+    assert 1.5 < following <= scenario.runs[0].duration, counts
+    tr = checks.trace_run(scenario.runs[0], bag)
+    expected = 0.2 * np.array(DVRK_REGISTRATION) @ (tr.tip[-1] - tr.tip[0])
+    assert np.linalg.norm(tr.peer.tip[-1] - tr.peer.tip[0] - expected) < 0.5e-3
+
+
 def test_clutch_freezes_the_psm_and_release_does_not_jump(tmp_path):
     _, tr, _ = _run(tmp_path, _doc(clutch=[[0.2, 2.0]]))
     mtm = np.linalg.norm(tr.tip - tr.tip[0], axis=1)
@@ -90,6 +103,7 @@ def test_non_finite_feedback_is_dropped_and_reported():
         ("registration", [1, 0, 0, 0, 1, 0, 0, 0, -1], "teleop.registration"),
         ("scene", "nowhere.yaml", "teleop.scene: no such scene file"),
         ("clutch", [[2.0, 1.0]], "teleop.clutch[0]"),
+        ("period", 0.5, "teleop.period: expected [0, 0.1] s"),
     ],
 )
 def test_bad_teleop_block_names_the_key(key, value, message):

@@ -68,6 +68,7 @@ TELEOP_KEYS = {
     "feedback_delay": float,  # [s] the feedback held back this long more
     "passivity": bool,  # the channel's passivity layer (teleop.passivity); False: off
     "passivity_max_damping": float,  # [N s/m] its bound on the MTM's damper
+    "period": float,  # [s] the teleop's period (dvrk-teleop's); 0: every control period
 }
 
 
@@ -90,6 +91,7 @@ class TeleopSpec:
     feedback_delay: float = 0.0
     passivity: bool = True
     passivity_max_damping: float = MAX_DAMPING
+    period: float = 0.0
 
     @classmethod
     def from_dict(cls, block: dict, where: str = "teleop") -> TeleopSpec:
@@ -112,6 +114,8 @@ class TeleopSpec:
         for name in ("scale", "force_scale", "max_force", "passivity_max_damping"):
             if not getattr(spec, name) > 0:
                 raise ValueError(f"{where}.{name}: must be > 0, got {getattr(spec, name)!r}")
+        if not 0.0 <= spec.period <= 0.1:
+            raise ValueError(f"{where}.period: expected [0, 0.1] s, got {spec.period!r}")
         for k, window in enumerate(spec.clutch):
             if not (
                 isinstance(window, list)
@@ -243,7 +247,10 @@ class TeleopRun:
             max_damping=spec.passivity_max_damping, max_force=spec.max_force,
             power_scale=spec.force_scale / spec.scale,
         )  # fmt: skip
-        self.dt = self.psm_world.control_period
+        # The teleop's period, a whole number of control periods (dvrk-teleop's timer over
+        # DDS): between two, the PSM holds its last servo_cp and the MTM its last feedback.
+        self.every = max(1, round(spec.period / self.psm_world.control_period))
+        self.dt = self.every * self.psm_world.control_period
         self.following = False  # the channel carries commands (reset on every change)
         self.p_mtm: np.ndarray | None = None  # (3,) [m] the MTM tip at the last period
         self.f_mtm = np.zeros(3)  # [N] the feedback force it got then
@@ -343,7 +350,7 @@ class TeleopRun:
                  "psm_robot": self.spec.psm, "psm_scene": self.spec.scene,
                  "psm_arm": self.psm_arm_name},
             )  # fmt: skip
-            last_ns = None
+            last_ns, w, k = None, np.zeros(6), 0
             while True:
                 t_ns = mtm_w.time_ns
                 T_m, q_m, v_m, _ = _publish_state(topics, m, mtm_w, t_ns)
@@ -351,10 +358,12 @@ class TeleopRun:
                 if t_ns >= end_ns:
                     break
                 t = t_ns * 1e-9
-                self._teleop(t, T_m, T_p, q_p, cf_p, topics, t_ns)
-                w = self._feedback(t, cf_p, mtm_w.measured_cv()[:3], T_m[:3, 3])
-                self.controller.servo_cf(w)
-                topics.write(controller_servo_cf(self.mtm_arm), t_ns, w)
+                if k % self.every == 0:
+                    self._teleop(t, T_m, T_p, q_p, cf_p, topics, t_ns)
+                    w = self._feedback(t, cf_p, mtm_w.measured_cv()[:3], T_m[:3, 3])
+                    self.controller.servo_cf(w)
+                    topics.write(controller_servo_cf(self.mtm_arm), t_ns, w)
+                k += 1
                 while gains and t_ns >= round(float(gains[0]["at"]) * 1e9):
                     changes = gains.pop(0)["set"]
                     self.controller.configure(
