@@ -329,6 +329,7 @@ def test_force_feedback_contact_is_felt_and_stable(
         "energy_peak_after_contact": float(energy[t_vm > t_touch].max()),
         "energy_late_max": float(late.max()),
         "energy_late_p95": float(np.quantile(late, 0.95)),
+        "psm_lag_s": psm_lag(rig, t_start + 0.3, t_touch),
     }
     print(json.dumps(figures, indent=1))
     if os.environ.get("TELEOP_FIGURE"):
@@ -371,6 +372,20 @@ def test_force_feedback_contact_is_felt_and_stable(
     assert report.returncode == 0, report.stderr
     arms = json.loads(report.stdout)["arms"]
     assert set(arms) == {"MTMR", "PSM1"}, report.stdout[:2000]
+
+
+def psm_lag(rig: Rig, t0: float, t1: float) -> float:
+    """[s] how far the PSM's measured tip runs behind its servo_cp between t0 and t1 (free
+    motion): the distance to the command over the command's speed, median."""
+    t_c, p_c = series(rig, "/PSM1/servo_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
+    t_m, p_m = series(rig, "/PSM1/measured_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
+    keep = (t_m > t0) & (t_m < t1)
+    if keep.sum() < 10 or t_c.size < 10:
+        return float("nan")
+    command = np.stack([np.interp(t_m[keep], t_c, p_c[:, i]) for i in range(3)], axis=1)
+    speed = np.linalg.norm(np.gradient(command, t_m[keep], axis=0), axis=1)
+    gap = np.linalg.norm(command - p_m[keep], axis=1)
+    return float(np.median(gap[speed > 1e-3] / speed[speed > 1e-3]))
 
 
 def plot(path, t0, t_f, contact, felt, t_v, speed, energy, t_w, channel) -> None:
