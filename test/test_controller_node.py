@@ -191,12 +191,23 @@ def gains(ros_domain, *args, timeout=60.0):
     )  # fmt: skip
 
 
+def gains_here(capfd, *args):
+    """dvrk-gains' main in this process, its output captured: the same code as the console
+    script (run as a process once per test below) without an interpreter start per call."""
+    from dvrk_impedance.ros.gains import main
+
+    capfd.readouterr()
+    code = main(["/dvrk_controller", *args, "--timeout", "30"])
+    out, err = capfd.readouterr()
+    return subprocess.CompletedProcess(["dvrk-gains", *args], code, out, err)
+
+
 def listed(result):
     """name -> value text of a dvrk-gains listing."""
     return dict(line.split(": ", 1) for line in result.stdout.splitlines() if ": " in line)
 
 
-def test_gains_lists_and_sets_every_parameter(start_node, ros_domain):
+def test_gains_lists_and_sets_every_parameter(start_node, ros_domain, capfd):
     ctl = start_node("dvrk-controller", robot="mtm", mode="impedance")
     listing = gains(ros_domain)
     assert listing.returncode == 0, listing.stderr
@@ -209,8 +220,8 @@ def test_gains_lists_and_sets_every_parameter(start_node, ros_domain):
     assert "remap" not in listing.stderr.lower(), listing.stderr  # name:=value is ours only
 
     # The parameters declared without a value (empty lists) exist and take their type.
-    change = gains(
-        ros_domain,
+    change = gains_here(
+        capfd,
         "damping:=[20, 20, 20, 0.01, 0.01, 0.01]",
         "inertia:=[1, 1, 1, 0.01, 0.01, 0.01]",
         "joint_stiffness:=[50, 50, 50, 1, 1, 1, 1]",
@@ -219,21 +230,21 @@ def test_gains_lists_and_sets_every_parameter(start_node, ros_domain):
     )
     assert change.returncode == 0, change.stderr
     assert "remap" not in change.stderr.lower(), change.stderr
-    back = listed(gains(ros_domain, "damping", "inertia", "joint_stiffness", "joint_damping"))
+    back = listed(gains_here(capfd, "damping", "inertia", "joint_stiffness", "joint_damping"))
     assert back == {
         "damping": "[20.0, 20.0, 20.0, 0.01, 0.01, 0.01]",
         "inertia": "[1.0, 1.0, 1.0, 0.01, 0.01, 0.01]",
         "joint_stiffness": "[50.0, 50.0, 50.0, 1.0, 1.0, 1.0, 1.0]",
         "joint_damping": "[5.0, 5.0, 5.0, 0.1, 0.1, 0.1, 0.1]",
     }, back
-    assert gains(ros_domain, "damping:=[]").returncode == 0  # back to damping_ratio
+    assert gains_here(capfd, "damping:=[]").returncode == 0  # back to damping_ratio
 
-    unknown = gains(ros_domain, "stifness:=[1, 1, 1, 1, 1, 1]")
+    unknown = gains_here(capfd, "stifness:=[1, 1, 1, 1, 1, 1]")
     assert unknown.returncode == 1 and "has no parameter stifness" in unknown.stderr, unknown
-    huge = gains(ros_domain, "stiffness:=[1e300, 200, 200, 0.2, 0.2, 0.2]")
+    huge = gains_here(capfd, "stiffness:=[1e300, 200, 200, 0.2, 0.2, 0.2]")
     assert huge.returncode == 1, huge
     assert "stiffness[0]: expected <= 100000 N/m (upper bound)" in huge.stderr, huge.stderr
-    assert listed(gains(ros_domain, "stiffness"))["stiffness"].startswith("[200.0")
+    assert listed(gains_here(capfd, "stiffness"))["stiffness"].startswith("[200.0")
     assert ctl.running()
 
 

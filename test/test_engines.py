@@ -98,7 +98,7 @@ def test_a_verdict_sees_the_simulated_span_only(tmp_path):
     np.testing.assert_array_equal(judged.q, full.q[:1001])
 
 
-def test_sweep_runs_points_in_parallel_and_repeats(tmp_path):
+def test_sweep_runs_points_in_parallel_and_repeats(tmp_path, monkeypatch):
     path = tmp_path / "tiny.yaml"
     path.write_text(
         "name: tiny\nscenario: disturbance_mtm\n"
@@ -107,15 +107,29 @@ def test_sweep_runs_points_in_parallel_and_repeats(tmp_path):
     )
     plan = sweep.load_sweep(str(path))
     tables = []
-    for k in range(2):
-        out = tmp_path / f"out{k}"
-        results = sweep.run_sweep(plan, out, workers=2, engine="inprocess", progress=False)
-        md, _ = sweep.write_table(plan, results, out)
-        assert sweep.write_figure(plan, results, out).stat().st_size > 10_000
-        tables.append(md.read_text())
-        overshoot = [r["metrics"]["overshoot_ratio"] for r in results]
-        # Less damping, more overshoot: the sweep measures what it varies.
-        assert overshoot[0] > 0.02 > overshoot[1]
+    # One LocalCluster of 2 workers for both repeats (its start-up is most of a sweep this
+    # small): the second runs on workers the first has used, so state a worker keeps from one
+    # point to the next would show as a different table.
+    from dask.distributed import LocalCluster
+
+    from dvrk_impedance.experiments.cluster import SINGLE_THREAD_ENV
+
+    for name, value in SINGLE_THREAD_ENV.items():  # as dask_client sets up its own
+        monkeypatch.setenv(name, value)
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        for k in range(2):
+            out = tmp_path / f"out{k}"
+            results = sweep.run_sweep(
+                plan, out, scheduler=cluster.scheduler_address, engine="inprocess", progress=False
+            )
+            md, _ = sweep.write_table(plan, results, out)
+            assert sweep.write_figure(plan, results, out).stat().st_size > 10_000
+            tables.append(md.read_text())
+            overshoot = [r["metrics"]["overshoot_ratio"] for r in results]
+            # Less damping, more overshoot: the sweep measures what it varies.
+            assert overshoot[0] > 0.02 > overshoot[1]
     assert tables[0] == tables[1]
 
 
