@@ -92,9 +92,12 @@ def random_configurations(robot, n, seed):
 
 @pytest.mark.parametrize(("robot", "arm"), [("mtm", "MTMR"), ("kuka", "KUKA")])
 def test_gravity_compensation_holds_random_configurations(start_node, robot, arm):
-    """Paper Fig. 6: the arm under gravity compensation stays where it is put."""
+    """Paper Fig. 6: the arm under gravity compensation stays where it is put, the two nodes
+    over DDS. One random configuration per arm: more configurations are the gravity_hold
+    scenario's (test_scenarios, in-process: the engine test_engines shows bit-identical to
+    this DDS pair on a hold)."""
     drifts = []
-    for q0 in random_configurations(load(robot), 3, seed=12):
+    for q0 in random_configurations(load(robot), 1, seed=12):
         domain = new_domain()  # one per run: see new_domain
         peer = Peer(domain)
         try:
