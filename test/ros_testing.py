@@ -69,6 +69,25 @@ class NodeProcess:
         return self.log.read_text()[-tail:] if self.log.exists() else ""
 
 
+def run_at_once(commands, timeout: float = 60.0, env=None) -> list[subprocess.CompletedProcess]:
+    """subprocess.run of each command line, all started together (their interpreters'
+    start-ups overlap on the cores), output captured as text; in the commands' order."""
+    procs = [
+        subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for cmd in commands
+    ]
+    done = []
+    for proc in procs:
+        try:
+            out, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            for p in procs:
+                p.kill()
+            raise
+        done.append(subprocess.CompletedProcess(proc.args, proc.returncode, out, err))
+    return done
+
+
 def said(processes, tail: int = 1500) -> str:
     """The end of each process's output, one block per process, for a failure message."""
     return "".join(f"\n--- {p.name}:\n{p.output(tail)}" for p in processes)
@@ -107,4 +126,12 @@ def stamp_seconds(msg) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
-__all__ = ["NodeProcess", "Peer", "console_script", "ros_args", "stamp_seconds", "signal"]
+__all__ = [
+    "NodeProcess",
+    "Peer",
+    "console_script",
+    "ros_args",
+    "run_at_once",
+    "stamp_seconds",
+    "signal",
+]

@@ -13,7 +13,7 @@ import pytest
 from conftest import new_domain
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_testing import Peer, console_script, stamp_seconds
+from ros_testing import Peer, console_script, run_at_once, stamp_seconds
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -252,11 +252,12 @@ def test_gains_lists_and_sets_every_parameter(start_node, ros_domain, capfd):
 
 
 def test_help_answers_without_a_node_and_the_template_starts_one(start_node, ros_domain, tmp_path):
+    ctl_cmd = console_script("dvrk-controller")
     started = time.monotonic()
-    for flag in ("--help", "-h"):
-        usage = subprocess.run(
-            [*console_script("dvrk-controller"), flag], capture_output=True, text=True, timeout=60
-        )
+    *helps, template = run_at_once(
+        [[*ctl_cmd, "--help"], [*ctl_cmd, "-h"], [*ctl_cmd, "--params-template", "kuka"]]
+    )
+    for usage in helps:
         assert usage.returncode == 0, usage.stderr
         assert usage.stdout.startswith("usage: dvrk-controller"), usage.stdout
         assert "--params-file" in usage.stdout and "[INFO]" not in usage.stdout + usage.stderr
@@ -266,10 +267,6 @@ def test_help_answers_without_a_node_and_the_template_starts_one(start_node, ros
         usage.stdout
     )
     assert time.monotonic() - started < 30.0
-    template = subprocess.run(
-        [*console_script("dvrk-controller"), "--params-template", "kuka"],
-        capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
     assert template.returncode == 0, template.stderr
     path = tmp_path / "kuka.yaml"
     path.write_text(template.stdout)

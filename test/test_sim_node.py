@@ -22,6 +22,7 @@ from conftest import new_domain
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_testing import run_at_once
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
@@ -476,18 +477,14 @@ def test_help_and_params_template_exit_0_without_a_node(tmp_path):
 
     from sim_bridge.parameters import PARAMETERS
 
-    for flag in ("--help", "-h"):
-        out = subprocess.run(
-            [*executable("dvrk-sim"), flag], capture_output=True, text=True, timeout=60
-        )
-        assert out.returncode == 0, out.stderr
-        assert "usage: dvrk-sim" in out.stdout and "--ros-args" in out.stdout
+    sim = executable("dvrk-sim")
+    *helps, out = run_at_once([[*sim, "--help"], [*sim, "-h"], [*sim, "--params-template"]])
+    for out_help in helps:
+        assert out_help.returncode == 0, out_help.stderr
+        assert "usage: dvrk-sim" in out_help.stdout and "--ros-args" in out_help.stdout
         for p in PARAMETERS:
-            assert p.name in out.stdout
-        assert "[dvrk_sim]" not in out.stdout + out.stderr  # no node was created
-    out = subprocess.run(
-        [*executable("dvrk-sim"), "--params-template"], capture_output=True, text=True, timeout=60
-    )
+            assert p.name in out_help.stdout
+        assert "[dvrk_sim]" not in out_help.stdout + out_help.stderr  # no node was created
     assert out.returncode == 0, out.stderr
     values = yaml.safe_load(out.stdout)["/**"]["ros__parameters"]
     assert values["mode"] == "realtime" and values["start_enabled"] is False
