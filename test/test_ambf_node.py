@@ -92,25 +92,28 @@ def test_states_carry_the_multibody_and_the_bodies(start_node, peer, mtm):
     assert ears.world[-1][1].dynamic_loop_freq == 1000
 
 
-@pytest.mark.parametrize(
-    "msg, field",
-    [
-        (body_cmd([], [0.1] * 8), "joint_cmds"),
-        (body_cmd([0, 0], [0.1, float("inf")]), "joint_cmds"),
-        (body_cmd([0, 9], [0.1, 0.1]), "joint_cmds_types"),
-    ],
-)
-def test_bad_commands_are_refused_naming_topic_and_field(start_node, peer, mtm, msg, field):
+BAD_COMMANDS = [
+    (body_cmd([], [0.1] * 8), "joint_cmds"),
+    (body_cmd([0, 0], [0.1, float("inf")]), "joint_cmds"),
+    (body_cmd([0, 9], [0.1, 0.1]), "joint_cmds_types"),
+]
+
+
+def test_bad_commands_are_refused_naming_topic_and_field(start_node, peer, mtm):
+    """Each bad command in turn to one simulator (they differ, so each is reported): each
+    refused on /MTMR/error naming the topic and field, none applied."""
     root = mtm.description.root
     sim = start_node("dvrk-sim", robot="mtm", **AMBF)
     ears = Listener(peer, root)
     ears.wait(sim, "the sim's AMBF states", lambda: ears.root and ears.cmd.get_subscription_count())
-    ears.cmd.publish(msg)
-    ears.wait(sim, "an error", lambda: ears.errors)
-    text = ears.errors[0]
-    assert f"{NS}{root}/Command" in text and field in text and "nothing applied" in text, text
-    ears.spin_for(0.1)
-    assert not np.any(ears.root[-1][1].joint_efforts), "a refused command was applied"
+    for msg, field in BAD_COMMANDS:
+        n = len(ears.errors)
+        ears.cmd.publish(msg)
+        ears.wait(sim, f"an error on {field}", lambda n=n: len(ears.errors) > n)
+        text = ears.errors[n]
+        assert f"{NS}{root}/Command" in text and field in text and "nothing applied" in text, text
+        ears.spin_for(0.1)
+        assert not np.any(ears.root[-1][1].joint_efforts), f"a refused command was applied: {msg}"
 
 
 def test_body_watchdog_counts_wall_time(start_node, peer, mtm):
