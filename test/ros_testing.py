@@ -69,12 +69,16 @@ class NodeProcess:
         return self.log.read_text()[-tail:] if self.log.exists() else ""
 
 
-def run_at_once(commands, timeout: float = 60.0, env=None) -> list[subprocess.CompletedProcess]:
+def run_at_once(
+    commands, timeout: float = 60.0, env=None, envs=None
+) -> list[subprocess.CompletedProcess]:
     """subprocess.run of each command line, all started together (their interpreters'
-    start-ups overlap on the cores), output captured as text; in the commands' order."""
+    start-ups overlap on the cores), output captured as text; in the commands' order.
+    env: every command's environment; envs: one per command."""
+    envs = envs or [env] * len(commands)
     procs = [
-        subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        for cmd in commands
+        subprocess.Popen(cmd, env=e, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for cmd, e in zip(commands, envs, strict=True)
     ]
     done = []
     for proc in procs:

@@ -279,16 +279,16 @@ def test_help_answers_without_a_node_and_the_template_starts_one(start_node, ros
 
 
 def test_out_of_bounds_at_start_up_is_refused_with_the_reason(ros_domain):
-    for arg, reason in (
+    cases = (
         ("damping_ratio:=50.0", "damping_ratio: expected <= 10 (upper bound), got 50.0"),
         ("stiffness:=[1.0e+300, 1.0, 1.0, 1.0, 1.0, 1.0]", "stiffness[0]: expected <= 100000"),
         ("damping_ratio:=1", "damping_ratio: expected a double"),
-    ):
-        run = subprocess.run(
-            [*console_script("dvrk-controller"), "--ros-args", "-p", arg],
-            env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)},
-            capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+    )
+    runs = run_at_once(
+        [[*console_script("dvrk-controller"), "--ros-args", "-p", arg] for arg, _ in cases],
+        env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)},
+    )
+    for (arg, reason), run in zip(cases, runs, strict=True):
         assert run.returncode == 2 and reason in run.stderr, (arg, run.stderr)
         assert "Traceback" not in run.stderr, run.stderr
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from analysis_agreement import assert_analysis_agrees
 from conftest import new_domain
+from ros_testing import run_at_once
 
 from dvrk_impedance.experiments import checks, scenarios
 from dvrk_impedance.experiments.runner import executable, run_scenario
@@ -273,15 +274,13 @@ def test_domains_start_at_the_users_id_and_stay_valid(monkeypatch):
     assert all(d in VALID_DOMAINS for d in Domains(7).take(500))
 
 
-@pytest.mark.parametrize("value", ["184", "-1", "seven"])
-def test_dvrk_run_refuses_an_invalid_domain_without_remapping_it(value):
-    out = subprocess.run(
-        [*executable("dvrk-run"), "disturbance_mtm"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**os.environ, "ROS_DOMAIN_ID": value},
+def test_dvrk_run_refuses_an_invalid_domain_without_remapping_it():
+    values = ("184", "-1", "seven")
+    runs = run_at_once(
+        [[*executable("dvrk-run"), "disturbance_mtm"]] * len(values),
+        envs=[{**os.environ, "ROS_DOMAIN_ID": value} for value in values],
     )
-    assert out.returncode == 2, out.stdout + out.stderr
-    assert f"ROS_DOMAIN_ID {value!r}" in out.stderr or f"ROS_DOMAIN_ID {value} " in out.stderr
-    assert "Traceback" not in out.stderr and "run 1/1" not in out.stdout
+    for value, out in zip(values, runs, strict=True):
+        assert out.returncode == 2, out.stdout + out.stderr
+        assert f"ROS_DOMAIN_ID {value!r}" in out.stderr or f"ROS_DOMAIN_ID {value} " in out.stderr
+        assert "Traceback" not in out.stderr and "run 1/1" not in out.stdout
