@@ -239,19 +239,19 @@ def test_arm_names_and_scene_file(robots, tmp_path):
         load_scene(str(tmp_path / "missing.yaml"))
 
 
-@pytest.mark.parametrize(
-    "params, words",
-    [
-        ({"mode": "fast"}, "mode: expected one of realtime, lockstep"),
-        ({"initial_joint_positions": "[0.0, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0]"}, "shoulder_pitch"),
-        ({"wrench_schedule": "[0.5, 1.0, 0.0]"}, "7 numbers per push"),
-    ],
-)
-def test_bad_parameters_exit_2_naming_the_problem(start_sim, params, words):
-    sim = start_sim(robot="mtm", **params)
-    sim.expected_returncode = 2
-    assert sim.proc.wait(30) == 2
-    assert words in sim.log.read_text()
+BAD_PARAMETERS = [
+    ({"mode": "fast"}, "mode: expected one of realtime, lockstep"),
+    ({"initial_joint_positions": "[0.0, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0]"}, "shoulder_pitch"),
+    ({"wrench_schedule": "[0.5, 1.0, 0.0]"}, "7 numbers per push"),
+]
+
+
+def test_bad_parameters_exit_2_naming_the_problem(start_sim):
+    sims = [start_sim(robot="mtm", **params) for params, _ in BAD_PARAMETERS]  # all at once
+    for sim, (_, words) in zip(sims, BAD_PARAMETERS, strict=True):
+        sim.expected_returncode = 2
+        assert sim.proc.wait(30) == 2
+        assert words in sim.log.read_text()
 
 
 @pytest.mark.parametrize(
