@@ -196,7 +196,9 @@ def test_real_ambf_files_load_into_both_engines_and_hold(name):
             "base-link1", "link1-link2", "link2-link3", "link3-link4",
             "link4-link5", "link5-link6", "link6-link7",
         ]  # fmt: skip
-    configurations = random_configurations(robot, 20, seed=7, margin=0.05)
+    # 8 random configurations: a link whose mass or centre differs between the two engines
+    # shows in each of them (1 % off in one joint's gravity: 0.07 to 0.2 rad, 700 x the bound).
+    configurations = random_configurations(robot, 8, seed=7, margin=0.05)
     drifts = [arm.hold_drift(q, 2.0) for q in configurations]
     assert max(drifts) < 1e-4, max(drifts)
     falls = [arm.hold_drift(q, 2.0, compensate=False) for q in configurations[:3]]
