@@ -13,7 +13,7 @@ import pytest
 from conftest import new_domain
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from ros_testing import Peer, console_script, stamp_seconds
+from ros_testing import Peer, console_script, run_at_once, stamp_seconds
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
@@ -92,9 +92,12 @@ def random_configurations(robot, n, seed):
 
 @pytest.mark.parametrize(("robot", "arm"), [("mtm", "MTMR"), ("kuka", "KUKA")])
 def test_gravity_compensation_holds_random_configurations(start_node, robot, arm):
-    """Paper Fig. 6: the arm under gravity compensation stays where it is put."""
+    """Paper Fig. 6: the arm under gravity compensation stays where it is put, the two nodes
+    over DDS. One random configuration per arm: more configurations are the gravity_hold
+    scenario's (test_scenarios, in-process: the engine test_engines shows bit-identical to
+    this DDS pair on a hold)."""
     drifts = []
-    for q0 in random_configurations(load(robot), 3, seed=12):
+    for q0 in random_configurations(load(robot), 1, seed=12):
         domain = new_domain()  # one per run: see new_domain
         peer = Peer(domain)
         try:
@@ -191,12 +194,23 @@ def gains(ros_domain, *args, timeout=60.0):
     )  # fmt: skip
 
 
+def gains_here(capfd, *args):
+    """dvrk-gains' main in this process, its output captured: the same code as the console
+    script (run as a process once per test below) without an interpreter start per call."""
+    from dvrk_impedance.ros.gains import main
+
+    capfd.readouterr()
+    code = main(["/dvrk_controller", *args, "--timeout", "30"])
+    out, err = capfd.readouterr()
+    return subprocess.CompletedProcess(["dvrk-gains", *args], code, out, err)
+
+
 def listed(result):
     """name -> value text of a dvrk-gains listing."""
     return dict(line.split(": ", 1) for line in result.stdout.splitlines() if ": " in line)
 
 
-def test_gains_lists_and_sets_every_parameter(start_node, ros_domain):
+def test_gains_lists_and_sets_every_parameter(start_node, ros_domain, capfd):
     ctl = start_node("dvrk-controller", robot="mtm", mode="impedance")
     listing = gains(ros_domain)
     assert listing.returncode == 0, listing.stderr
@@ -209,8 +223,8 @@ def test_gains_lists_and_sets_every_parameter(start_node, ros_domain):
     assert "remap" not in listing.stderr.lower(), listing.stderr  # name:=value is ours only
 
     # The parameters declared without a value (empty lists) exist and take their type.
-    change = gains(
-        ros_domain,
+    change = gains_here(
+        capfd,
         "damping:=[20, 20, 20, 0.01, 0.01, 0.01]",
         "inertia:=[1, 1, 1, 0.01, 0.01, 0.01]",
         "joint_stiffness:=[50, 50, 50, 1, 1, 1, 1]",
@@ -219,30 +233,31 @@ def test_gains_lists_and_sets_every_parameter(start_node, ros_domain):
     )
     assert change.returncode == 0, change.stderr
     assert "remap" not in change.stderr.lower(), change.stderr
-    back = listed(gains(ros_domain, "damping", "inertia", "joint_stiffness", "joint_damping"))
+    back = listed(gains_here(capfd, "damping", "inertia", "joint_stiffness", "joint_damping"))
     assert back == {
         "damping": "[20.0, 20.0, 20.0, 0.01, 0.01, 0.01]",
         "inertia": "[1.0, 1.0, 1.0, 0.01, 0.01, 0.01]",
         "joint_stiffness": "[50.0, 50.0, 50.0, 1.0, 1.0, 1.0, 1.0]",
         "joint_damping": "[5.0, 5.0, 5.0, 0.1, 0.1, 0.1, 0.1]",
     }, back
-    assert gains(ros_domain, "damping:=[]").returncode == 0  # back to damping_ratio
+    assert gains_here(capfd, "damping:=[]").returncode == 0  # back to damping_ratio
 
-    unknown = gains(ros_domain, "stifness:=[1, 1, 1, 1, 1, 1]")
+    unknown = gains_here(capfd, "stifness:=[1, 1, 1, 1, 1, 1]")
     assert unknown.returncode == 1 and "has no parameter stifness" in unknown.stderr, unknown
-    huge = gains(ros_domain, "stiffness:=[1e300, 200, 200, 0.2, 0.2, 0.2]")
+    huge = gains_here(capfd, "stiffness:=[1e300, 200, 200, 0.2, 0.2, 0.2]")
     assert huge.returncode == 1, huge
     assert "stiffness[0]: expected <= 100000 N/m (upper bound)" in huge.stderr, huge.stderr
-    assert listed(gains(ros_domain, "stiffness"))["stiffness"].startswith("[200.0")
+    assert listed(gains_here(capfd, "stiffness"))["stiffness"].startswith("[200.0")
     assert ctl.running()
 
 
 def test_help_answers_without_a_node_and_the_template_starts_one(start_node, ros_domain, tmp_path):
+    ctl_cmd = console_script("dvrk-controller")
     started = time.monotonic()
-    for flag in ("--help", "-h"):
-        usage = subprocess.run(
-            [*console_script("dvrk-controller"), flag], capture_output=True, text=True, timeout=60
-        )
+    *helps, template = run_at_once(
+        [[*ctl_cmd, "--help"], [*ctl_cmd, "-h"], [*ctl_cmd, "--params-template", "kuka"]]
+    )
+    for usage in helps:
         assert usage.returncode == 0, usage.stderr
         assert usage.stdout.startswith("usage: dvrk-controller"), usage.stdout
         assert "--params-file" in usage.stdout and "[INFO]" not in usage.stdout + usage.stderr
@@ -252,10 +267,6 @@ def test_help_answers_without_a_node_and_the_template_starts_one(start_node, ros
         usage.stdout
     )
     assert time.monotonic() - started < 30.0
-    template = subprocess.run(
-        [*console_script("dvrk-controller"), "--params-template", "kuka"],
-        capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
     assert template.returncode == 0, template.stderr
     path = tmp_path / "kuka.yaml"
     path.write_text(template.stdout)
@@ -268,16 +279,16 @@ def test_help_answers_without_a_node_and_the_template_starts_one(start_node, ros
 
 
 def test_out_of_bounds_at_start_up_is_refused_with_the_reason(ros_domain):
-    for arg, reason in (
+    cases = (
         ("damping_ratio:=50.0", "damping_ratio: expected <= 10 (upper bound), got 50.0"),
         ("stiffness:=[1.0e+300, 1.0, 1.0, 1.0, 1.0, 1.0]", "stiffness[0]: expected <= 100000"),
         ("damping_ratio:=1", "damping_ratio: expected a double"),
-    ):
-        run = subprocess.run(
-            [*console_script("dvrk-controller"), "--ros-args", "-p", arg],
-            env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)},
-            capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+    )
+    runs = run_at_once(
+        [[*console_script("dvrk-controller"), "--ros-args", "-p", arg] for arg, _ in cases],
+        env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)},
+    )
+    for (arg, reason), run in zip(cases, runs, strict=True):
         assert run.returncode == 2 and reason in run.stderr, (arg, run.stderr)
         assert "Traceback" not in run.stderr, run.stderr
 

@@ -22,6 +22,7 @@ from conftest import new_domain
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_testing import run_at_once
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
@@ -238,19 +239,19 @@ def test_arm_names_and_scene_file(robots, tmp_path):
         load_scene(str(tmp_path / "missing.yaml"))
 
 
-@pytest.mark.parametrize(
-    "params, words",
-    [
-        ({"mode": "fast"}, "mode: expected one of realtime, lockstep"),
-        ({"initial_joint_positions": "[0.0, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0]"}, "shoulder_pitch"),
-        ({"wrench_schedule": "[0.5, 1.0, 0.0]"}, "7 numbers per push"),
-    ],
-)
-def test_bad_parameters_exit_2_naming_the_problem(start_sim, params, words):
-    sim = start_sim(robot="mtm", **params)
-    sim.expected_returncode = 2
-    assert sim.proc.wait(30) == 2
-    assert words in sim.log.read_text()
+BAD_PARAMETERS = [
+    ({"mode": "fast"}, "mode: expected one of realtime, lockstep"),
+    ({"initial_joint_positions": "[0.0, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0]"}, "shoulder_pitch"),
+    ({"wrench_schedule": "[0.5, 1.0, 0.0]"}, "7 numbers per push"),
+]
+
+
+def test_bad_parameters_exit_2_naming_the_problem(start_sim):
+    sims = [start_sim(robot="mtm", **params) for params, _ in BAD_PARAMETERS]  # all at once
+    for sim, (_, words) in zip(sims, BAD_PARAMETERS, strict=True):
+        sim.expected_returncode = 2
+        assert sim.proc.wait(30) == 2
+        assert words in sim.log.read_text()
 
 
 @pytest.mark.parametrize(
@@ -476,18 +477,14 @@ def test_help_and_params_template_exit_0_without_a_node(tmp_path):
 
     from sim_bridge.parameters import PARAMETERS
 
-    for flag in ("--help", "-h"):
-        out = subprocess.run(
-            [*executable("dvrk-sim"), flag], capture_output=True, text=True, timeout=60
-        )
-        assert out.returncode == 0, out.stderr
-        assert "usage: dvrk-sim" in out.stdout and "--ros-args" in out.stdout
+    sim = executable("dvrk-sim")
+    *helps, out = run_at_once([[*sim, "--help"], [*sim, "-h"], [*sim, "--params-template"]])
+    for out_help in helps:
+        assert out_help.returncode == 0, out_help.stderr
+        assert "usage: dvrk-sim" in out_help.stdout and "--ros-args" in out_help.stdout
         for p in PARAMETERS:
-            assert p.name in out.stdout
-        assert "[dvrk_sim]" not in out.stdout + out.stderr  # no node was created
-    out = subprocess.run(
-        [*executable("dvrk-sim"), "--params-template"], capture_output=True, text=True, timeout=60
-    )
+            assert p.name in out_help.stdout
+        assert "[dvrk_sim]" not in out_help.stdout + out_help.stderr  # no node was created
     assert out.returncode == 0, out.stderr
     values = yaml.safe_load(out.stdout)["/**"]["ros__parameters"]
     assert values["mode"] == "realtime" and values["start_enabled"] is False
