@@ -210,7 +210,8 @@ PYBIND11_MODULE(_compiled, m) {
       .def("servo_cp", &servo_cp)
       .def("update", [](Controller& c, double t, VecRef q, VecRef v, double dt) {
         update_controller(c, t, q, v, dt);
-        return c.tau;
+        // A new array each period (callers keep the torques), copied straight from tau.
+        return py::array_t<double>(c.tau.size(), c.tau.data());
       });
   m.def("controller", &make_controller);
   m.def("time_controller_periods", &time_controller_periods,

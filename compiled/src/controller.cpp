@@ -11,6 +11,7 @@ Controller make_controller(const RobotModel& robot) {
   c.gravity.limits = c.joint_pd.limits = c.computed_torque.limits = limits;
   c.impedance.limits = c.pd_baseline.limits = limits;
   c.computed_torque.computed_torque = true;
+  c.joint_pd.a = c.computed_torque.a = Vec::Zero(n);
   init_impedance(c.impedance, n);
   c.tau = Vec::Zero(n);
   c.joint_hold = Vec::Zero(n);
@@ -40,7 +41,7 @@ Trajectory make_trajectory(const TrajectorySpec& spec, const Mat4& start) {
 
 }  // namespace
 
-void update_controller(Controller& c, double t, const Vec& q, const Vec& v, double dt) {
+void update_controller(Controller& c, double t, const VecIn& q, const VecIn& v, double dt) {
   compute_terms(c.robot, c.data, q, v);  // checks the sizes
   const Terms& terms = c.data.terms;
   if (!c.has_trajectory) {

@@ -22,18 +22,22 @@ Vec3 log3_of(const Eigen::Matrix3d& Ra, const Eigen::Matrix3d& Rb) {
 }
 
 // TaskInertia.__call__: Lambda from Cholesky factors, eigenvalues capped near a singularity;
-// leaves llt_A holding the factor of Lambda^-1. Returns M^-1 J^T.
-const Mat& cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
+// leaves llt_A holding the factor of Lambda^-1 and Y = L^-1 J^T (M = L L^T), so that
+// J M^-1 J^T = Y^T Y: one triangular solve per task axis instead of two.
+void cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
   law.llt_M.compute(M);
-  law.MinvJT = law.llt_M.solve(J.transpose());
-  const Mat& MinvJT = law.MinvJT;
-  const Mat6 A = J.lazyProduct(MinvJT);
+  // A column at a time: at these sizes the vector solves beat the blocked matrix solve, whose
+  // packing and kernel set-up cost more than its arithmetic.
+  law.Y = J.transpose();
+  for (int k = 0; k < 6; ++k) law.llt_M.matrixL().solveInPlace(law.Y.col(k));
+  const Mat6 A = law.Y.transpose().lazyProduct(law.Y);
   law.llt_A.compute(A);
   if (law.llt_A.info() == Eigen::Success) {
-    law.Lambda = law.llt_A.solve(Mat6::Identity());
+    law.Lambda.setIdentity();  // the inverse, a column at a time (unrolled fixed-size solves)
+    for (int k = 0; k < 6; ++k) law.llt_A.solveInPlace(law.Lambda.col(k));
     if (law.Lambda.diagonal().sum() <= law.max_task_inertia) {
       law.capped = false;
-      return MinvJT;
+      return;
     }
   }
   law.capped = true;
@@ -42,15 +46,16 @@ const Mat& cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) 
   const Mat6& V = law.eig.eigenvectors();
   law.llt_A.compute((V * w.asDiagonal()) * V.transpose());
   law.Lambda = (V * w.cwiseInverse().asDiagonal()) * V.transpose();
-  return MinvJT;
 }
 
 // TaskInertia.solve: Lambda and f = Lambda (J M^-1 b - r). The reference solves the KKT system (a third of the numpy calls of the Cholesky form); here
 // the Cholesky form with its 6x6 fixed-size factor is the cheaper one, and the two agree to
 // rounding wherever the KKT form is accepted (Lambda positive definite, under the cap).
 Vec6 solve_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
-  const Mat& MinvJT = cholesky_task_inertia(law, M, J);
-  Vec6 f = MinvJT.transpose().lazyProduct(law.b);
+  cholesky_task_inertia(law, M, J);
+  law.Lb = law.b;  // J M^-1 b = Y^T (L^-1 b)
+  law.llt_M.matrixL().solveInPlace(law.Lb);
+  Vec6 f = law.Y.transpose().lazyProduct(law.Lb);
   f -= law.r;
   return law.Lambda * f;
 }
@@ -69,9 +74,11 @@ void modal_damping(ImpedanceLaw& law) {
 
 void init_impedance(ImpedanceLaw& law, int n) {
   law.llt_M = Eigen::LLT<Mat>(n);
-  law.MinvJT = Mat::Zero(n, 6);
+  law.Y = Mat::Zero(n, 6);
+  law.Lb = Vec::Zero(n);
   law.b = Vec::Zero(n);
   law.s = Vec::Zero(n);
+  law.tau0 = Vec::Zero(n);
 }
 
 void refresh_impedance(ImpedanceLaw& law, int n) {
@@ -118,12 +125,13 @@ void gravity_torque(GravityLaw& law, const Terms& terms, double dt, Vec& tau) {
   apply_torque_limits(law.limits, tau, dt);
 }
 
-void joint_torque(JointLaw& law, const Terms& terms, const Vec& q, const Vec& v,
+void joint_torque(JointLaw& law, const Terms& terms, const VecIn& q, const VecIn& v,
                   const Vec& q_hold, double dt, Vec& tau) {
   step_filters({&law.stiffness, &law.damping}, dt);
   if (law.computed_torque) {
-    Vec a = law.stiffness.value.cwiseProduct(q_hold - q);
-    a += law.damping.value.cwiseProduct(-v);
+    Vec& a = law.a;
+    a = law.stiffness.value.cwiseProduct(q_hold - q);
+    a -= law.damping.value.cwiseProduct(v);
     tau.noalias() = terms.M * a;
     tau += terms.c;
   } else {
@@ -134,7 +142,7 @@ void joint_torque(JointLaw& law, const Terms& terms, const Vec& q, const Vec& v,
   apply_torque_limits(law.limits, tau, dt);
 }
 
-void pd_baseline_torque(PDBaselineLaw& law, const Terms& terms, const Vec& v,
+void pd_baseline_torque(PDBaselineLaw& law, const Terms& terms, const VecIn& v,
                         const CartesianTarget& target, double dt, Vec& tau) {
   step_filters({&law.stiffness, &law.damping, &law.joint_damping}, dt);
   const Mat& J = terms.J;
@@ -153,7 +161,7 @@ void pd_baseline_torque(PDBaselineLaw& law, const Terms& terms, const Vec& v,
   apply_torque_limits(law.limits, tau, dt);
 }
 
-void impedance_torque(ImpedanceLaw& law, const Terms& terms, const Vec& q, const Vec& v,
+void impedance_torque(ImpedanceLaw& law, const Terms& terms, const VecIn& q, const VecIn& v,
                       const CartesianTarget& target, const Vec6* F_ext, double dt, Vec& tau) {
   const int n = static_cast<int>(q.size());
   bool moved = false;
@@ -186,8 +194,9 @@ void impedance_torque(ImpedanceLaw& law, const Terms& terms, const Vec& q, const
   law.b.setZero();
   law.r.setZero();
   if (law.null_on) {
-    const Vec tau0 = law.nullspace_stiffness.value.cwiseProduct(law.q_null - q) -
-                     law.nullspace_damping.value.cwiseProduct(v);
+    Vec& tau0 = law.tau0;
+    tau0 = law.nullspace_stiffness.value.cwiseProduct(law.q_null - q) -
+           law.nullspace_damping.value.cwiseProduct(v);
     law.s += tau0;
     law.b -= tau0;
   }

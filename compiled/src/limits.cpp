@@ -26,8 +26,9 @@ TorqueLimits make_torque_limits(const Vec& effort_limits) {
 void apply_torque_limits(TorqueLimits& limits, Vec& tau, double dt) {
   const bool rate = limits.max_rate.size() > 0;
   if (rate && limits.has_prev) {
-    const Vec step = limits.max_rate * dt;
-    // np.clip(tau, prev - step, prev + step): min(max(tau, low), high)
+    // np.clip(tau, prev - step, prev + step): min(max(tau, low), high); step = max_rate dt
+    // stays an expression (no allocation in the period).
+    const auto step = limits.max_rate * dt;
     tau = tau.cwiseMax<Eigen::PropagateNaN>(limits.prev - step)
               .cwiseMin<Eigen::PropagateNaN>(limits.prev + step);
   }

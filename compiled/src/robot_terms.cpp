@@ -2,8 +2,8 @@
 #include "dvrk/robot_terms.hpp"
 
 #include <Eigen/QR>
+#include <Eigen/SparseCore>
 #include <cmath>
-#include <pinocchio/algorithm/compute-all-terms.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
@@ -34,6 +34,7 @@ struct RobotModelImpl {
   std::vector<std::pair<pin::FrameIndex, pin::FrameIndex>> loops;
   Eigen::VectorXi ia, ip;
   Mat P;
+  Eigen::SparseMatrix<double> P_sparse;  // P's nonzeros (a parallelogram: a few beside a selection)
   Vec c, spring_k, spring_q_eq, q_full_start;
   bool springs = false;
   int n = 0;
@@ -105,6 +106,7 @@ RobotModel make_robot_model(const RobotSpec& spec) {
     impl->ip = spec.ip;
   }
   impl->P = spec.P;
+  impl->P_sparse = spec.P.sparseView(0.0, 0.0);  // every nonzero kept, however small
   impl->c = spec.c;
   impl->spring_k = spec.spring_k.size() ? spec.spring_k : Vec::Zero(model.nq);
   impl->spring_q_eq = spec.spring_q_eq.size() ? spec.spring_q_eq : Vec::Zero(model.nq);
@@ -181,7 +183,7 @@ double worst_residual(const Vec& r) {
 
 // Closure.coupling: the loops closed at q (warm start along the last tangent), S and the
 // passive joints' pseudo-inverse at the solution, into d.
-void solve_coupling(const RobotModelImpl& m, RobotDataImpl& d, const Vec& q) {
+void solve_coupling(const RobotModelImpl& m, RobotDataImpl& d, const VecIn& q) {
   Vec start = d.last_full;
   Vec dq(m.n);
   for (int i = 0; i < m.n; ++i) dq[i] = q[i] - start[m.ia[i]];
@@ -227,7 +229,7 @@ void acceleration_bias(const RobotModelImpl& m, RobotDataImpl& d, const Vec& q_f
 }
 
 // q_full (and v_full, bias) of actuated (q, v); d.S valid for the non-serial couplings.
-void couple(const RobotModelImpl& m, RobotData& out, const Vec& q, const Vec* v) {
+void couple(const RobotModelImpl& m, RobotData& out, const VecIn& q, const VecIn* v) {
   RobotDataImpl& d = *out.impl;
   switch (m.coupling) {
     case Coupling::serial:
@@ -262,7 +264,7 @@ void subtract_springs(const RobotModelImpl& m, const RobotData& out, bool projec
 }  // namespace
 
 namespace {
-void check_size(const char* what, const Vec& x, int n) {
+void check_size(const char* what, const VecIn& x, int n) {
   if (x.size() != n) {
     throw std::invalid_argument(std::string(what) + ": expected " + std::to_string(n) +
                                 " values (one per actuated joint), got " + std::to_string(x.size()));
@@ -270,7 +272,7 @@ void check_size(const char* what, const Vec& x, int n) {
 }
 }  // namespace
 
-void compute_terms(const RobotModel& model, RobotData& out, const Vec& q, const Vec& v) {
+void compute_terms(const RobotModel& model, RobotData& out, const VecIn& q, const VecIn& v) {
   check_size("q", q, model.nv);
   check_size("v", v, model.nv);
   const RobotModelImpl& m = *model.impl;
@@ -279,30 +281,43 @@ void compute_terms(const RobotModel& model, RobotData& out, const Vec& q, const 
   Terms& t = out.terms;
   couple(m, out, q, &v);
   const bool projected = m.coupling != Coupling::serial;
-  // One pass over the tree for every term (placements, velocities, bias accelerations, joint
-  // Jacobians, M, C v + g, g), where the reference makes four.
-  pin::computeAllTerms(m.model, data, out.q_full, d.v_full);
+  // Two passes, only what the period reads: crba (placements, joint Jacobians, M, and the
+  // momentum map's columns on the way) and the bias forces C v + g. computeAllTerms does it in
+  // one but also forms dJ, the momentum map's derivative and the energies, never read here.
+  pin::crba(m.model, data, out.q_full, pin::Convention::WORLD);
+  pin::nonLinearEffects(m.model, data, out.q_full, d.v_full);
+  // g = -Ag_lin^T g0 (computeAllTerms' own formula): Ag's linear rows are each subtree's mass
+  // times its centre of mass' velocity per unit joint rate.
+  data.g.noalias() = -data.Ag.topRows<3>().transpose() * m.model.gravity.linear();
+  // The tip joint's bias acceleration (a = 0): the bias pass leaves a_gf = a - iXo g0.
+  const pin::JointIndex tip = m.model.frames[m.ee].parentJoint;
+  data.a[tip] = data.a_gf[tip] + data.oMi[tip].actInv(m.model.gravity);
   t.oMee = pin::updateFramePlacement(m.model, data, m.ee).toHomogeneousMatrix();
   t.Jdot_v = pin::getFrameClassicalAcceleration(m.model, data, m.ee, LWA).toVector();
   data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
   d.Jframe.setZero();
   pin::getFrameJacobian(m.model, data, m.ee, LWA, d.Jframe);
   const Vec& nle = data.nle;
-  if (projected) {
+  if (m.coupling == Coupling::affine) {
+    // P is constant and sparse (a parallelogram adds a few entries to a selection): its
+    // sparse products cost a fifth of the dense ones for the MTM.
+    const auto& P = m.P_sparse;
+    t.J.noalias() = d.Jframe * P;
+    t.h.noalias() = P.transpose() * nle;
+    d.MS.noalias() = data.M * P;
+    t.M.noalias() = P.transpose() * d.MS;
+    t.g.noalias() = P.transpose() * data.g;
+  } else if (m.coupling == Coupling::solved) {
     // Coefficient-wise (lazy) products: these matrices are a few rows wide, where Eigen's
     // blocked kernels cost more in packing than they save.
     const Mat& S = d.S;
     t.J.noalias() = d.Jframe.lazyProduct(S);
-    if (m.coupling == Coupling::solved) {
-      // The passive joints' bias acceleration: a_full = S a + bias, so the tip's gets J bias
-      // and the torques M bias (the pass above ran with a = 0).
-      t.Jdot_v.noalias() += d.Jframe.lazyProduct(d.bias);
-      d.h_full = nle;
-      d.h_full.noalias() += data.M.lazyProduct(d.bias);
-      t.h.noalias() = S.transpose().lazyProduct(d.h_full);
-    } else {
-      t.h.noalias() = S.transpose().lazyProduct(nle);
-    }
+    // The passive joints' bias acceleration: a_full = S a + bias, so the tip's gets J bias
+    // and the torques M bias (the pass above ran with a = 0).
+    t.Jdot_v.noalias() += d.Jframe.lazyProduct(d.bias);
+    d.h_full = nle;
+    d.h_full.noalias() += data.M.lazyProduct(d.bias);
+    t.h.noalias() = S.transpose().lazyProduct(d.h_full);
     d.MS.noalias() = data.M.lazyProduct(S);
     t.M.noalias() = S.transpose().lazyProduct(d.MS);
     t.g.noalias() = S.transpose().lazyProduct(data.g);
@@ -319,7 +334,7 @@ void compute_terms(const RobotModel& model, RobotData& out, const Vec& q, const 
   t.c = t.h - t.g;
 }
 
-void compute_gravity(const RobotModel& model, RobotData& out, const Vec& q) {
+void compute_gravity(const RobotModel& model, RobotData& out, const VecIn& q) {
   check_size("q", q, model.nv);
   const RobotModelImpl& m = *model.impl;
   RobotDataImpl& d = *out.impl;

@@ -6,7 +6,7 @@
 
 namespace dvrk {
 
-double time_controller_periods(Controller& c, const Vec& q, const Vec& v, int count) {
+double time_controller_periods(Controller& c, const VecIn& q, const VecIn& v, int count) {
   using clock = std::chrono::steady_clock;
   std::vector<double> ns(std::max(count, 1));
   for (int k = 0; k < count; ++k) {

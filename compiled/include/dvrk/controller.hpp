@@ -51,6 +51,6 @@ Controller make_controller(const RobotModel& robot);
 void servo_cp(Controller& c, const Mat4& oMd);
 
 // One period: tau (n,) [N m] for the state (q, v) at time t [s], period dt [s].
-void update_controller(Controller& c, double t, const Vec& q, const Vec& v, double dt);
+void update_controller(Controller& c, double t, const VecIn& q, const VecIn& v, double dt);
 
 }  // namespace dvrk

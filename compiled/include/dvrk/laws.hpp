@@ -31,6 +31,7 @@ struct JointLaw {
   bool use_gravity_compensation = true;
   GainFilter stiffness, damping;
   TorqueLimits limits;
+  Vec a;  // workspace: the commanded joint acceleration (computed torque)
 };
 
 // The paper's stiff Cartesian PD baseline: tau = -J^T (Kp e + Kd e_dot) - D_q v [+ g].
@@ -73,10 +74,11 @@ struct ImpedanceLaw {
   bool capped = false;
   // workspace
   Eigen::LLT<Mat> llt_M;
-  Mat MinvJT;  // M^-1 J^T
+  Mat Y;   // L^-1 J^T, M = L L^T
+  Vec Lb;  // L^-1 b
   Eigen::LLT<Mat6> llt_A;
   Eigen::SelfAdjointEigenSolver<Mat6> eig, eig_modal;
-  Vec b, s;
+  Vec b, s, tau0;
   Vec6 r = Vec6::Zero();
 };
 
@@ -88,11 +90,11 @@ void init_impedance(ImpedanceLaw& law, int n);
 
 // One period of each law: tau (n,) [N m] for (q, v) with the period's robot terms, limited.
 void gravity_torque(GravityLaw& law, const Terms& terms, double dt, Vec& tau);
-void joint_torque(JointLaw& law, const Terms& terms, const Vec& q, const Vec& v,
+void joint_torque(JointLaw& law, const Terms& terms, const VecIn& q, const VecIn& v,
                   const Vec& q_hold, double dt, Vec& tau);
-void pd_baseline_torque(PDBaselineLaw& law, const Terms& terms, const Vec& v,
+void pd_baseline_torque(PDBaselineLaw& law, const Terms& terms, const VecIn& v,
                         const CartesianTarget& target, double dt, Vec& tau);
-void impedance_torque(ImpedanceLaw& law, const Terms& terms, const Vec& q, const Vec& v,
+void impedance_torque(ImpedanceLaw& law, const Terms& terms, const VecIn& q, const VecIn& v,
                       const CartesianTarget& target, const Vec6* F_ext, double dt, Vec& tau);
 
 }  // namespace dvrk

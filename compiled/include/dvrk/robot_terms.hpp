@@ -20,6 +20,8 @@ using Mat4 = Eigen::Matrix4d;
 using Vec3 = Eigen::Vector3d;
 using Vec6 = Eigen::Matrix<double, 6, 1>;
 using Mat6 = Eigen::Matrix<double, 6, 6>;
+// An input vector: a Vec or a view of the caller's array (the binding's numpy data), no copy.
+using VecIn = Eigen::Ref<const Vec>;
 
 enum class Coupling { serial, affine, solved };
 
@@ -94,9 +96,9 @@ RobotData make_robot_data(const RobotModel& model);
 
 // All terms at (q, v) into data.terms. Throws std::runtime_error if a solved loop does not
 // close (the reference raises the same).
-void compute_terms(const RobotModel& model, RobotData& data, const Vec& q, const Vec& v);
+void compute_terms(const RobotModel& model, RobotData& data, const VecIn& q, const VecIn& v);
 
 // Gravity (and spring) torque at q into data.terms.g.
-void compute_gravity(const RobotModel& model, RobotData& data, const Vec& q);
+void compute_gravity(const RobotModel& model, RobotData& data, const VecIn& q);
 
 }  // namespace dvrk

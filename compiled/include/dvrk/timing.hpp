@@ -6,6 +6,6 @@
 namespace dvrk {
 
 // Median [ns] of `count` controller periods at (q, v), each timed with a steady clock.
-double time_controller_periods(Controller& c, const Vec& q, const Vec& v, int count);
+double time_controller_periods(Controller& c, const VecIn& q, const VecIn& v, int count);
 
 }  // namespace dvrk
