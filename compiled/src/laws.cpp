@@ -33,7 +33,8 @@ void cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
   const Mat6 A = law.Y.transpose().lazyProduct(law.Y);
   law.llt_A.compute(A);
   if (law.llt_A.info() == Eigen::Success) {
-    law.Lambda.setIdentity();  // the inverse, a column at a time (unrolled fixed-size solves)
+    // The inverse a column at a time: fixed-size vector solves, not the blocked matrix solve.
+    law.Lambda.setIdentity();
     for (int k = 0; k < 6; ++k) law.llt_A.solveInPlace(law.Lambda.col(k));
     if (law.Lambda.diagonal().sum() <= law.max_task_inertia) {
       law.capped = false;

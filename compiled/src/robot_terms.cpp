@@ -299,8 +299,8 @@ void compute_terms(const RobotModel& model, RobotData& out, const VecIn& q, cons
   pin::getFrameJacobian(m.model, data, m.ee, LWA, d.Jframe);
   const Vec& nle = data.nle;
   if (m.coupling == Coupling::affine) {
-    // P is constant and sparse (a parallelogram adds a few entries to a selection): its
-    // sparse products cost a fifth of the dense ones for the MTM.
+    // P is constant and sparse (a parallelogram adds a few entries to a selection): for the
+    // MTM its 13 nonzeros make these products a fifth of the dense ones' arithmetic.
     const auto& P = m.P_sparse;
     t.J.noalias() = d.Jframe * P;
     t.h.noalias() = P.transpose() * nle;
