@@ -7,6 +7,9 @@
    engine "compiled" on the same states (target: <= 3 us; >= 8x the Python path).
 2. The in-process engine with bags: `disturbance_mtm`'s first run (world + controller + MCAP
    writing), real-time factor = simulated / wall time, both engines (target >= 50x, >= 8x).
+   The compiled run's wall time is split into the periods' loop (per simulated ms) and what
+   a run costs whatever its length (robot and scene loading, MuJoCo's compile, the bag's
+   set-up and close), from two runs of different length: the target needs both small.
 
 Prints each figure's median over the rounds with the load average beside it: run it on a
 quiet machine (uptime's load under 0.5, nothing else running), one core is enough.
@@ -63,8 +66,8 @@ def core_period_us(cycles: int) -> float:
     return _compiled.time_controller_periods(c.compiled_core, q0, np.zeros(7), cycles) * 1e-3
 
 
-def inprocess_factor(engine: str, duration: float) -> float:
-    """Real-time factor of one in-process run of disturbance_mtm (bag written)."""
+def inprocess_seconds(engine: str, duration: float) -> float:
+    """Wall time [s] of one in-process run of disturbance_mtm (bag written)."""
     run = scenarios.plan("disturbance_mtm").runs[0]
     run.duration = duration
     run.events = [e for e in run.events if float(e["at"]) < duration]
@@ -72,7 +75,7 @@ def inprocess_factor(engine: str, duration: float) -> float:
     with tempfile.TemporaryDirectory() as folder:
         t0 = time.perf_counter()
         run_inprocess(run, Path(folder) / "run.mcap")
-        return duration / (time.perf_counter() - t0)
+        return time.perf_counter() - t0
 
 
 def main(argv=None) -> int:
@@ -88,9 +91,14 @@ def main(argv=None) -> int:
             figures.setdefault(("period", engine), []).append(period_us(engine, args.cycles))
             if engine == "compiled":
                 figures.setdefault(("core", engine), []).append(core_period_us(args.cycles))
-            figures.setdefault(("inprocess", engine), []).append(
-                inprocess_factor(engine, args.duration)
-            )
+            wall = inprocess_seconds(engine, args.duration)
+            figures.setdefault(("inprocess", engine), []).append(args.duration / wall)
+            if engine == "compiled":  # the same run a fifth as long: loop and fixed costs
+                short = args.duration / 5
+                loop = (wall - inprocess_seconds(engine, short)) / (args.duration - short)
+                figures.setdefault(("loop", engine), []).append(loop * 1e3)  # us per sim ms
+                fixed = wall - loop * args.duration
+                figures.setdefault(("fixed", engine), []).append(fixed * 1e3)  # ms per run
         print(f"round {r + 1}/{args.rounds}: {load_average()}")
     med = {k: statistics.median(v) for k, v in figures.items()}
     py, cc = med[("period", "python")], med[("period", "compiled")]
@@ -104,6 +112,9 @@ def main(argv=None) -> int:
     )
     print(f"  python {py:.1f}x, compiled {cc:.1f}x real time, ratio {cc / py:.1f}x  "
           f"(target >= 50x, >= 8x)  [{load_average()}]")  # fmt: skip
+    loop, fixed = med[("loop", "compiled")], med[("fixed", "compiled")]
+    print(f"  compiled: the loop {loop:.1f} us per simulated ms, {fixed:.0f} ms per run whatever "
+          f"its length (50x needs {1e3 / 50:.0f} us per simulated ms in all)")  # fmt: skip
     return 0
 
 

@@ -289,3 +289,19 @@ def test_states_of_the_wrong_size_are_refused_before_the_core_reads_them():
             c.update(0.0, np.zeros(6), np.zeros(7))
     with pytest.raises(ValueError, match="v: expected 7"):
         compute_terms(robot, np.zeros(7), np.zeros(8))
+
+
+def test_each_compiled_period_returns_its_own_torque():
+    """The compiled period hands back a new array: a caller keeping a period's torque (a
+    recorder, a rate limit's last value) must not see it change under the next period, as it
+    would with a view of the core's own torque."""
+    robot = load("mtm")
+    c = Controller(robot, {"mode": "impedance"})
+    q, v = robot.home.copy(), np.zeros(robot.nv)
+    c.update(0.0, q, v, dt=1e-3)
+    first = c.update(1e-3, q + 0.05, v, dt=1e-3)
+    kept = first.copy()
+    second = c.update(2e-3, q - 0.05, v + 0.5, dt=1e-3)
+    assert not np.allclose(second, kept)  # the next period's torque differs...
+    np.testing.assert_array_equal(first, kept)  # ...and the kept one is untouched
+    assert not np.shares_memory(first, second)
