@@ -7,9 +7,10 @@
    engine "compiled" on the same states (target: <= 3 us; >= 8x the Python path).
 2. The in-process engine with bags: `disturbance_mtm`'s first run (world + controller + MCAP
    writing), real-time factor = simulated / wall time, both engines (target >= 50x, >= 8x).
-   The compiled run's wall time is split into the periods' loop (per simulated ms) and what
-   a run costs whatever its length (robot and scene loading, MuJoCo's compile, the bag's
-   set-up and close), from two runs of different length: the target needs both small.
+   The compiled run's wall time is split, from two runs of different length, into what grows
+   with the run (the core's periods and the bag's chunks: compression, index; per simulated
+   ms) and what a run costs whatever its length (robot and scene loading, MuJoCo's compile,
+   the bag's set-up and close): the target needs both small.
 
 Prints each figure's median over the rounds with the load average beside it: run it on a
 quiet machine (uptime's load under 0.5, nothing else running), one core is enough.
@@ -113,8 +114,8 @@ def main(argv=None) -> int:
     print(f"  python {py:.1f}x, compiled {cc:.1f}x real time, ratio {cc / py:.1f}x  "
           f"(target >= 50x, >= 8x)  [{load_average()}]")  # fmt: skip
     loop, fixed = med[("loop", "compiled")], med[("fixed", "compiled")]
-    print(f"  compiled: the loop {loop:.1f} us per simulated ms, {fixed:.0f} ms per run whatever "
-          f"its length (50x needs {1e3 / 50:.0f} us per simulated ms in all)")  # fmt: skip
+    print(f"  compiled: {loop:.1f} us per simulated ms (periods and bag chunks), {fixed:.0f} ms "
+          f"per run whatever its length (50x: {1e3 / 50:.0f} us per simulated ms in all)")  # fmt: skip
     return 0
 
 
