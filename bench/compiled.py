@@ -115,7 +115,7 @@ def main(argv=None) -> int:
           f"(target >= 50x, >= 8x)  [{load_average()}]")  # fmt: skip
     loop, fixed = med[("loop", "compiled")], med[("fixed", "compiled")]
     print(f"  compiled: {loop:.1f} us per simulated ms (periods and bag chunks), {fixed:.0f} ms "
-          f"per run whatever its length (50x: {1e3 / 50:.0f} us per simulated ms in all)")  # fmt: skip
+          f"per run whatever its length (50x: {1e3 / 50:.0f} us per simulated ms)")  # fmt: skip
     return 0
 
 
