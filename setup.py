@@ -81,7 +81,15 @@ def compiled_extension() -> Extension:
         extra_objects=[str(libmujoco[-1])],
         runtime_library_dirs=[lib, str(mujoco_dir)],
         # Third-party headers as system headers: -Wall -Wextra speak of our code only.
-        extra_compile_args=["-std=c++17", "-O3", "-DNDEBUG", "-g0", "-Wall", "-Wextra", "-fvisibility=hidden"]
+        extra_compile_args=[
+            "-std=c++17",
+            "-O3",
+            "-DNDEBUG",
+            "-g0",
+            "-Wall",
+            "-Wextra",
+            "-fvisibility=hidden",
+        ]
         + [
             f"-isystem{p}"
             for p in (
