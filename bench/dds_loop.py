@@ -129,11 +129,10 @@ def bench_realtime(seconds: float, domain: int, record: str, rate: float = 1000.
             f.close()
         data = read_bag(bag, [f"/{ARM}/measured_js", f"/{ARM}/servo_jf", f"/{ARM}/error"])
         js, jf = data.topic(f"/{ARM}/measured_js"), data.topic(f"/{ARM}/servo_jf")
-        errors = (
-            [m.data for m in getattr(data.topic(f"/{ARM}/error"), "messages", [])]
-            if f"/{ARM}/error" in data
-            else []
-        )
+        errors = []
+        if f"/{ARM}/error" in data:
+            topic = data.topic(f"/{ARM}/error")
+            errors = [(t, m.data) for t, m in zip(topic.t, topic.messages, strict=True)]
         js_stamps, jf_stamps = set(js.stamp.tolist()), jf.stamp.tolist()
         js_t, jf_t = js.t, jf.t
     # The window: the last `seconds` of the run, once the controller answers.
@@ -145,7 +144,11 @@ def bench_realtime(seconds: float, domain: int, record: str, rate: float = 1000.
     gaps = np.diff(js_t[keep_js]) * 1e3
     lost_js = sum(1 for s, k in zip(jf_stamps, keep_jf, strict=True) if k and s not in js_stamps)
     received = re.findall(r"servo_jf received (\d+)", texts["sim"])
-    trips = [e for e in errors if "watchdog" in e]
+    # Within the window: the controller is stopped first at the end, and the watchdog then
+    # trips 30 ms after its last servo_jf, as it should (not a stall of the loop).
+    trips = [e for t, e in errors if "watchdog" in e and t0 <= t <= t_end]
+    after = sum("watchdog" in e for t, e in errors if t > t_end)
+    print(f"  watchdog trips after the controller stopped (the watchdog's job): {after}")
     return {
         "window": window,
         "answer_rate": answered / window,
