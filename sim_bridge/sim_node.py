@@ -393,7 +393,6 @@ def main(args: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from dvrk_impedance.model.robot import DescriptionError
-    from dvrk_impedance.ros.common import freeze_heap
 
     stop = threading.Event()
 
@@ -420,7 +419,6 @@ def main(args: list[str] | None = None) -> int:
 
         executor = EventsExecutor()
         executor.add_node(node)
-        freeze_heap()
         try:
             if sim.mode == "lockstep":
                 loops.run_lockstep(sim, executor)

@@ -1,9 +1,7 @@
-"""Helpers shared by the package's ROS nodes: message classes by type name, SCHED_FIFO, the
-start-up heap kept out of the garbage collector's way, spinning."""
+"""Helpers shared by the package's ROS nodes: message classes by type name, SCHED_FIFO."""
 
 from __future__ import annotations
 
-import gc
 import importlib
 import os
 import sys
@@ -34,16 +32,6 @@ def set_fifo(enabled: bool, program: str) -> bool:
         return False
 
 
-def freeze_heap() -> None:
-    """Everything alive once a node is built (rclpy, numpy, Pinocchio, MuJoCo, the model, the
-    node: about 60,000 objects) moved out of the cyclic garbage collector's generations. A
-    full collection walked all of them: 56-120 ms, now and then, in the middle of a control
-    period (the realtime loop's 30 ms watchdog trips); frozen, a collection sees only what the
-    loop allocated since (microseconds). Call it last before the loop starts."""
-    gc.collect()
-    gc.freeze()
-
-
 def spin(node, report, *, events: bool = False) -> None:
     """Spin `node` until the context shuts down (SIGINT, external shutdown). A sample rclpy
     fails to take is reported through `report(text)` and lost alone, not the node; while the
@@ -64,7 +52,6 @@ def spin(node, report, *, events: bool = False) -> None:
     else:
         executor = SingleThreadedExecutor()
     executor.add_node(node)
-    freeze_heap()
     try:
         while rclpy.ok():
             try:
