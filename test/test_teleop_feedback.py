@@ -32,6 +32,9 @@ HAND_F = 0.5  # [N] the hand's push down the MTM's -z (its damping: HAND_JOINT_D
 PUSH = 4.0  # [s] in lockstep: the free hand's speed is HAND_F / hand_damping = 5 cm/s, contact
 # after ~0.8 s. Over DDS the push lasts until PRESS [s] after the contact (stamps): when the
 # push's first message lands and how fast a loaded simulator gets there varies by a second.
+# Delayed, 10 round trips longer: the overshoot's return (the excess feedback pushing the MTM
+# back against the hand) is paced by the energy the PSM's side gives back, one round trip late
+# (a CI run beside the busy loop was still returning at 3 cm/s 3.2 s after the touch).
 PRESS = 3.2
 TOUCH = 1.0  # [N] the contact force that counts as touching
 FORCE_SCALE, SCALE = 0.1, 0.2  # the teleop's (SCALE its default)
@@ -272,7 +275,8 @@ def test_force_feedback_contact_is_felt_and_stable(
     rig.spin(0.5)  # gravity compensation on, the MTM free
     busy = BusyLoop() if loaded else None
     try:
-        t_start, t_end = push(rig, PRESS)  # stamps of the simulators' clocks
+        # stamps of the simulators' clocks
+        t_start, t_end = push(rig, PRESS + 20 * delay)
     finally:
         if busy is not None:
             busy.stop()
