@@ -336,7 +336,11 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
     # Homed: the arm was driven to its home pose before the controller took over.
     t0 = watch.commands[0]
     watch.until(t0, (sim, ctl))
-    q_first = next(q for t, q in watch.states if t >= t0)
+    # The state the first command answered (its stamp is that state's), or, when this test's
+    # queue dropped it on a busy machine, the last one before: the arm still holding home
+    # itself. A later one would show the arm already floating on the controller's gravity,
+    # drifting at its homing's last speed (a CI run judged one 0.0203 rad off so).
+    q_first = [q for t, q in watch.states if t <= t0][-1]
     assert np.max(np.abs(q_first - home)) < 0.02, q_first - home  # it started 0.05 rad off
     watch.until(watch.t + 1.0, (sim, ctl))
     assert not watch.errors, watch.errors
