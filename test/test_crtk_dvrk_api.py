@@ -296,6 +296,9 @@ def test_psm_connects_as_dvrk_psm_and_its_jaw_opens_and_closes(start_node, peer)
     # pose MuJoCo measures at the tip; an inner link's frame (fewer joints) is refused.
     fk = peer.node.create_client(QueryForwardKinematics, "/PSM1/local/query_cp")
     c.wait(fk.service_is_ready, "local/query_cp")
+    # At rest first: the query's joints and the compared pose are two samples (a CI run
+    # compared them 1.1 mm apart while the insertion still settled within its 1 mm).
+    c.wait(lambda: np.max(np.abs(c.last["measured_js"].velocity)) < 1e-4, "the PSM at rest", 10)
     answers = []
     for jp in (np.delete(c.q(), jaw), np.delete(c.q(), jaw)[:3]):
         future = fk.call_async(QueryForwardKinematics.Request(jp=[float(x) for x in jp]))
