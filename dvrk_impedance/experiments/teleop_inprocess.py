@@ -350,7 +350,7 @@ class TeleopRun:
                  "psm_robot": self.spec.psm, "psm_scene": self.spec.scene,
                  "psm_arm": self.psm_arm_name},
             )  # fmt: skip
-            last_ns, w, k = None, np.zeros(6), 0
+            last_ns, k = None, 0  # k: control periods since the start
             while True:
                 t_ns = mtm_w.time_ns
                 T_m, q_m, v_m, _ = _publish_state(topics, m, mtm_w, t_ns)
