@@ -4,15 +4,25 @@ import os
 from pathlib import Path
 
 import pytest
+import skip_gate
+import wall_clock
 
-# CI's skip gate (--allowed-skips) and the --durations default: hooks pytest finds by name here.
+# CI's skip gate (--allowed-skips) and the --durations default, and the wall-clock tests run
+# alone under xdist: hooks pytest finds by name here.
 from skip_gate import (  # noqa: F401
     pytest_addoption,
-    pytest_configure,
     pytest_make_collect_report,
+    pytest_runtest_logreport,
     pytest_runtest_makereport,
     pytest_terminal_summary,
 )
+from wall_clock import pytest_runtest_protocol  # noqa: F401
+
+
+def pytest_configure(config):
+    skip_gate.configure(config)
+    wall_clock.configure(config)
+
 
 # The real AMBF files (../shared beside the clone, or $DVRK_SHARED): the tests that need them skip
 # with this path as their reason when it is absent.
@@ -33,26 +43,37 @@ if _USER_DOMAIN and (not _USER_DOMAIN.isdigit() or int(_USER_DOMAIN) not in VALI
         "(0..101, 215..232)"
     )
 # The user's id is the base when set; else one from the pid, so that test sessions started side
-# by side on this machine start far apart.
-_BASE = (
-    VALID_DOMAINS.index(int(_USER_DOMAIN)) if _USER_DOMAIN else os.getpid() * 7 % len(VALID_DOMAINS)
-)
+# by side on this machine start far apart. Under pytest-xdist the workers share the base their
+# controller chose (inherited through the environment) and each takes its own block of ids.
+if _USER_DOMAIN:
+    _BASE = VALID_DOMAINS.index(int(_USER_DOMAIN))
+else:
+    _BASE = int(
+        os.environ.setdefault("DVRK_TEST_DOMAIN_BASE", str(os.getpid() * 7 % len(VALID_DOMAINS)))
+    )
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw"))
+_BLOCK = len(VALID_DOMAINS) // _WORKERS
 _next_domain = [0]
 
 
 def pytest_report_header(config):
     origin = f"ROS_DOMAIN_ID {_USER_DOMAIN}" if _USER_DOMAIN else "the test session's pid"
+    n = getattr(config.option, "numprocesses", None) or 1  # printed by xdist's controller
+    workers = f", in {n} blocks of {len(VALID_DOMAINS) // n}, one a worker" if n > 1 else ""
     return (
         f"ROS domains: one per test, from {VALID_DOMAINS[_BASE]} ({origin}) on through the "
-        "valid ids 0..101, 215..232"
+        f"valid ids 0..101, 215..232{workers}"
     )
 
 
 def new_domain() -> int:
-    """A ROS_DOMAIN_ID no other test of this run has used (until the valid ids wrap around).
+    """A ROS_DOMAIN_ID no other test of this run has used (until this worker's block of the valid
+    ids wraps around).
     Processes of a run that ended must not share a domain with the next run: Fast DDS's
     shared-memory ports are reused and stale samples reach the new readers."""
-    domain = VALID_DOMAINS[(_BASE + _next_domain[0]) % len(VALID_DOMAINS)]
+    k = _WORKER * _BLOCK + _next_domain[0] % _BLOCK
+    domain = VALID_DOMAINS[(_BASE + k) % len(VALID_DOMAINS)]
     _next_domain[0] += 1
     return domain
 

@@ -48,7 +48,7 @@ def read_allowed(path: Path) -> set[str]:
     return ids
 
 
-def pytest_configure(config):
+def configure(config):
     global _allowed
     path = config.getoption("allowed_skips")
     _allowed = None if path is None else read_allowed(Path(path))
@@ -67,7 +67,6 @@ def pytest_runtest_makereport(item, call):
     report = yield
     if _allowed is None or not report.skipped or hasattr(report, "wasxfail"):
         return report
-    _seen.add(item.nodeid)
     if item.nodeid not in _allowed:
         report.outcome = "failed"
         report.longrepr = (
@@ -87,6 +86,13 @@ def pytest_make_collect_report(collector):
             f"{_reason(report.longrepr)}"
         )
     return report
+
+
+def pytest_runtest_logreport(report):
+    # Where the run's summary is written: in the controller under pytest-xdist, whose workers
+    # make the reports.
+    if _allowed is not None and report.skipped and report.nodeid in _allowed:
+        _seen.add(report.nodeid)
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):

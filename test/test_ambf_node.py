@@ -116,6 +116,7 @@ def test_bad_commands_are_refused_naming_topic_and_field(start_node, peer, mtm):
         assert not np.any(ears.root[-1][1].joint_efforts), f"a refused command was applied: {msg}"
 
 
+@pytest.mark.wall_clock
 def test_body_watchdog_counts_wall_time(start_node, peer, mtm):
     """One command, then silence: its effort is applied until 0.5 s of wall time have passed,
     though the simulator runs at a quarter of real time (0.125 s of simulated time)."""
@@ -140,6 +141,7 @@ def test_body_watchdog_counts_wall_time(start_node, peer, mtm):
     assert any("watchdog" in e and f"{root}/Command" in e for e in ears.errors), ears.errors
 
 
+@pytest.mark.wall_clock
 def test_silent_world_client_releases_the_throttle(start_node, peer, mtm):
     sim = start_node("dvrk-sim", robot="mtm", **AMBF)
     ears = Listener(peer, mtm.description.root)

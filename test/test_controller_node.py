@@ -170,6 +170,7 @@ def test_impedance_resists_a_push_in_proportion_to_stiffness(start_node, peer, r
     assert not watch.errors, watch.errors  # no lockstep timeout: every state was answered
 
 
+@pytest.mark.wall_clock
 def test_stale_state_stops_commanding_and_says_so(start_node, peer):
     watch = Watch(peer, "MTMR")
     sim, ctl = arm_pair(start_node, "mtm", load("mtm").home, mode="gravity")

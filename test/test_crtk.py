@@ -184,10 +184,12 @@ def planned_duration(distance: float) -> float:
 SINE_ATTEMPTS = 2
 
 
+@pytest.mark.wall_clock
 def test_servo_jp_sine_follows_within_one_degree(start_node, arm_client):
     c = arm_client
-    # Simulated time on the stamps and /clock: the sine is sent on the arm's clock, so what is
-    # measured is the arm's tracking of the commands it received, whatever the machine's load.
+    # Simulated time on the stamps and /clock: the sine is sent on the arm's clock, so a slow
+    # simulator does not count against the arm; the commands' transport latency in wall time
+    # still does (the arm runs in realtime), hence wall_clock.
     sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True)
     c.connect(sim)
     assert c.states[-1].state == "DISABLED" and not c.states[-1].is_homed

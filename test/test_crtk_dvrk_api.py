@@ -195,6 +195,7 @@ def servo_ci(T, *, k=(0.0, 0.0, 0.0), k_neg=None, d=(0.0, 0.0, 0.0)) -> Cartesia
     return msg
 
 
+@pytest.mark.wall_clock  # operating_state stamped on the node clock: the move times
 def test_mtm_connects_as_dvrk_arm_mtm_and_ecm_moves_relatively_ratio_and_servo_ci(start_node, peer):
     sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True)
     for kind in ("arm", "ecm", "mtm"):

@@ -240,6 +240,7 @@ def record_replay(workdir: Path, domain: int, record: list[str], replay: list[st
     return out, rp.stdout
 
 
+@pytest.mark.wall_clock
 def test_replay_timing(tmp_path, domain):
     """Replayed messages arrive complete, in order, each within TOLERANCE of its original
     offset (every attempt strict; a systematic error fails all three)."""

@@ -294,6 +294,7 @@ def test_gravity_holds_zero_falls_velocity_consistent(
     assert np.linalg.norm(a_sim - a_model) < 0.02 * np.linalg.norm(a_model), (a_sim, a_model)
 
 
+@pytest.mark.wall_clock
 def test_bad_commands_rejected_and_watchdog(robots, start_sim, controller):
     robot = robots["mtm"]
     start_sim(robot="mtm", mode="lockstep", lockstep_timeout=0.05)
@@ -432,6 +433,7 @@ def test_lockstep_is_deterministic(robots, start_sim, controller):
     assert np.abs(a[-1][1] - a[0][1]).max() > 0.01  # it did move
 
 
+@pytest.mark.wall_clock
 def test_realtime_pace_clock_rate_and_watchdog(robots, start_sim, controller):
     robot = robots["mtm"]
     wall0 = time.time()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 from ros_testing import said
 
 from dvrk_impedance.ros import conversions as cv
@@ -171,6 +172,7 @@ def start_rig(
     return Rig(peer, [mtm, psm, tele]), (mtm, psm, tele)
 
 
+@pytest.mark.wall_clock
 def test_teleop_waits_follows_at_scale_clutch_freezes_stale_stops(start_node, peer):
     rig, (mtm, psm, tele) = start_rig(start_node, peer, force_feedback=False)
     # Both arms start DISABLED: the teleop waits and says why.

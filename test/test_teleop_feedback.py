@@ -238,6 +238,7 @@ if os.environ.get("DVRK_TELEOP_SWEEP"):
     CASES += [(0.0, True), (0.05, False), (0.15, True), (0.3, False), (0.3, True)]
 
 
+@pytest.mark.wall_clock
 @pytest.mark.parametrize("delay, loaded", CASES, ids=[f"{d}s{'-loaded' * b}" for d, b in CASES])
 def test_force_feedback_contact_is_felt_and_stable(
     start_node, peer, recorder, held_mtm, lockstep, delay, loaded
