@@ -177,7 +177,7 @@ def main() -> int:
         "--rate", type=float, default=1000.0, help="control rate [Hz] (1500: the dVRK's)"
     )
     args = parser.parse_args()
-    domain = os.getpid() % 100 + 101
+    domain = os.getpid() % 100  # this and the next: valid Fast DDS ids (0..101)
     print(f"dds loop, MTM impedance, load average {os.getloadavg()[0]:.2f} at start")
     if args.only in (None, "lockstep"):
         print("(a) lockstep: dvrk-sim + dvrk-controller")
