@@ -129,6 +129,7 @@ class World:
         self._distal_geom = np.isin(m.geom_bodyid, sorted(distal))
         self._can_touch = bool(self._distal_geom.any() and self.objects)
         self._scratch6 = np.zeros(6)
+        self._moment_cf = np.zeros(3)
         self._lever = np.zeros(3)
         self._moment = np.zeros(3)
         self._R_wb = np.eye(3)
@@ -335,21 +336,18 @@ class World:
         hits = np.flatnonzero(touching.any(axis=1))
         if not hits.size:
             return None
-        tip = d.site_xpos[self._site]
-        total = np.zeros(6)
-        f = self._scratch6
-        for i in hits:
-            c = d.contact[i]
-            if c.exclude or c.efc_address < 0:
-                continue
+        contact = d.contact
+        live = hits[(contact.exclude[hits] == 0) & (contact.efc_address[hits] >= 0)]
+        f, moment, total = self._scratch6, self._moment_cf, np.zeros(6)
+        for i in live:
             mujoco.mj_contactForce(m, d, i, f)
-            frame = c.frame.reshape(3, 3)
-            # mj_contactForce is the force of geom1 on geom2, in the contact frame.
+            # mj_contactForce is the force of geom1 on geom2, in the contact frame (rows: axes).
+            frame = contact.frame[i].reshape(3, 3)
             sign = 1.0 if touching[i, 1] else -1.0
-            force = sign * (frame.T @ f[:3])
-            torque = sign * (frame.T @ f[3:])
+            force = sign * (f[:3] @ frame)
+            mujoco.mju_cross(moment, contact.pos[i] - d.site_xpos[self._site], force)
             total[:3] += force
-            total[3:] += torque + np.cross(c.pos - tip, force)
+            total[3:] += sign * (f[3:] @ frame) + moment
         return total
 
     def reset(self) -> None:
