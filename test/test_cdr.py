@@ -82,17 +82,22 @@ def test_serialize_equals_the_dds_wire_bytes(peer, make):
 
 def test_read_joint_state_gives_the_message_rclpy_sent():
     """The controller's hot-path reader against rclpy's own serialization of random states
-    (names, lengths and frames varying), and bytes that are no JointState refused."""
+    (names, lengths and frames varying; a stream's next state with the names it repeats and
+    arrays of other lengths, as the reader's names cache sees it), and bytes that are no
+    JointState refused."""
     from rclpy.serialization import serialize_message
 
     from dvrk_impedance.bags.schemas import BagError
 
     for _ in range(200):
-        m = joint_state()
-        stamp_ns, names, q, v, effort = cdr.read_joint_state(serialize_message(m))
-        assert stamp_ns == m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-        assert names == list(m.name)
-        assert q.tolist() == list(m.position) and v.tolist() == list(m.velocity)
-        assert effort.tolist() == list(m.effort)
+        first = joint_state()
+        again = joint_state()
+        again.header.frame_id, again.name = first.header.frame_id, first.name
+        for m in (first, again):
+            stamp_ns, names, q, v, effort = cdr.read_joint_state(serialize_message(m))
+            assert stamp_ns == m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            assert names == list(m.name)
+            assert q.tolist() == list(m.position) and v.tolist() == list(m.velocity)
+            assert effort.tolist() == list(m.effort)
     with pytest.raises(BagError, match="not a sensor_msgs/JointState"):
         cdr.read_joint_state(serialize_message(String(data="x" * 40)))

@@ -232,15 +232,27 @@ class _Layout:
     frame_id: str = ""
 
 
+# The frame_id and names of the last JointState parsed: a stream repeats them in every message,
+# and decoding them is most of a parse (the hot path of both nodes' subscriptions).
+_last_names: tuple[bytes, str, list[str]] = (b"", "", [])
+
+
 def _joint_state_layout(buf: bytes) -> _Layout:
-    _stamp, frame_id, pos = _header(buf)
-    pos = _align(pos, 4)
-    (count,) = _U32.unpack_from(buf, pos)
-    pos += 4
-    names = []
-    for _ in range(count):
-        name, pos = _read_string(buf, pos)
-        names.append(name)
+    global _last_names
+    seen, frame_id, names = _last_names
+    end = 12 + len(seen)
+    if seen and buf[12:end] == seen:
+        pos = end
+    else:
+        _stamp, frame_id, pos = _header(buf)
+        pos = _align(pos, 4)
+        (count,) = _U32.unpack_from(buf, pos)
+        pos += 4
+        names = []
+        for _ in range(count):
+            name, pos = _read_string(buf, pos)
+            names.append(name)
+        _last_names = (bytes(buf[12:pos]), frame_id, names)
     spans = []
     for key in ("position", "velocity", "effort"):
         pos = _align(pos, 4)
@@ -250,7 +262,7 @@ def _joint_state_layout(buf: bytes) -> _Layout:
             pos = _align(pos, 8)
         spans.append((key, pos, n))
         pos += 8 * n
-    return _Layout(pos, spans, names, frame_id)
+    return _Layout(pos, spans, list(names), frame_id)
 
 
 def read_joint_state(data: bytes):
