@@ -242,6 +242,15 @@ class Spec:
         return f"{left}{_fmt(lo) if lo is not None else '-inf'}, {_fmt(hi) if hi is not None else 'inf'}{right}"  # noqa: E501
 
 
+# The nodes of the control loop (simulator, controller, teleoperation) each list this one.
+REALTIME_PRIORITY = Spec(
+    "realtime_priority", Type.INTEGER, 0,
+    "SCHED_FIFO priority of the node's threads, as the dVRK's and ros2_control's loops run "
+    "(needs root or an rtprio limit; else a warning); 0: the OS's normal scheduling",
+    "", 0, 99, read_only=True,
+)  # fmt: skip
+
+
 def defaults(specs: Iterable[Spec], variant: str | None = None) -> dict:
     """Parameter name -> default for a variant."""
     return {s.name: s.default_for(variant) for s in specs}

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dvrk_impedance.parameter_spec import Spec, Type
+from dvrk_impedance.parameter_spec import REALTIME_PRIORITY, Spec, Type
 
 MODES = ("realtime", "lockstep")
 PUSH = 7  # wrench_schedule values per push: t, fx, fy, fz, tx, ty, tz
@@ -69,6 +69,7 @@ PARAMETERS = (
     _ro("state_rate", Type.DOUBLE, 0.0,
         "state topics' rate; 0: every control period (lockstep with servo_jf: always)", "Hz",
         0.0, 100_000.0),
+    REALTIME_PRIORITY,
     _ro("scene", Type.STRING, "", "scene YAML file (objects: boxes)"),
     _ro("record", Type.STRING, "", "MCAP bag path of the sim's own traffic"),
     _ro("record_topics", Type.STRING_ARRAY, [],

@@ -6,6 +6,7 @@ dvrk-gains, the way a user would.
 
 import os
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -184,6 +185,31 @@ def test_stale_state_stops_commanding_and_says_so(start_node, peer):
     peer.spin_until(lambda: watch.errors, 10.0, "the controller's stale-state error", (ctl,))
     assert "no measured_js" in watch.errors[0] and "stopped commanding" in watch.errors[0]
     assert len(watch.commands) == n_commands
+
+
+def test_realtime_priority_runs_every_thread_of_both_nodes_under_sched_fifo(start_node, peer):
+    """realtime_priority: each node's threads (the middleware's included) under SCHED_FIFO at
+    that priority while the loop runs; where this machine refuses SCHED_FIFO (no root, no
+    rtprio limit), each node says so naming the parameter and runs on normally."""
+    fifo = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(7))"
+    allowed = subprocess.run([sys.executable, "-c", fifo], capture_output=True).returncode == 0
+    watch = Watch(peer, "MTMR")
+    sim = start_node("dvrk-sim", robot="mtm", mode="lockstep", start_enabled=True,
+                     realtime_priority=7)  # fmt: skip
+    ctl = start_node(
+        "dvrk-controller", robot="mtm", mode="gravity", realtime_priority=7, **SIM_TIME
+    )
+    peer.spin_until(lambda: len(watch.commands) >= 10, 60, "the controller commanding", (sim, ctl))
+    for node in (sim, ctl):
+        pid = node.proc.pid
+        threads = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+        policies = {(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority)
+                    for t in threads}  # fmt: skip
+        if allowed:
+            assert policies == {(os.SCHED_FIFO, 7)}, (node.name, len(threads), policies)
+        else:
+            assert policies == {(os.SCHED_OTHER, 0)}, (node.name, policies)
+            assert "realtime_priority" in node.output(), node.output()
 
 
 def gains(ros_domain, *args, timeout=60.0):

@@ -17,7 +17,13 @@ from __future__ import annotations
 
 import sys
 
-from dvrk_impedance.parameter_spec import Spec, Type, markdown_table, params_template
+from dvrk_impedance.parameter_spec import (
+    REALTIME_PRIORITY,
+    Spec,
+    Type,
+    markdown_table,
+    params_template,
+)
 
 MODES = ("gravity", "joint_pd", "computed_torque", "impedance", "pd_baseline")
 TRAJECTORIES = ("hold", "line", "circle")
@@ -136,6 +142,7 @@ PARAMETERS = (
          "no measured_js for this long (node clock) stops commanding", "s", 0.0, 10.0),
     Spec("stale_wall_timeout", Type.DOUBLE, 1.0,
          "same, in wall time, when running on simulated time", "s", 0.0, 60.0),
+    REALTIME_PRIORITY,
 )  # fmt: skip
 SPECS = {s.name: s for s in PARAMETERS}
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import sys
@@ -15,20 +16,25 @@ def message_class(msg_type: str) -> Any:
     return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
 
-def set_fifo(enabled: bool, program: str) -> bool:
-    """SCHED_FIFO (priority 10) for the calling thread, or back to SCHED_OTHER.
+def set_fifo(
+    enabled: bool, program: str, *, priority: int = 10, every_thread=False, what="--realtime"
+) -> bool:
+    """SCHED_FIFO at `priority` for the calling thread (every thread of the process with
+    `every_thread`: the middleware's, started before), or back to SCHED_OTHER.
 
     Threads created afterwards inherit the policy (the middleware's receive threads, when
-    called before rclpy.init). Without CAP_SYS_NICE: a warning naming ``program``, False.
+    called before rclpy.init). Without CAP_SYS_NICE (root, or an rtprio limit: ulimit -r): a
+    warning naming ``program`` and `what` asked for it, False.
     """
+    policy, param = (os.SCHED_FIFO, priority) if enabled else (os.SCHED_OTHER, 0)
+    threads = [int(t) for t in os.listdir("/proc/self/task")] if every_thread else [0]
     try:
-        if enabled:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-        else:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        for tid in threads:
+            with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
+                os.sched_setscheduler(tid, policy, os.sched_param(param))
         return True
     except (OSError, AttributeError) as exc:
-        print(f"{program}: warning: --realtime: {exc}", file=sys.stderr)
+        print(f"{program}: warning: {what}: {exc}; the OS's normal scheduling", file=sys.stderr)
         return False
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dvrk_impedance.parameter_spec import Spec, Type, check_all
+from dvrk_impedance.parameter_spec import REALTIME_PRIORITY, Spec, Type, check_all
 from dvrk_impedance.teleop.channel import MAX_DELAY
 from dvrk_impedance.teleop.core import DVRK_REGISTRATION, Settings
 
@@ -36,6 +36,7 @@ PARAMETERS = (
     _ro("min_insertion", Type.DOUBLE, 0.05,
         "PSM insertion past the remote centre before following", unit="m", minimum=0.0,
         maximum=0.3),
+    REALTIME_PRIORITY,
     _ro("stale_timeout", Type.DOUBLE, 0.25, "a measured_cp older than this stops the PSM",
         unit="s", minimum=0.0, exclusive_minimum=True, maximum=10.0),
     _ro("align_mtm", Type.BOOL, True, "turn the MTM's wrist onto the PSM's orientation (move_cp)"),
