@@ -3,6 +3,7 @@
     .venv/bin/python bench/dds_loop.py                        # both
     .venv/bin/python bench/dds_loop.py --only lockstep        # or realtime
     .venv/bin/python bench/dds_loop.py --only realtime --seconds 60 --record loop
+    .venv/bin/python bench/dds_loop.py --only realtime --priority 50 --burn 2   # a busy machine
 
 (a) lockstep: `dvrk-sim` (MTM, lockstep) and `dvrk-controller` (impedance, the MTM's shipped
 gains) as separate processes: simulated seconds per wall second, from the simulator's own rate
@@ -16,6 +17,8 @@ the measured_js it answers, so a servo_jf in the bag whose measured_js is not is
 recorder lost, and the simulator's own count of servo_jf received against the bag's says
 what it lost of those. `--record loop` records the loop's topics, `--record all` the arm's
 whole namespace (every topic the simulator has, which it then publishes each step).
+`--priority N` runs both nodes with realtime_priority N (SCHED_FIFO, as the dVRK's loop runs);
+`--burn N` starts N CPU-bound processes beside the realtime run (a busy workstation).
 Every run gets its own ROS_DOMAIN_ID; processes are stopped with SIGINT.
 """
 
@@ -39,6 +42,8 @@ from sim_node import stop  # noqa: E402
 
 from dvrk_impedance.experiments.runner import executable  # noqa: E402
 
+# A CPU-bound process per --burn: the loop's own load test (a busy workstation).
+BURN = [sys.executable, "-c", "while True: pass"]
 LOCKSTEP_TARGET = 3.0  # [simulated s / wall s]
 RATE_TARGET = 995.0  # [Hz]
 P99_TARGET = 2.0  # [ms]
@@ -66,7 +71,9 @@ def start(name: str, argv: list[str], env: dict, log_dir: Path):
     return proc, log
 
 
-def nodes(mode: str, rate: float = 1000.0, record: Path | None = None) -> dict[str, list[str]]:
+def nodes(
+    mode: str, rate: float = 1000.0, record: Path | None = None, priority: int = 0
+) -> dict[str, list[str]]:
     sim = [*executable("dvrk-sim"), "--ros-args", "-p", "robot:=mtm", "-p", f"mode:={mode}"]
     sim += ["-p", "start_enabled:=true"]
     if rate != 1000.0:  # the dVRK's own loop runs at 1.5 kHz
@@ -75,6 +82,9 @@ def nodes(mode: str, rate: float = 1000.0, record: Path | None = None) -> dict[s
         sim += ["-p", f"record:={record}"]
     controller = [*executable("dvrk-controller"), "--ros-args", "-p", "robot:=mtm"]
     controller += ["-p", "mode:=impedance"]
+    if priority:  # SCHED_FIFO, as the dVRK runs its loop
+        sim += ["-p", f"realtime_priority:={priority}"]
+        controller += ["-p", f"realtime_priority:={priority}"]
     return {"sim": sim, "controller": controller}
 
 
@@ -102,7 +112,9 @@ def bench_lockstep(seconds: float, domain: int, rate: float = 1000.0) -> float:
     return float(np.median(rates[1:]))  # the first window holds the start-up
 
 
-def bench_realtime(seconds: float, domain: int, record: str, rate: float = 1000.0) -> dict:
+def bench_realtime(
+    seconds: float, domain: int, record: str, rate: float = 1000.0, priority: int = 0, burn: int = 0
+) -> dict:
     from dvrk_impedance.bags import read_bag
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
@@ -114,11 +126,16 @@ def bench_realtime(seconds: float, domain: int, record: str, rate: float = 1000.
             rec += ["--namespace", f"/{ARM}"] if record == "all" else LOOP_TOPICS
             procs = [start("record", rec, env, Path(tmp))]
             time.sleep(2.0)  # the recorder listens before the loop starts
-        loop = nodes("realtime", rate, bag if record == "sim" else None)
+        loop = nodes("realtime", rate, bag if record == "sim" else None, priority)
         procs += [start(n, a, env, Path(tmp)) for n, a in loop.items()]
+        burners = [start(f"burn{k}", BURN, env, Path(tmp)) for k in range(burn)]
         try:
             time.sleep(seconds + 5.0)
         finally:
+            for proc, log in burners:
+                proc.kill()
+                proc.wait()
+                log.close()
             for proc, _ in reversed(procs):
                 stop(proc, timeout=30.0)
         texts = {}
@@ -176,6 +193,13 @@ def main() -> int:
     parser.add_argument(
         "--rate", type=float, default=1000.0, help="control rate [Hz] (1500: the dVRK's)"
     )
+    parser.add_argument(
+        "--priority", type=int, default=0,
+        help="realtime_priority of both nodes (SCHED_FIFO; 0: normal scheduling)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--burn", type=int, default=0, help="CPU-bound processes beside the realtime run"
+    )
     args = parser.parse_args()
     domain = os.getpid() % 100  # this and the next: valid Fast DDS ids (0..101)
     print(f"dds loop, MTM impedance, load average {os.getloadavg()[0]:.2f} at start")
@@ -187,8 +211,12 @@ def main() -> int:
         how = (
             "the simulator's recording" if args.record == "sim" else f"dvrk-record ({args.record})"
         )
-        print(f"(b) realtime at {args.rate:g} Hz: dvrk-sim + dvrk-controller, {how}")
-        r = bench_realtime(args.seconds, domain + 1, args.record, args.rate)
+        extra = f", realtime_priority {args.priority}" if args.priority else ""
+        extra += f", {args.burn} busy loop(s) beside it" if args.burn else ""
+        print(f"(b) realtime at {args.rate:g} Hz: dvrk-sim + dvrk-controller, {how}{extra}")
+        r = bench_realtime(
+            args.seconds, domain + 1, args.record, args.rate, args.priority, args.burn
+        )
         target = RATE_TARGET * args.rate / 1000.0 if args.rate != 1500.0 else 1490.0
         line(f"controller answers over {r['window']:.1f} s", r["answer_rate"], target, "Hz")
         line("measured_js inter-arrival p99", r["p99_ms"], P99_TARGET, "ms", False)
