@@ -86,15 +86,45 @@ def test_delay_makes_the_bounce_gain_energy_and_the_layer_stops_it():
 
 
 @pytest.mark.parametrize("delay", [0.05, 0.15])
-def test_a_damper_on_a_late_velocity_makes_energy_the_layer_told_its_age_does_not(delay):
-    """Over DDS the MTM's velocity is 5..50 ms old when the damper acts on it."""
+def test_a_late_velocity_gets_no_more_than_the_channels_force(delay):
+    """Over DDS the MTM's velocity is 5..50 ms old when the controller acts on it: it only
+    scales the channel's force down, so told the velocity's age or not, the bounce gains
+    nothing. A full damper on that late velocity (f_fb - alpha v_late, alpha free up to its
+    bound) is itself an energy source: the reason it only scales."""
     for v_late in (0.02, 0.05):
         told, forces, _ = bounce(delay=delay, passivity=True, v_late=v_late)
-        fooled, _, _ = bounce(delay=delay, passivity=True, v_late=v_late, v_age=0.0)
-        print(f"delay {delay}, velocity {v_late} s late: {told:.4f} m/s told, {fooled:.4f} not")
-        assert told <= 1.001 * V0, v_late
+        untold, _, _ = bounce(delay=delay, passivity=True, v_late=v_late, v_age=0.0)
+        print(f"delay {delay}, velocity {v_late} s late: {told:.4f} m/s told, {untold:.4f} not")
+        assert told <= 1.001 * V0 and untold <= 1.001 * V0, v_late
         assert np.all(np.linalg.norm(forces, axis=1) <= 5.0 + 1e-9)
-    assert fooled > 1.2 * V0  # the damper on a 50 ms old velocity: an energy source
+    assert late_damper_bounce(alpha=100.0, v_late=0.05) > 1.2 * V0
+
+
+def late_damper_bounce(*, alpha: float, v_late: float) -> float:
+    """The free mass slowed by a damper alpha [N s/m] on its velocity v_late [s] old; its
+    speed [m/s] at its largest after 1 s (it started at V0)."""
+    n = round(v_late / DT) + 1
+    seen, v, top = deque([V0] * n, maxlen=n), V0, 0.0
+    for k in range(1000):
+        seen.append(v)
+        v += -alpha * seen[0] / MASS * DT
+        if k > 500:
+            top = max(top, abs(v))
+    return top
+
+
+def test_each_axis_spends_only_what_came_in_along_it():
+    """Energy the PSM gave back along z (a press released) pays for no force along x: the
+    MTM moving along x with the channel's force along x (putting energy out there) has that
+    force scaled to what x's budget holds (none), z's force untouched; with the budget along
+    x instead, x's force goes out whole."""
+    end = MasterPassivity(max_damping=100.0, max_force=5.0)
+    f_fb, v = np.array([1.0, 0.0, 2.0]), np.array([0.01, 0.0, 0.0])  # out along x: 10 mW
+    f = end.force(f_fb, v, np.array([0.0, 0.0, 1e-3]), DT, v_age=0.01)
+    assert f[0] == pytest.approx(0.0, abs=1e-12) and f[2] == pytest.approx(2.0)
+    end.reset()
+    f = end.force(f_fb, v, np.array([1e-3, 0.0, 0.0]), DT, v_age=0.01)
+    np.testing.assert_allclose(f, f_fb)
 
 
 def test_a_stalled_force_stream_credits_nothing_until_its_next_sample():

@@ -83,16 +83,17 @@ class Lockstep:
     def __init__(self, folder: Path, held: Path):
         self.folder, self.held, self.runs = folder, held, {}
 
-    def __call__(self, delay: float) -> dict:
-        if delay not in self.runs:
-            self.runs[delay] = self._run(delay)
-        return self.runs[delay]
+    def __call__(self, delay: float, push: float = PUSH) -> dict:
+        if (delay, push) not in self.runs:
+            self.runs[delay, push] = self._run(delay, push)
+        return self.runs[delay, push]
 
-    def _run(self, delay: float) -> dict:
+    def _run(self, delay: float, push: float) -> dict:
         import yaml
 
         from dvrk_impedance.experiments import checks, scenarios
         from dvrk_impedance.experiments.teleop_check import teleop_figures
+        from dvrk_impedance.experiments.teleop_delay import channel_energy
         from dvrk_impedance.experiments.teleop_inprocess import run_teleop
         from dvrk_impedance.model.robot import config_dir
 
@@ -100,7 +101,7 @@ class Lockstep:
         doc = yaml.safe_load(contact.read_text())
         doc.pop("quick")
         D = hand_damping(self.held)
-        doc["duration"] = 0.3 + PUSH
+        doc["duration"] = 0.3 + push
         doc["controller"] = {
             "mode": "impedance", "stiffness": [0.0, 0.0, 0.0, 0.2, 0.2, 0.2],
             "damping": [D, D, D, 0.01, 0.01, 0.01],
@@ -110,11 +111,12 @@ class Lockstep:
             force_scale=FORCE_SCALE, max_force=MAX_FORCE, period=PERIOD, delay=delay
         )
         scenario = scenarios.plan_document(doc, path=contact)
-        bag = self.folder / f"contact_{delay}s.mcap"
+        bag = self.folder / f"contact_{delay}s_{push}s.mcap"
         run_teleop(scenario.runs[0], bag)
-        figures = teleop_figures(
-            checks.trace_run(scenario.runs[0], bag), contact_min=1.0, settle=0.8
-        )
+        tr = checks.trace_run(scenario.runs[0], bag)
+        figures = teleop_figures(tr, contact_min=1.0, settle=0.8)
+        figures["mtm_speed_max_m_s"] = float(np.linalg.norm(tr.tip_velocity, axis=1).max())
+        figures["channel_energy_min_j"] = float(channel_energy(tr, FORCE_SCALE / SCALE).min())
         print(f"lockstep, {delay} s each way: {figures}")
         return figures
 
@@ -122,6 +124,23 @@ class Lockstep:
 @pytest.fixture(scope="module")
 def lockstep(tmp_path_factory, held_mtm) -> Lockstep:
     return Lockstep(tmp_path_factory.mktemp("lockstep"), held_mtm)
+
+
+@pytest.mark.parametrize("delay", [0.05, 0.15, 0.3])
+def test_in_lockstep_the_press_as_long_as_over_dds_comes_to_rest(lockstep, held_mtm, delay):
+    """The DDS run's hand in lockstep, pressing as long as over DDS (PRESS + 20 delay after
+    the touch, ~1.2 s after the push began), at each delay with the layer on: the peak within
+    1.5x the undelayed one, the MTM never faster than 1.5x the hand's free speed, the channel
+    (measured at its ports) never under -1 mJ, and at rest at the end (the tips' kinetic
+    energy under 1e-7 J/kg: 0.45 mm/s). Without the contact damper the press at 150 ms
+    cycled at 3-5 mm/s (1.2e-5 J/kg) and at 300 ms at up to 12 mm/s."""
+    run = lockstep(delay, 1.2 + PRESS + 20 * delay)
+    undelayed = lockstep(0.0)
+    commanded = HAND_F / hand_damping(held_mtm)
+    assert run["peak_contact_n"] <= 1.5 * undelayed["peak_contact_n"]
+    assert run["mtm_speed_max_m_s"] <= 1.5 * commanded
+    assert run["channel_energy_min_j"] >= -1e-3
+    assert run["energy_late_max"] < 1e-7
 
 
 def hand_damping(held: Path) -> float:

@@ -41,7 +41,7 @@ from dvrk_impedance.teleop import (
     registration_matrix,
 )
 from dvrk_impedance.teleop.channel import TeleopChannel, check_delay
-from dvrk_impedance.teleop.parameters import MAX_DAMPING
+from dvrk_impedance.teleop.parameters import CONTACT_DAMPING, MAX_DAMPING
 from dvrk_impedance.topics import controller_servo_cf, controller_setpoint_cp
 
 STRING = "std_msgs/msg/String"
@@ -68,6 +68,7 @@ TELEOP_KEYS = {
     "feedback_delay": float,  # [s] the feedback held back this long more
     "passivity": bool,  # the channel's passivity layer (teleop.passivity); False: off
     "passivity_max_damping": float,  # [N s/m] its bound on the MTM's damper
+    "passivity_contact_damping": float,  # [N s/m] delayed, the MTM's damper in contact
     "period": float,  # [s] the teleop's period (dvrk-teleop's); 0: every control period
 }
 
@@ -91,6 +92,7 @@ class TeleopSpec:
     feedback_delay: float = 0.0
     passivity: bool = True
     passivity_max_damping: float = MAX_DAMPING
+    passivity_contact_damping: float = CONTACT_DAMPING
     period: float = 0.0
 
     @classmethod
@@ -246,6 +248,10 @@ class TeleopRun:
             passivity=spec.passivity and spec.force_feedback,
             max_damping=spec.passivity_max_damping, max_force=spec.max_force,
             power_scale=spec.force_scale / spec.scale,
+            registration=registration_matrix(spec.registration),
+            # Undelayed, lockstep's loop is one period late: nothing for the damper to answer
+            # (and the feedback stays force_scale x the contact, as teleop_contact checks).
+            contact_damping=spec.passivity_contact_damping * (spec.delay + spec.feedback_delay > 0),
         )  # fmt: skip
         # The teleop's period, a whole number of control periods (dvrk-teleop's timer over
         # DDS): between two, the PSM holds its last servo_cp and the MTM its last feedback.
@@ -281,7 +287,8 @@ class TeleopRun:
                 self.errors.append(f"feedback dropped ({self.dropped} so far): {exc}")
             self.channel.send_feedback(t, self.feedback[:3])
             w[:3] = self.channel.feedback(t, v_mtm, self.dt)
-        self.f_mtm = w[:3].copy()
+        # The channel's part: the contact damper's dissipation is no channel energy.
+        self.f_mtm = self.channel.sent.copy() if w.any() else w[:3].copy()
         return w
 
     def _teleop(self, t: float, T_mtm, T_psm, q_psm, cf_psm, topics, t_ns) -> None:

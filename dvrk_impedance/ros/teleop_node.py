@@ -57,6 +57,10 @@ class TeleopNode:
             delay=float(p["delay"]), passivity=p["passivity"] and p["force_feedback"],
             max_damping=float(p["passivity_max_damping"]), max_force=float(p["max_force"]),
             power_scale=float(p["force_scale"]) / self.teleop.s.scale,
+            registration=self.teleop.s.registration,
+            # Over DDS the loop is late even at delay 0: the PSM 50 ms behind its servo_cp,
+            # the streams 10 ms and more (0.3 s seen loaded).
+            contact_damping=float(p["passivity_contact_damping"]),
         )  # fmt: skip
         self.v_mtm = np.zeros(3)  # [m/s] the MTM tip's measured velocity, MTM base
         self.v_stamp_ns = 0  # [ns] its stamp
@@ -285,7 +289,7 @@ class TeleopNode:
                 self.channel.observe(f, dx)
             v_age = max(stamp - self.v_stamp_ns, 0) * 1e-9
             w[:3] = self.channel.feedback(now, self.v_mtm, dt, v_age=v_age)
-            self.mtm_port.sent(stamp, w[:3])
+            self.mtm_port.sent(stamp, self.channel.sent)  # the channel's part: its energy
         cv.set_stamp(self.msg_cf.header, stamp)
         cv.fill_wrench(self.msg_cf.wrench, w)
         self.pub_cf.publish(self.msg_cf)

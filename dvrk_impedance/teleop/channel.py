@@ -117,7 +117,11 @@ class TeleopChannel:
     """Both directions of the MTM-PSM channel, delayed by `delay` [s] each way (the feedback
     by `feedback_delay` more), made passive by `passivity.MasterPassivity` at the MTM's end
     and `passivity.SlavePassivity` at the PSM's (`passivity` False: delayed only, for
-    comparison). The energy each end takes in travels with its signal.
+    comparison). The energy each end takes in travels with its signal, per axis of the MTM's
+    base (`registration` (3, 3), MTM base -> PSM base, turns the PSM's vectors onto them).
+    `contact_damping` [N s/m]: the MTM's damper in contact (`passivity.MasterPassivity`),
+    for a loop that is late: the caller's to judge (over DDS always, in lockstep with a
+    delay).
 
     Per period, in this order: `send_command` (the MTM's end), `command` (the PSM's end),
     `observe_psm` (the PSM command's motion against the contact force, per force sample),
@@ -126,15 +130,19 @@ class TeleopChannel:
 
     def __init__(
         self, *, delay: float = 0.0, feedback_delay: float = 0.0, passivity: bool = True,
-        max_damping: float, max_force: float, power_scale: float,
+        max_damping: float, max_force: float, power_scale: float, registration=None,
+        contact_damping: float = 0.0,
     ):  # fmt: skip
         from dvrk_impedance.teleop.passivity import MasterPassivity, SlavePassivity
 
         self.to_psm = DelayLine(delay, "delay")
         self.to_mtm = DelayLine(check_delay(delay) + check_delay(feedback_delay, "feedback_delay"))
         self.passivity = bool(passivity)
-        self.mtm_end = MasterPassivity(max_damping=max_damping, max_force=max_force)
-        self.psm_end = SlavePassivity(power_scale=power_scale)
+        self.mtm_end = MasterPassivity(
+            max_damping=max_damping, max_force=max_force, contact_damping=contact_damping
+        )
+        self.sent = np.zeros(3)
+        self.psm_end = SlavePassivity(power_scale=power_scale, registration=registration)
 
     def reset(self) -> None:
         """Following (re)starts or stops: nothing on its way, no energy counted."""
@@ -145,7 +153,7 @@ class TeleopChannel:
 
     def send_command(self, t: float, T_psm) -> None:
         """T_psm (4, 4): the PSM goal the mapping computed from the MTM, PSM base."""
-        self.to_psm.send(t, (np.array(T_psm, dtype=float), self.mtm_end.port.e_in))
+        self.to_psm.send(t, (np.array(T_psm, dtype=float), self.mtm_end.port.e_in.copy()))
 
     def command(self, t: float, f_e, dt: float):
         """(4, 4) the PSM servo_cp due now (None before the first arrives); f_e (3,) [N] the
@@ -162,7 +170,7 @@ class TeleopChannel:
 
     def send_feedback(self, t: float, f_fb) -> None:
         """f_fb (3,) [N]: the feedback force the mapping computed, MTM base."""
-        self.to_mtm.send(t, (np.array(f_fb, dtype=float), self.psm_end.port.e_in))
+        self.to_mtm.send(t, (np.array(f_fb, dtype=float), self.psm_end.port.e_in.copy()))
 
     def observe_psm(self, f_e, dp) -> None:
         """The PSM's command (as `command` gave it) moved dp (3,) [m] (PSM base) up to a
@@ -179,14 +187,19 @@ class TeleopChannel:
 
     def feedback(self, t: float, v_m, dt: float, *, v_age: float = 0.0) -> np.ndarray:
         """(3,) the force for the MTM now [N] (zero before the first arrives); v_m (3,) [m/s]
-        the MTM tip's measured velocity, MTM base, v_age [s] old; dt [s] until the next."""
+        the MTM tip's measured velocity, MTM base, v_age [s] old; dt [s] until the next.
+        `sent`: the channel's part of it (without the contact damper), for `observe`."""
         got = self.to_mtm.receive(t)
         if got is None:
-            return np.zeros(3)
+            self.sent = np.zeros(3)
+            return self.sent
         f, e_in_psm = got
         if not self.passivity:
+            self.sent = f
             return f
-        return self.mtm_end.force(f, v_m, e_in_psm, dt, v_age=v_age)
+        total = self.mtm_end.force(f, v_m, e_in_psm, dt, v_age=v_age)
+        self.sent = self.mtm_end.sent  # what `observe` must pair with the motion
+        return total
 
     @property
     def observed(self) -> tuple[float, float]:

@@ -15,6 +15,10 @@ FEEDBACK_VIA = ("arm", "controller")
 # damping in the contact scenario (30 N s/m); with the force's norm held under max_force
 # the wrench never exceeds what the feedback alone may command.
 MAX_DAMPING = 100.0
+# [N s/m] the MTM's damper in contact when delayed (passivity.MasterPassivity): over the
+# delay's negative damping in the DDS test at 150 ms (23 N s/m less the hand's 10); 40 was
+# too much (in lockstep at 150 ms its 10 ms hold rang: 4 cm/s).
+CONTACT_DAMPING = 20.0
 
 
 def _ro(*args, **kw) -> Spec:
@@ -68,6 +72,9 @@ PARAMETERS = (
     _ro("passivity_max_damping", Type.DOUBLE, MAX_DAMPING,
         "bound on the passivity controller's damper on the MTM", unit="N s/m", minimum=0.0,
         maximum=1000.0),
+    _ro("passivity_contact_damping", Type.DOUBLE, CONTACT_DAMPING,
+        "with a delay, the damper on the MTM in contact, outside the channel (at most "
+        "passivity_max_damping)", unit="N s/m", minimum=0.0, maximum=1000.0),
 )
 # fmt: on
 

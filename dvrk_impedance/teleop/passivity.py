@@ -31,28 +31,24 @@ exchanges no energy with the scene.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 
 @dataclass
 class PortEnergy:
-    """Energy through one port of the channel [J], both directions, summed since the start."""
+    """Energy through one port of the channel [J] per axis of the MTM's base (3,), both
+    directions, summed since the start."""
 
-    e_in: float = 0.0  # into the channel
-    e_out: float = 0.0  # out of it (to the arm)
+    e_in: np.ndarray = field(default_factory=lambda: np.zeros(3))  # into the channel
+    e_out: np.ndarray = field(default_factory=lambda: np.zeros(3))  # out of it (to the arm)
 
-    def add(self, power: float, dt: float) -> None:
-        """power [W] into the channel over dt [s]."""
-        self.add_work(power * dt)
-
-    def add_work(self, work: float) -> None:
-        """work [J] into the channel (negative: out of it)."""
-        if work >= 0.0:
-            self.e_in += work
-        else:
-            self.e_out -= work
+    def add_work(self, work) -> None:
+        """work (3,) [J] into the channel per axis (negative: out of it)."""
+        w = np.asarray(work, dtype=float)
+        self.e_in = self.e_in + np.maximum(w, 0.0)
+        self.e_out = self.e_out - np.minimum(w, 0.0)
 
 
 class MasterPassivity:
@@ -63,12 +59,13 @@ class MasterPassivity:
     made (`observe`: per sample of its tip, by the samples' stamps), not a velocity times the
     caller's period: late or missed periods of a loaded machine then lose no energy, and a
     simulator running slower than the wall clock (its velocities per simulated second) counts
-    none twice. The controller (`force`) is the series damper f = f_fb - alpha v_m, given
-    the arm's velocity now (v_age 0: lockstep). Over DDS the MTM's velocity is 5-50 ms old
-    when the damper acts, and a damper acting that late on a 1 kg handle is itself a source
-    of energy (stable only while alpha tau / m < pi / 2: 100 N s/m at 50 ms on 1.15 kg is
-    4.3), so with any older velocity it is held to alpha <= (f_fb . v_m) / |v_m|^2,
-    that is f = lam f_fb, lam in [0, 1]: scaling the channel's own force down can never give
+    none twice. The controller (`force`) is a series damper f = f_fb - alpha v_m held to
+    alpha <= (f_fb . v_m) / |v_m|^2, that is f = lam f_fb, lam in [0, 1], whatever the
+    velocity's age: over DDS the MTM's velocity is 5-50 ms old when the damper acts, and a
+    full damper acting that late on a 1 kg handle is itself a source of energy (stable only
+    while alpha tau / m < pi / 2: 100 N s/m at 50 ms on 1.15 kg is 4.3); in lockstep (its
+    velocity now) the full damper, 100 N s/m on top of the contact damper below, rang with
+    the teleop's 10 ms hold (3 cm/s at 150 ms). Scaling the channel's own force down can never give
     the MTM more than the channel's force would, whatever its velocity is by now, and what
     the MTM is given stays bounded by what came in (the observer at or above zero), but for
     what it gives within the velocity's age of a reversal (the late velocity still says
@@ -76,59 +73,95 @@ class MasterPassivity:
     at 100 ms against a 300 N/m wall. Pressing on, the MTM absorbs and keeps its force: cut
     whenever the budget is spent, the feedback vanished and the MTM sank into the block.
 
-    max_damping [N s/m] bounds alpha; max_force [N] the whole force's norm (the feedback
-    bound: the MTM's torques never exceed what the feedback alone could command)."""
+    Per axis of the MTM's base (alpha, lam (3,)): one budget for all three let the energy
+    the press stored along the tool pay for a sideways oscillation (the block's friction fed
+    back late onto a handle free sideways: 1.3 cm/s and growing 5 s into a press at 150 ms,
+    in lockstep); each axis now spends only what came in along it.
 
-    def __init__(self, *, max_damping: float, max_force: float):
+    In contact, delayed, a damper outside the channel (`contact_damping` [N s/m], on the
+    MTM's own velocity, fully on from CONTACT_ON of feedback): passivity keeps the delayed
+    press bounded but not at rest; the feedback spring k_fb fed back a round trip tau late is
+    a negative damping k_fb tau (78 N/m x 0.3 s = 23 N s/m at 150 ms in the DDS test) that
+    the hand's own (10 N s/m) does not cover, so the observers hovered at zero and the PCs
+    cut and gave back the force each cycle: a 1.5-3 s relaxation cycle, 3-12 mm/s. Outside
+    the channel: the observer counts only the channel's force (`sent`), so what the damper
+    dissipates is no credit the PSM could spend. On a late velocity a damper is stable while
+    alpha tau / m < pi / 2 (20 N s/m, 1.15 kg: up to 90 ms), so it is left out when the
+    velocity is older than MAX_VELOCITY_AGE.
+
+    max_damping [N s/m] bounds each alpha and contact_damping; max_force [N] the whole
+    force's norm (the feedback bound: the MTM's torques never exceed what the feedback alone
+    could command)."""
+
+    CONTACT_ON = 0.1  # [N] of the channel's force: the contact damper fully on
+    MAX_VELOCITY_AGE = 0.05  # [s]
+
+    def __init__(self, *, max_damping: float, max_force: float, contact_damping: float = 0.0):
         if not (np.isfinite(max_damping) and max_damping >= 0):
             raise ValueError(f"passivity_max_damping must be >= 0 [N s/m], got {max_damping}")
         if not (np.isfinite(max_force) and max_force > 0):
             raise ValueError(f"max_force must be > 0 [N], got {max_force}")
+        if not (np.isfinite(contact_damping) and 0 <= contact_damping <= max_damping):
+            raise ValueError(
+                f"passivity_contact_damping must be in [0, passivity_max_damping = "
+                f"{max_damping:g}] [N s/m], got {contact_damping}"
+            )
         self.max_damping, self.max_force = float(max_damping), float(max_force)
+        self.contact_damping = float(contact_damping)
         self.reset()
 
     def reset(self) -> None:
         self.port = PortEnergy()
-        self.e_in_psm = 0.0  # [J] the PSM port's E_in, as last received
-        self.observed = 0.0  # [J] W_m after the last period
-        self.damping = 0.0  # [N s/m] the last alpha
-        self.scale = 1.0  # the last lam
-        self.deficit = 0.0  # [J] below zero, what the observer found generated
+        self.e_in_psm = np.zeros(3)  # [J] the PSM port's E_in per axis, as last received
+        self.axes = np.zeros(3)  # [J] W_m per axis after the last period
+        self.damping = 0.0  # [N s/m] the last alpha, its largest axis
+        self.scale = 1.0  # the last lam, its smallest axis
+        self.sent = np.zeros(3)  # [N] the channel's part of the last force (the observer's)
+
+    @property
+    def observed(self) -> float:
+        """[J] W_m, the axes' sum."""
+        return float(self.axes.sum())
 
     def observe(self, f, dx) -> None:
         """The MTM's tip moved dx (3,) [m] (MTM base) under the feedback force f (3,) [N]."""
-        self.port.add_work(-float(np.dot(f, dx)))
+        self.port.add_work(-np.asarray(f, dtype=float) * np.asarray(dx, dtype=float))
         self._update()
 
-    def force(self, f_fb, v_m, e_in_psm: float, dt: float, *, v_age: float = 0.0) -> np.ndarray:
+    def force(self, f_fb, v_m, e_in_psm, dt: float, *, v_age: float = 0.0) -> np.ndarray:
         """(3,) the force to send the MTM [N] for the channel's f_fb (3,) [N], the MTM tip's
-        velocity v_m (3,) [m/s] measured v_age [s] ago, the PSM port's E_in as received
-        (delayed) [J], for the next dt [s]."""
+        velocity v_m (3,) [m/s] measured v_age [s] ago, the PSM port's E_in per axis (3,) as
+        received (delayed) [J], for the next dt [s]."""
         f = np.array(f_fb, dtype=float)
         v = np.asarray(v_m, dtype=float)
-        self.e_in_psm = float(e_in_psm)
+        self.e_in_psm = np.asarray(e_in_psm, dtype=float)
         self._update()
-        power = float(f @ v)  # [W] out of the channel if f went out unchanged
-        vv = float(v @ v)
-        W = self.observed - max(power, 0.0) * dt  # what W would be after this period
-        self.scale, self.damping = 1.0, 0.0
-        if W < 0.0 and vv > 0.0:
-            if v_age <= 0.0:  # the arm's velocity now (lockstep): the series damper, bounded
-                self.damping = min(-W / (vv * dt), self.max_damping)
-                f -= self.damping * v
-            elif power > 0.0:  # a late velocity: only take the channel's force away
-                lam = max(self.observed, 0.0) / (power * dt)
-                self.scale = max(lam, 1.0 - self.max_damping * vv / power)
-                self.damping = (1.0 - self.scale) * power / vv
-                f *= self.scale
-        norm = float(np.linalg.norm(f))
+        power = f * v  # [W] out of the channel per axis if f went out unchanged
+        vv = v * v
+        W = self.axes - np.maximum(power, 0.0) * dt  # what W would be after this period
+        act = (W < 0.0) & (vv > 0.0) & (power > 0.0)
+        alpha, lam = np.zeros(3), np.ones(3)
+        p = power[act]
+        lam[act] = np.maximum(
+            np.maximum(self.axes[act], 0.0) / (p * dt), 1.0 - self.max_damping * vv[act] / p
+        )
+        alpha[act] = (1.0 - lam[act]) * p / vv[act]
+        f *= lam
+        self.damping, self.scale = float(alpha.max()), float(lam.min())
+        d = np.zeros(3)
+        if self.contact_damping > 0.0 and v_age <= self.MAX_VELOCITY_AGE:
+            on = min(float(np.linalg.norm(f_fb)) / self.CONTACT_ON, 1.0)
+            d = -on * self.contact_damping * v
+        total = f + d
+        norm = float(np.linalg.norm(total))
         if norm > self.max_force:  # scaling down never raises the output
+            total *= self.max_force / norm
             f *= self.max_force / norm
-        return f
+        self.sent = f
+        return total
 
     def _update(self) -> None:
-        self.observed = self.e_in_psm - self.port.e_out
-        self.deficit = max(-self.observed, 0.0)
+        self.axes = self.e_in_psm - self.port.e_out
 
 
 class SlavePassivity:
@@ -139,51 +172,65 @@ class SlavePassivity:
     stalls (a loaded simulator was seen silent for 0.45 s) credits nothing until its next
     sample, where a held force would have been credited with all the command's motion
     meanwhile (the PSM long off the block: 0.09 J that never was, spent on the MTM).
+    Per axis of the MTM's base (the PSM's vectors turned by R_reg^T: the same axes as
+    `MasterPassivity`'s, so each axis's energy meets its own).
 
-    power_scale = force_scale / scale; drift_rate [m/s] the fastest the given-up offset is
-    released while free; free_force [N] the contact force under which the tip counts free."""
+    power_scale = force_scale / scale; registration (3, 3) MTM base -> PSM base (identity
+    if None); drift_rate [m/s] the fastest the given-up offset is released while free;
+    free_force [N] the contact force under which the tip counts free."""
 
-    def __init__(self, *, power_scale: float, drift_rate: float = 0.01, free_force: float = 0.05):
+    def __init__(
+        self, *, power_scale: float, registration=None, drift_rate: float = 0.01,
+        free_force: float = 0.05,
+    ):  # fmt: skip
         if not (np.isfinite(power_scale) and power_scale > 0):
             raise ValueError(f"power_scale must be > 0, got {power_scale}")
         self.k, self.drift_rate, self.free_force = float(power_scale), drift_rate, free_force
+        self.R = np.eye(3) if registration is None else np.asarray(registration, dtype=float)
         self.reset()
 
     def reset(self) -> None:
         self.port = PortEnergy()
-        self.e_in_mtm = 0.0  # [J] the MTM port's E_in, as last received
-        self.observed = 0.0  # [J] W_s after the last period
+        self.e_in_mtm = np.zeros(3)  # [J] the MTM port's E_in per axis, as last received
+        self.axes = np.zeros(3)  # [J] W_s per axis after the last period
         self.offset = np.zeros(3)  # [m] added to the command (what the controller gave up)
         self.previous: np.ndarray | None = None  # (3,) the last command as received
-        self.damping = 0.0  # [m/(N s)] the last beta
+        self.damping = 0.0  # [m/(N s)] the last beta, its largest axis
 
-    def position(self, p_cmd, f_e, e_in_mtm: float, dt: float) -> np.ndarray:
+    @property
+    def observed(self) -> float:
+        """[J] W_s, the axes' sum."""
+        return float(self.axes.sum())
+
+    def position(self, p_cmd, f_e, e_in_mtm, dt: float) -> np.ndarray:
         """(3,) the PSM tip position to command [m] for the channel's p_cmd (3,) [m], the
-        measured contact force f_e (3,) [N] (PSM base), the MTM port's E_in as received
-        (delayed) [J], over dt [s]."""
+        measured contact force f_e (3,) [N] (PSM base), the MTM port's E_in per axis (3,) as
+        received (delayed) [J], over dt [s]."""
         p = np.asarray(p_cmd, dtype=float)
         f = np.asarray(f_e, dtype=float)
-        self.e_in_mtm = float(e_in_mtm)
-        self.observed = self.e_in_mtm - self.port.e_out
+        self.e_in_mtm = np.asarray(e_in_mtm, dtype=float)
+        self.axes = self.e_in_mtm - self.port.e_out
         v_cmd = np.zeros(3) if self.previous is None else (p - self.previous) / dt
         self.previous = p.copy()
         v = v_cmd.copy()
-        ff = float(f @ f)
         gap = float(np.linalg.norm(self.offset))
-        if ff < self.free_force**2 and gap > 0.0:  # free: give the position back
+        if float(f @ f) < self.free_force**2 and gap > 0.0:  # free: give the position back
             v -= min(self.drift_rate, gap / dt) * self.offset / gap
-        W = e_in_mtm - self.port.e_out - max(-self.k * float(f @ v), 0.0) * dt
-        self.damping = 0.0
-        if W < 0.0 and ff > 0.0:
-            # Moved back along f_e, at most as fast as the command moves (never a jump).
-            beta = -W / (self.k * ff * dt)
-            self.damping = min(beta, float(np.linalg.norm(v)) / np.sqrt(ff))
-            v += self.damping * f
+        fm, vm = self.R.T @ f, self.R.T @ v  # MTM axes
+        ff = fm * fm
+        W = self.axes - np.maximum(-self.k * fm * vm, 0.0) * dt
+        act = (W < 0.0) & (ff > 0.0)
+        beta = np.zeros(3)
+        # Moved back along f_e, at most as fast as the command moves (never a jump).
+        beta[act] = np.minimum(-W[act] / (self.k * ff[act] * dt), np.abs(vm[act] / fm[act]))
+        self.damping = float(beta.max())
+        v = self.R @ (vm + beta * fm)
         self.offset += (v - v_cmd) * dt
         return p + self.offset
 
     def observe(self, f_e, dp) -> None:
         """The PSM's command moved dp (3,) [m] (PSM base) while the contact force measured at
         the end of that motion was f_e (3,) [N]."""
-        self.port.add_work(self.k * float(np.dot(f_e, dp)))
-        self.observed = self.e_in_mtm - self.port.e_out
+        fm, dm = self.R.T @ np.asarray(f_e, dtype=float), self.R.T @ np.asarray(dp, dtype=float)
+        self.port.add_work(self.k * fm * dm)
+        self.axes = self.e_in_mtm - self.port.e_out
