@@ -263,11 +263,9 @@ def test_force_feedback_contact_is_felt_and_stable(
 ):
     """Over DDS in realtime, with `delay` added each way and the passivity layer on (the
     default): contact felt, MTM never faster than 1.5x the hand's speed, the channel's energy
-    never under -1 mJ, the coupled loop settling; with a busy loop alongside too. The contact
-    peak within 1.5x the lockstep run's at the same delay (undelayed: the issue's bound, 1.5x
-    the undelayed lockstep peak; delayed, that ratio is a printed figure: with this hand,
-    a push through a damper that keeps pushing until it feels the contact, lockstep itself
-    peaks at 1.35x at 150 ms and 1.55x at 300 ms, the delay's own overshoot)."""
+    never under -1 mJ, the coupled loop at rest at the end; with a busy loop alongside too.
+    The contact peak within 1.5x the undelayed lockstep peak (the issue's bound) and within
+    1.5x the lockstep run's at the same delay (lockstep itself: 0.84-1.05x the undelayed)."""
     reference, undelayed = lockstep(delay), lockstep(0.0)
     bag = recorder.bag
     rig, procs = start_rig(
@@ -363,9 +361,11 @@ def test_force_feedback_contact_is_felt_and_stable(
         figure = figure.with_name(f"{figure.stem}_{delay}s{'_loaded' * loaded}{figure.suffix}")
         plot(figure, t_start, t_f, contact, felt, t_vm, speed, energy, t_w, channel)
     assert contact.max() > 3.0 and felt.max() > 0.3
-    # Within 1.5x the same contact's peak in lockstep at this delay: the transport, the
-    # realtime clocks and the load add no instability of their own (the loops that diverged
-    # here peaked at 30-80 N).
+    # Within 1.5x the undelayed contact's peak in lockstep (the issue's bound), and within
+    # 1.5x the same contact's in lockstep at this delay: the transport, the realtime clocks
+    # and the load add no instability of their own (the loops that diverged here peaked at
+    # 30-80 N).
+    assert contact.max() < 1.5 * undelayed["peak_contact_n"]
     assert contact.max() < 1.5 * reference["peak_contact_n"]
     commanded = HAND_F / hand_damping(held_mtm)  # [m/s] the free hand's speed
     assert 0.6 * commanded < np.median(before) < 1.4 * commanded
@@ -374,12 +374,11 @@ def test_force_feedback_contact_is_felt_and_stable(
     assert channel.min() > -1e-3  # [J] the channel made no energy of its own
     # The kinetic energy decays: its level late (the 95th percentile: a loaded machine's
     # stall shows as a few samples of a jumped velocity) under a fifth of its peak after the
-    # contact, and undelayed, at rest (under 4.5 mm/s on both tips, no oscillation). Delayed,
-    # the contact's overshoot is still being pushed back then (lockstep: 4.6 N of 5 at 150 ms).
+    # contact, and at rest at every delay (under 4.5 mm/s on both tips, no oscillation).
     late_level = float(np.quantile(late, 0.95))
     assert late_level < 0.2 * settle.max() + 1e-7
+    assert late_level < 1e-5
     if delay == 0.0:
-        assert late_level < 1e-5
         # The feedback follows the contact (delayed, it lags it by the delay).
         assert 0.75 * FORCE_SCALE < ratio < 1.25 * FORCE_SCALE or felt.max() > 4.9
         assert corr > 0.8

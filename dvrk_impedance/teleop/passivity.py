@@ -117,15 +117,23 @@ class MasterPassivity:
         self.damping = 0.0  # [N s/m] the last alpha, its largest axis
         self.scale = 1.0  # the last lam, its smallest axis
         self.sent = np.zeros(3)  # [N] the channel's part of the last force (the observer's)
+        self.damper = np.zeros(3)  # [N] the contact damper's part of it
 
     @property
     def observed(self) -> float:
         """[J] W_m, the axes' sum."""
         return float(self.axes.sum())
 
-    def observe(self, f, dx) -> None:
-        """The MTM's tip moved dx (3,) [m] (MTM base) under the feedback force f (3,) [N]."""
-        self.port.add_work(-np.asarray(f, dtype=float) * np.asarray(dx, dtype=float))
+    def observe(self, f, dx, f_damper=None) -> None:
+        """The MTM's tip moved dx (3,) [m] (MTM base) under the channel's force f (3,) [N] and
+        the contact damper's f_damper (3,) [N]: what the damper took is no credit, what it
+        gave (a held or late damper force pushing along the motion: a stalled teleop's last
+        servo_cf) is charged like the channel's own."""
+        dx = np.asarray(dx, dtype=float)
+        work = -np.asarray(f, dtype=float) * dx
+        if f_damper is not None:
+            work += np.minimum(-np.asarray(f_damper, dtype=float) * dx, 0.0)
+        self.port.add_work(work)
         self._update()
 
     def force(self, f_fb, v_m, e_in_psm, dt: float, *, v_age: float = 0.0) -> np.ndarray:
@@ -157,7 +165,7 @@ class MasterPassivity:
         if norm > self.max_force:  # scaling down never raises the output
             total *= self.max_force / norm
             f *= self.max_force / norm
-        self.sent = f
+        self.sent, self.damper = f, total - f
         return total
 
     def _update(self) -> None:
