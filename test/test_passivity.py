@@ -186,21 +186,18 @@ def test_bad_delay_is_refused_naming_it(value):
         TeleopChannel(feedback_delay=-1.0, max_damping=1.0, max_force=1.0, power_scale=1.0)
 
 
-def test_the_contact_damper_is_bounded_charged_what_it_gives_and_credited_nothing():
-    """The MTM's contact damper: on its velocity (not on one older than MAX_VELOCITY_AGE),
-    at most passivity_max_damping; its dissipation is no credit for the PSM (it is outside
-    the channel), what it gives (its force along the motion) is charged like the channel's."""
+def test_the_contact_damper_is_bounded_and_not_on_a_stale_velocity():
+    """The MTM's contact damper: contact_damping on the velocity, its force at most the
+    channel's (held by a stall it gives no more than the feedback could), none on a velocity
+    older than MAX_VELOCITY_AGE, contact_damping at most passivity_max_damping."""
     end = MasterPassivity(max_damping=100.0, max_force=5.0, contact_damping=20.0)
-    f_fb, v = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -0.01])
+    f_fb = np.array([0.0, 0.0, 1.0])
     budget = np.full(3, 1.0)  # [J] nothing for the PC to do
-    f = end.force(f_fb, v, budget, DT, v_age=0.01)
+    f = end.force(f_fb, np.array([0.0, 0.0, -0.01]), budget, DT, v_age=0.01)
     np.testing.assert_allclose(f, [0.0, 0.0, 1.0 + 20.0 * 0.01])
-    f = end.force(f_fb, v, budget, DT, v_age=2 * MasterPassivity.MAX_VELOCITY_AGE)
-    np.testing.assert_allclose(f, f_fb)  # too old a velocity: no damper
-    dx = np.array([0.0, 0.0, -0.001])
-    end.observe(np.zeros(3), dx, f_damper=[0.0, 0.0, 0.2])  # against the motion: took 0.2 mJ
-    assert end.port.e_in.sum() == 0.0 and end.port.e_out.sum() == 0.0
-    end.observe(np.zeros(3), dx, f_damper=[0.0, 0.0, -0.2])  # along it: gave 0.2 mJ
-    assert end.port.e_out[2] == pytest.approx(2e-4)
+    f = end.force(f_fb, np.array([0.0, 0.0, -0.2]), budget, DT, v_age=0.01)
+    np.testing.assert_allclose(f, [0.0, 0.0, 2.0])  # 4 N wanted, the channel's 1 N
+    f = end.force(f_fb, np.array([0.0, 0.0, -0.01]), budget, DT, v_age=0.1)
+    np.testing.assert_allclose(f, f_fb)
     with pytest.raises(ValueError, match="passivity_contact_damping"):
         MasterPassivity(max_damping=10.0, max_force=5.0, contact_damping=20.0)

@@ -259,8 +259,7 @@ class TeleopRun:
         self.dt = self.every * self.psm_world.control_period
         self.following = False  # the channel carries commands (reset on every change)
         self.p_mtm: np.ndarray | None = None  # (3,) [m] the MTM tip at the last period
-        self.f_mtm = np.zeros(3)  # [N] the feedback force it got then, the channel's part
-        self.f_damper = np.zeros(3)  # [N] and the contact damper's
+        self.f_mtm = np.zeros(3)  # [N] the feedback force it got then
         self.p_psm: np.ndarray | None = None  # (3,) [m] the PSM command of the last period
         self.dropped = 0  # non-finite PSM wrenches not fed back
         self.errors: list[str] = []  # what the PSM's arm refused, what was dropped
@@ -276,7 +275,7 @@ class TeleopRun:
         w = np.zeros(6)
         if p_mtm is not None:
             if self.p_mtm is not None:
-                self.channel.observe(self.f_mtm, p_mtm - self.p_mtm, self.f_damper)
+                self.channel.observe(self.f_mtm, p_mtm - self.p_mtm)
             self.p_mtm = np.array(p_mtm, dtype=float)
         if s.force_feedback and self.teleop.state is TeleopState.FOLLOWING:
             try:
@@ -288,10 +287,8 @@ class TeleopRun:
                 self.errors.append(f"feedback dropped ({self.dropped} so far): {exc}")
             self.channel.send_feedback(t, self.feedback[:3])
             w[:3] = self.channel.feedback(t, v_mtm, self.dt)
-        # Apart: the contact damper's dissipation is no channel energy.
-        following = w.any()
-        self.f_mtm = self.channel.sent.copy() if following else np.zeros(3)
-        self.f_damper = self.channel.damper.copy() if following else np.zeros(3)
+        # The channel's part: the contact damper's dissipation is no channel energy.
+        self.f_mtm = self.channel.sent.copy() if w.any() else w[:3].copy()
         return w
 
     def _teleop(self, t: float, T_mtm, T_psm, q_psm, cf_psm, topics, t_ns) -> None:

@@ -285,11 +285,11 @@ class TeleopNode:
                 self.dropped += 1
                 self._say(self.pub_error, f"feedback dropped ({self.dropped} so far): {exc}")
             self.channel.send_feedback(now, w[:3])
-            for f, dx in self.mtm_port.motions():  # f: (6,) the channel's, the damper's
-                self.channel.observe(f[:3], dx, f[3:] if f.size == 6 else None)
+            for f, dx in self.mtm_port.motions():
+                self.channel.observe(f, dx)
             v_age = max(stamp - self.v_stamp_ns, 0) * 1e-9
             w[:3] = self.channel.feedback(now, self.v_mtm, dt, v_age=v_age)
-            self.mtm_port.sent(stamp, np.concatenate((self.channel.sent, self.channel.damper)))
+            self.mtm_port.sent(stamp, self.channel.sent)  # the channel's part: its energy
         cv.set_stamp(self.msg_cf.header, stamp)
         cv.fill_wrench(self.msg_cf.wrench, w)
         self.pub_cf.publish(self.msg_cf)

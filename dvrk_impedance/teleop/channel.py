@@ -141,7 +141,7 @@ class TeleopChannel:
         self.mtm_end = MasterPassivity(
             max_damping=max_damping, max_force=max_force, contact_damping=contact_damping
         )
-        self.sent = self.damper = np.zeros(3)  # [N] the last feedback's parts
+        self.sent = np.zeros(3)
         self.psm_end = SlavePassivity(power_scale=power_scale, registration=registration)
 
     def reset(self) -> None:
@@ -179,19 +179,17 @@ class TeleopChannel:
         if self.passivity:
             self.psm_end.observe(f_e, dp)
 
-    def observe(self, f, dx, f_damper=None) -> None:
-        """The MTM's tip moved dx (3,) [m] (MTM base) while the force it was sent acted on it,
-        the channel's part f (3,) [N] (`sent`) and the damper's f_damper (3,) [N] (`damper`):
-        the MTM port's energy (`passivity.MasterPassivity.observe`)."""
+    def observe(self, f, dx) -> None:
+        """The MTM's tip moved dx (3,) [m] (MTM base) while the force f (3,) [N] it was sent
+        acted on it: the MTM port's energy (`passivity.MasterPassivity.observe`)."""
         if self.passivity:
-            self.mtm_end.observe(f, dx, f_damper)
+            self.mtm_end.observe(f, dx)
 
     def feedback(self, t: float, v_m, dt: float, *, v_age: float = 0.0) -> np.ndarray:
         """(3,) the force for the MTM now [N] (zero before the first arrives); v_m (3,) [m/s]
         the MTM tip's measured velocity, MTM base, v_age [s] old; dt [s] until the next.
-        `sent`, `damper`: its channel's and its contact damper's parts, for `observe`."""
+        `sent`: the channel's part of it (without the contact damper), for `observe`."""
         got = self.to_mtm.receive(t)
-        self.damper = np.zeros(3)
         if got is None:
             self.sent = np.zeros(3)
             return self.sent
@@ -200,8 +198,7 @@ class TeleopChannel:
             self.sent = f
             return f
         total = self.mtm_end.force(f, v_m, e_in_psm, dt, v_age=v_age)
-        # What `observe` must pair with the motion, apart.
-        self.sent, self.damper = self.mtm_end.sent, self.mtm_end.damper
+        self.sent = self.mtm_end.sent  # what `observe` must pair with the motion
         return total
 
     @property

@@ -87,7 +87,7 @@ class MasterPassivity:
     the channel: the observer counts only the channel's force (`sent`), so what the damper
     dissipates is no credit the PSM could spend. On a late velocity a damper is stable while
     alpha tau / m < pi / 2 (20 N s/m, 1.15 kg: up to 90 ms), so it is left out when the
-    velocity is older than MAX_VELOCITY_AGE.
+    velocity is older than MAX_VELOCITY_AGE, and its force is at most the channel's.
 
     max_damping [N s/m] bounds each alpha and contact_damping; max_force [N] the whole
     force's norm (the feedback bound: the MTM's torques never exceed what the feedback alone
@@ -117,23 +117,15 @@ class MasterPassivity:
         self.damping = 0.0  # [N s/m] the last alpha, its largest axis
         self.scale = 1.0  # the last lam, its smallest axis
         self.sent = np.zeros(3)  # [N] the channel's part of the last force (the observer's)
-        self.damper = np.zeros(3)  # [N] the contact damper's part of it
 
     @property
     def observed(self) -> float:
         """[J] W_m, the axes' sum."""
         return float(self.axes.sum())
 
-    def observe(self, f, dx, f_damper=None) -> None:
-        """The MTM's tip moved dx (3,) [m] (MTM base) under the channel's force f (3,) [N] and
-        the contact damper's f_damper (3,) [N]: what the damper took is no credit, what it
-        gave (a held or late damper force pushing along the motion: a stalled teleop's last
-        servo_cf) is charged like the channel's own."""
-        dx = np.asarray(dx, dtype=float)
-        work = -np.asarray(f, dtype=float) * dx
-        if f_damper is not None:
-            work += np.minimum(-np.asarray(f_damper, dtype=float) * dx, 0.0)
-        self.port.add_work(work)
+    def observe(self, f, dx) -> None:
+        """The MTM's tip moved dx (3,) [m] (MTM base) under the feedback force f (3,) [N]."""
+        self.port.add_work(-np.asarray(f, dtype=float) * np.asarray(dx, dtype=float))
         self._update()
 
     def force(self, f_fb, v_m, e_in_psm, dt: float, *, v_age: float = 0.0) -> np.ndarray:
@@ -160,12 +152,18 @@ class MasterPassivity:
         if self.contact_damping > 0.0 and v_age <= self.MAX_VELOCITY_AGE:
             on = min(float(np.linalg.norm(f_fb)) / self.CONTACT_ON, 1.0)
             d = -on * self.contact_damping * v
+            # Never more than the channel's own force: held by a stall (the MTM keeps its last
+            # servo_cf until the next, 1 N at 5 cm/s unbounded) it gives no more than the
+            # feedback could.
+            cap, norm = float(np.linalg.norm(f_fb)), float(np.linalg.norm(d))
+            if norm > cap:
+                d *= cap / norm
         total = f + d
         norm = float(np.linalg.norm(total))
         if norm > self.max_force:  # scaling down never raises the output
             total *= self.max_force / norm
             f *= self.max_force / norm
-        self.sent, self.damper = f, total - f
+        self.sent = f
         return total
 
     def _update(self) -> None:
