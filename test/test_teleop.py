@@ -303,6 +303,8 @@ def test_bad_delay_and_damping_bound_are_refused_at_start_naming_them(ros_domain
         ("delay:=2.5", "delay: expected <= 2 s (upper bound), got 2.5"),
         ("delay:=.nan", "delay: expected a finite number, got nan"),
         ("passivity_max_damping:=-1.0", "passivity_max_damping: expected >= 0 N s/m"),
+        # The contact damper beyond the damping bound (100 N s/m by default).
+        ("passivity_contact_damping:=150.0", "passivity_contact_damping must be in [0, "),
     ):
         out = subprocess.run(
             [*console_script("dvrk-teleop"), "--ros-args", "-p", assignment],

@@ -73,8 +73,9 @@ PARAMETERS = (
         "bound on the passivity controller's damper on the MTM", unit="N s/m", minimum=0.0,
         maximum=1000.0),
     _ro("passivity_contact_damping", Type.DOUBLE, CONTACT_DAMPING,
-        "with a delay, the damper on the MTM in contact, outside the channel (at most "
-        "passivity_max_damping)", unit="N s/m", minimum=0.0, maximum=1000.0),
+        "the damper on the MTM's velocity in contact, outside the channel: the delayed loop "
+        "brought to rest (at most passivity_max_damping)", unit="N s/m", minimum=0.0,
+        maximum=1000.0),
 )
 # fmt: on
 
