@@ -2,10 +2,11 @@
 (a steady push on /MTMR/sim/applied_wrench, its damping the held MTM's own) moves the MTM;
 the PSM follows
 at the scale into a static block (config/scenes/psm_box.yaml); the feedback wrench on the MTM
-rises with the PSM's contact force, the MTM slows, and the coupled loop stays stable, with
-dvrk-teleop's `delay` added each way (0 and 150 ms; 50 and 300 ms, and a busy loop sharing
-the machine, with DVRK_TELEOP_SWEEP=1) through its passivity layer. The
-undelayed run records both arms into one bag that one dvrk-analyze run reports.
+rises with the PSM's contact force, the MTM slows, and the coupled loop comes to rest, with
+dvrk-teleop's `delay` added each way (0 and 150 ms; 50 and 300 ms, a busy loop sharing the
+machine, and 150 ms without the layer, which must fail, with DVRK_TELEOP_SWEEP=1) through its
+passivity layer. The undelayed run records both arms into one bag that one dvrk-analyze run
+reports.
 
 Compared: what the PSM simulator measured (spatial/measured_cf) with what the teleop sent the
 MTM (spatial/servo_cf); each simulator's own tip velocity; the contact peak against the same
@@ -83,16 +84,17 @@ class Lockstep:
     def __init__(self, folder: Path, held: Path):
         self.folder, self.held, self.runs = folder, held, {}
 
-    def __call__(self, delay: float) -> dict:
-        if delay not in self.runs:
-            self.runs[delay] = self._run(delay)
-        return self.runs[delay]
+    def __call__(self, delay: float, push: float = PUSH) -> dict:
+        if (delay, push) not in self.runs:
+            self.runs[delay, push] = self._run(delay, push)
+        return self.runs[delay, push]
 
-    def _run(self, delay: float) -> dict:
+    def _run(self, delay: float, push: float) -> dict:
         import yaml
 
         from dvrk_impedance.experiments import checks, scenarios
         from dvrk_impedance.experiments.teleop_check import teleop_figures
+        from dvrk_impedance.experiments.teleop_delay import channel_energy
         from dvrk_impedance.experiments.teleop_inprocess import run_teleop
         from dvrk_impedance.model.robot import config_dir
 
@@ -100,7 +102,7 @@ class Lockstep:
         doc = yaml.safe_load(contact.read_text())
         doc.pop("quick")
         D = hand_damping(self.held)
-        doc["duration"] = 0.3 + PUSH
+        doc["duration"] = 0.3 + push
         doc["controller"] = {
             "mode": "impedance", "stiffness": [0.0, 0.0, 0.0, 0.2, 0.2, 0.2],
             "damping": [D, D, D, 0.01, 0.01, 0.01],
@@ -110,11 +112,12 @@ class Lockstep:
             force_scale=FORCE_SCALE, max_force=MAX_FORCE, period=PERIOD, delay=delay
         )
         scenario = scenarios.plan_document(doc, path=contact)
-        bag = self.folder / f"contact_{delay}s.mcap"
+        bag = self.folder / f"contact_{delay}s_{push}s.mcap"
         run_teleop(scenario.runs[0], bag)
-        figures = teleop_figures(
-            checks.trace_run(scenario.runs[0], bag), contact_min=1.0, settle=0.8
-        )
+        tr = checks.trace_run(scenario.runs[0], bag)
+        figures = teleop_figures(tr, contact_min=1.0, settle=0.8)
+        figures["mtm_speed_max_m_s"] = float(np.linalg.norm(tr.tip_velocity, axis=1).max())
+        figures["channel_energy_min_j"] = float(channel_energy(tr, FORCE_SCALE / SCALE).min())
         print(f"lockstep, {delay} s each way: {figures}")
         return figures
 
@@ -122,6 +125,23 @@ class Lockstep:
 @pytest.fixture(scope="module")
 def lockstep(tmp_path_factory, held_mtm) -> Lockstep:
     return Lockstep(tmp_path_factory.mktemp("lockstep"), held_mtm)
+
+
+@pytest.mark.parametrize("delay", [0.05, 0.15, 0.3])
+def test_in_lockstep_the_press_as_long_as_over_dds_comes_to_rest(lockstep, held_mtm, delay):
+    """The DDS run's hand in lockstep, pressing as long as over DDS (PRESS + 20 delay after
+    the touch, ~1.2 s after the push began), at each delay with the layer on: the peak within
+    1.5x the undelayed one, the MTM never faster than 1.5x the hand's free speed, the channel
+    (measured at its ports) never under -1 mJ, and at rest at the end (the tips' kinetic
+    energy under 1e-7 J/kg: 0.45 mm/s). Without the contact damper the press at 150 ms
+    cycled at 3-5 mm/s (1.2e-5 J/kg) and at 300 ms at up to 12 mm/s."""
+    run = lockstep(delay, 1.2 + PRESS + 20 * delay)
+    undelayed = lockstep(0.0)
+    commanded = HAND_F / hand_damping(held_mtm)
+    assert run["peak_contact_n"] <= 1.5 * undelayed["peak_contact_n"]
+    assert run["mtm_speed_max_m_s"] <= 1.5 * commanded
+    assert run["channel_energy_min_j"] >= -1e-3
+    assert run["energy_late_max"] < 1e-7
 
 
 def hand_damping(held: Path) -> float:
@@ -228,28 +248,31 @@ def channel_energy(rig: Rig, t_start: float) -> tuple[np.ndarray, np.ndarray]:
     return t_v, e_mtm + np.interp(t_v, t_p, e_psm)
 
 
-# (one-way delay [s], a CPU-heavy process alongside): the default runs; DVRK_TELEOP_SWEEP=1
-# adds 50 and 300 ms and the runs beside the busy loop. Those are not met every run: in CI-like
-# runs 150 ms beside it peaked within its bound but failed the decay check in 2 of 3 (the MTM
-# still moving at 3-4 cm/s 3.2-6.2 s after the touch), and 0 ms beside it measured the
-# channel at -1.35 mJ in 1 of 3 (bound -1 mJ).
-CASES = [(0.0, False), (0.15, False)]
+# (one-way delay [s], a CPU-heavy process alongside, the passivity layer): the default runs;
+# DVRK_TELEOP_SWEEP=1 adds 50 and 300 ms, the runs beside the busy loop and 150 ms without the
+# layer (which must fail). Beside the busy loop the runs are not met every time: at load 5-8
+# on the 2-core machine 0 ms failed 1 of 3 (a 1.84x peak), 150 ms 2 of 3 (the channel at -2.4
+# and -2.9 mJ), 300 ms 1 of 1 (1.73x, before the damper's bound).
+CASES = [(0.0, False, True), (0.15, False, True)]
 if os.environ.get("DVRK_TELEOP_SWEEP"):
-    CASES += [(0.0, True), (0.05, False), (0.15, True), (0.3, False), (0.3, True)]
+    CASES += [(0.0, True, True), (0.05, False, True), (0.15, True, True), (0.3, False, True)]
+    CASES += [(0.3, True, True), (0.15, False, False)]
 
 
 @pytest.mark.wall_clock
-@pytest.mark.parametrize("delay, loaded", CASES, ids=[f"{d}s{'-loaded' * b}" for d, b in CASES])
+@pytest.mark.parametrize(
+    "delay, loaded, layer",
+    CASES,
+    ids=[f"{d}s{'-loaded' * b}{'-off' * (not on)}" for d, b, on in CASES],
+)
 def test_force_feedback_contact_is_felt_and_stable(
-    start_node, peer, recorder, held_mtm, lockstep, delay, loaded
+    start_node, peer, recorder, held_mtm, lockstep, delay, loaded, layer
 ):
     """Over DDS in realtime, with `delay` added each way and the passivity layer on (the
     default): contact felt, MTM never faster than 1.5x the hand's speed, the channel's energy
-    never under -1 mJ, the coupled loop settling; with a busy loop alongside too. The contact
-    peak within 1.5x the lockstep run's at the same delay (undelayed: the issue's bound, 1.5x
-    the undelayed lockstep peak; delayed, that ratio is a printed figure: with this hand,
-    a push through a damper that keeps pushing until it feels the contact, lockstep itself
-    peaks at 1.35x at 150 ms and 1.55x at 300 ms, the delay's own overshoot)."""
+    never under -1 mJ, the coupled loop at rest at the end; with a busy loop alongside too.
+    The contact peak within 1.5x the undelayed lockstep peak (the issue's bound) and within
+    1.5x the lockstep run's at the same delay (lockstep itself: 0.84-1.05x the undelayed)."""
     reference, undelayed = lockstep(delay), lockstep(0.0)
     bag = recorder.bag
     rig, procs = start_rig(
@@ -262,6 +285,7 @@ def test_force_feedback_contact_is_felt_and_stable(
         max_force=MAX_FORCE,
         period=PERIOD,
         delay=delay,
+        passivity=layer,
     )
     rig.procs.append(recorder)
     rig.home_both()
@@ -323,6 +347,7 @@ def test_force_feedback_contact_is_felt_and_stable(
     figures = {
         "delay_s": delay,
         "loaded": loaded,
+        "passivity": layer,
         "lockstep_peak_n": reference["peak_contact_n"],
         "undelayed_lockstep_peak_n": undelayed["peak_contact_n"],
         "peak_contact_n": float(contact.max()),
@@ -342,14 +367,28 @@ def test_force_feedback_contact_is_felt_and_stable(
     print(json.dumps(figures, indent=1))
     if os.environ.get("TELEOP_FIGURE"):
         figure = Path(os.environ["TELEOP_FIGURE"])
-        figure = figure.with_name(f"{figure.stem}_{delay}s{'_loaded' * loaded}{figure.suffix}")
+        name = f"{figure.stem}_{delay}s{'_loaded' * loaded}{'_off' * (not layer)}{figure.suffix}"
+        figure = figure.with_name(name)
         plot(figure, t_start, t_f, contact, felt, t_vm, speed, energy, t_w, channel)
     assert contact.max() > 3.0 and felt.max() > 0.3
-    # Within 1.5x the same contact's peak in lockstep at this delay: the transport, the
-    # realtime clocks and the load add no instability of their own (the loops that diverged
-    # here peaked at 30-80 N).
-    assert contact.max() < 1.5 * reference["peak_contact_n"]
     commanded = HAND_F / hand_damping(held_mtm)  # [m/s] the free hand's speed
+    late_level = float(np.quantile(late, 0.95))
+    if not layer:  # the layer is what makes the difference: without it, one criterion fails
+        met = {
+            "peak": contact.max() < 1.5 * undelayed["peak_contact_n"],
+            "speed": speed[pushing].max() < 1.5 * commanded,
+            "channel": channel.min() > -1e-3,
+            "rest": late_level < 1e-5,
+        }
+        print(f"without the layer, {delay} s each way: {met}")
+        assert not all(met.values()), met
+        return
+    # Within 1.5x the undelayed contact's peak in lockstep (the issue's bound), and within
+    # 1.5x the same contact's in lockstep at this delay: the transport, the realtime clocks
+    # and the load add no instability of their own (the loops that diverged here peaked at
+    # 30-80 N).
+    assert contact.max() < 1.5 * undelayed["peak_contact_n"]
+    assert contact.max() < 1.5 * reference["peak_contact_n"]
     assert 0.6 * commanded < np.median(before) < 1.4 * commanded
     assert speed[pushing].max() < 1.5 * commanded  # never faster than the hand drives it
     assert np.median(during) < 0.5 * np.median(before)
@@ -357,8 +396,8 @@ def test_force_feedback_contact_is_felt_and_stable(
     # The kinetic energy decays: its level late (the 95th percentile: a loaded machine's
     # stall shows as a few samples of a jumped velocity) under a fifth of its peak after the
     # contact, and undelayed, at rest (under 4.5 mm/s on both tips, no oscillation). Delayed,
-    # the contact's overshoot is still being pushed back then (lockstep: 4.6 N of 5 at 150 ms).
-    late_level = float(np.quantile(late, 0.95))
+    # at rest in lockstep (test_in_lockstep_the_press_as_long_as_over_dds_comes_to_rest) and
+    # in most DDS runs (energy_late_p95, printed), not all: a stalled simulator restarts it.
     assert late_level < 0.2 * settle.max() + 1e-7
     if delay == 0.0:
         assert late_level < 1e-5
