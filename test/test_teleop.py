@@ -159,10 +159,13 @@ class Rig:
 
 
 def start_rig(
-    start_node, peer, *, scene: str = "", state_rate: float = 200.0, mtm_robot="mtm", **teleop
-):
-    """Both simulators and dvrk-teleop; mtm_robot the MTM's description (a path: as /MTMR)."""
-    sim = dict(SIM, state_rate=state_rate)
+    start_node, peer, *, scene: str = "", state_rate: float = 200.0, mtm_robot="mtm",
+    realtime_priority: int = 0, **teleop
+):  # fmt: skip
+    """Both simulators and dvrk-teleop; mtm_robot the MTM's description (a path: as /MTMR);
+    realtime_priority: the three nodes' (SCHED_FIFO)."""
+    sim = dict(SIM, state_rate=state_rate, realtime_priority=realtime_priority)
+    teleop["realtime_priority"] = realtime_priority
     mtm = start_node("dvrk-sim", robot=str(mtm_robot), arm="MTMR", **sim)
     psm = start_node("dvrk-sim", robot="psm", **sim, **({"scene": scene} if scene else {}))
     # Stalls of 0.5 s and more were seen on a loaded 2-core machine: a stall past the stale

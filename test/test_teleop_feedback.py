@@ -200,7 +200,10 @@ def recorder(tmp_path, ros_domain):
     """dvrk-record of both arms' topics into one bag (no --ros-args: start_node adds them)."""
     bag = tmp_path / "teleop.mcap"
     node = NodeProcess(
-        "dvrk-record", [*RECORDED, "-o", str(bag)], ros_domain, bag.with_suffix(".log")
+        "dvrk-record",
+        [*RECORDED, "-o", str(bag), "--realtime"],
+        ros_domain,
+        bag.with_suffix(".log"),
     )
     node.bag = bag
     yield node
@@ -248,11 +251,18 @@ def channel_energy(rig: Rig, t_start: float) -> tuple[np.ndarray, np.ndarray]:
     return t_v, e_mtm + np.interp(t_v, t_p, e_psm)
 
 
+# The nodes of the loop (both simulators, the teleop, the recorder) run under SCHED_FIFO, as
+# the dVRK runs its loops on a busy workstation: the busy loop and the machine's other work
+# then wait for them, not the other way round (where the OS refuses, they run as before).
+REALTIME_PRIORITY = 50
+
 # (one-way delay [s], a CPU-heavy process alongside, the passivity layer): the default runs;
 # DVRK_TELEOP_SWEEP=1 adds 50 and 300 ms, the runs beside the busy loop and 150 ms without the
-# layer (which must fail). Beside the busy loop the runs are not met every time: at load 5-8
-# on the 2-core machine 0 ms failed 1 of 3 (a 1.84x peak), 150 ms 2 of 3 (the channel at -2.4
-# and -2.9 mJ), 300 ms 1 of 1 (1.73x, before the damper's bound).
+# layer (which must fail). Beside the busy loop the runs are not met every time. Under normal
+# scheduling, at load 5-8 on the 2-core machine, 0 ms failed 1 of 3 (a 1.84x peak), 150 ms 2
+# of 3 (the channel at -2.4 and -2.9 mJ), 300 ms 1 of 1 (1.73x, before the damper's bound).
+# Under SCHED_FIFO (load 2-5), 150 ms passed 3 of 3 (1.00-1.02x, the channel >= 0), 0 ms 2 of
+# 3 (the channel at -1.99 mJ once), 300 ms 0 of 1 (-1.46 mJ; -1.15 mJ without the busy loop).
 CASES = [(0.0, False, True), (0.15, False, True)]
 if os.environ.get("DVRK_TELEOP_SWEEP"):
     CASES += [(0.0, True, True), (0.05, False, True), (0.15, True, True), (0.3, False, True)]
@@ -286,6 +296,7 @@ def test_force_feedback_contact_is_felt_and_stable(
         period=PERIOD,
         delay=delay,
         passivity=layer,
+        realtime_priority=REALTIME_PRIORITY,
     )
     rig.procs.append(recorder)
     rig.home_both()
