@@ -53,8 +53,8 @@ def script(seed: int = 7) -> list[tuple]:
     return calls
 
 
-def play_bag_writer(path: Path, calls: list[tuple], chunk_size: int) -> None:
-    with BagWriter(path, chunk_size=chunk_size, chunk_span=None) as bag:
+def play_bag_writer(path: Path, calls: list[tuple], chunk_size: int, background=False) -> None:
+    with BagWriter(path, chunk_size=chunk_size, chunk_span=None, background=background) as bag:
         for topic, (msg_type, qos) in TOPICS.items():
             bag.add_topic(topic, msg_type, qos)
         for call in calls:
@@ -109,13 +109,15 @@ def play_mcap_writer(path: Path, calls: list[tuple], chunk_size: int) -> None:
         mcap.finish()
 
 
+@pytest.mark.parametrize("background", [False, True], ids=["inline", "background"])
 @pytest.mark.parametrize("chunk_size", [1, 1000, 4096, 256 * 1024])
-def test_same_bytes_as_mcap_writer(tmp_path, chunk_size):
+def test_same_bytes_as_mcap_writer(tmp_path, chunk_size, background):
+    """Also with the chunks compressed and written on the worker thread."""
     calls = script()
     (tmp_path / "ours").mkdir()
     (tmp_path / "mcap").mkdir()
     ours, reference = tmp_path / "ours" / "run.mcap", tmp_path / "mcap" / "run.mcap"
-    play_bag_writer(ours, calls, chunk_size)
+    play_bag_writer(ours, calls, chunk_size, background)
     play_mcap_writer(reference, calls, chunk_size)
     a, b = ours.read_bytes(), reference.read_bytes()
     first_difference = next((k for k, (x, y) in enumerate(zip(a, b, strict=False)) if x != y), None)

@@ -1,5 +1,6 @@
 // The Python module dvrk_impedance._compiled: converts and forwards, nothing else.
 #include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
@@ -281,7 +282,10 @@ PYBIND11_MODULE(_compiled, m) {
            [](Run& r) {
              Recording& rec = r.recording;
              py::bytes blob(reinterpret_cast<const char*>(rec.records.data()), rec.records.size());
-             auto out = py::make_tuple(blob, rec.channel, rec.log_time, rec.offset);
+             // numpy arrays, not lists: thousands of Python ints a call cost more than the bag
+             auto array = [](const auto& v) { return py::array(v.size(), v.data()); };
+             auto out = py::make_tuple(blob, array(rec.channel), array(rec.log_time),
+                                       array(rec.offset));
              rec.clear();
              return out;
            });

@@ -14,6 +14,12 @@ through ``mcap.records`` and its RecordBuilder.
 
 Crash safety: a chunk and its message indexes leave in one ``os.write`` (no user-space
 buffering), so a process killed with SIGKILL leaves whole records up to the last completed chunk.
+
+``background=True`` compresses and writes each full chunk on a worker thread (zstd, crc32 and
+``os.write`` release the GIL) while the caller goes on filling the next one: the in-process
+engine's compiled periods then run beside the compression instead of after it. At most one
+chunk is in flight (the next waits for it), so a crash loses at most one chunk more; the
+bytes are the same.
 """
 
 from __future__ import annotations
@@ -21,7 +27,9 @@ from __future__ import annotations
 import os
 import struct
 import zlib
+from array import array
 from collections import defaultdict
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 from mcap.data_stream import RecordBuilder
@@ -47,6 +55,7 @@ _MESSAGE = struct.Struct("<BQHIQQ")
 _MESSAGE_FIELDS = _MESSAGE.size - 9  # record length = these + the data
 _OP_MESSAGE = int(Opcode.MESSAGE)  # a plain int: packing the IntEnum costs ~0.3 us a message
 _FOOTER_CRC_HEAD = struct.Struct("<BQQQ")  # the footer up to its crc, which the crc covers
+_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel id, entries' bytes
 
 
 def _record(record: McapRecord) -> bytes:
@@ -55,10 +64,17 @@ def _record(record: McapRecord) -> bytes:
     return builder.end()
 
 
-def _message_index(channel_id: int, entries: list[int]) -> bytes:
-    """A MessageIndex record from a flat [log_time, offset, log_time, offset, ...] list."""
-    n = len(entries)
-    return struct.pack(f"<BQHI{n}Q", Opcode.MESSAGE_INDEX, 6 + 8 * n, channel_id, 8 * n, *entries)
+def _index_entries() -> array:
+    # int64 in native order: the compiled core's (log_time, offset) pairs append as raw bytes
+    return array("q")
+
+
+def _message_index(channel_id: int, entries: array) -> bytes:
+    """A MessageIndex record from a flat [log_time, offset, log_time, offset, ...] array
+    (every entry >= 0, so its int64 bytes are the u64 MCAP asks for)."""
+    size = 8 * len(entries)
+    head = _MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + size, channel_id, size)
+    return head + entries.tobytes()
 
 
 class McapStream:
@@ -66,6 +82,7 @@ class McapStream:
 
     :param chunk_size: a chunk is written once its uncompressed records exceed this (bytes).
     :param fsync: fsync after every chunk and at the end (survives power loss too).
+    :param background: compress and write full chunks on a worker thread (module docstring).
     """
 
     def __init__(
@@ -77,6 +94,7 @@ class McapStream:
         library: str,
         overwrite: bool,
         fsync: bool,
+        background: bool = False,
     ):
         import zstandard  # lazy: only files being written need it
 
@@ -89,14 +107,16 @@ class McapStream:
         self._chunk = bytearray()
         # channel id -> [log_time, offset, ...] in the chunk in progress; dict order = order
         # of each channel's first message in the chunk, the order mcap writes the indexes in
-        self._index: defaultdict[int, list[int]] = defaultdict(list)
+        self._index: defaultdict[int, array] = defaultdict(_index_entries)
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
-        self.channel_counts: dict[int, int] = {}  # in order of each channel's first message
-        self.start_time: int | None = None  # log time range of the messages in written chunks
-        self.end_time: int | None = None
+        self._channel_counts: dict[int, int] = {}  # in order of each channel's first message
+        self._start_time: int | None = None  # log time range of the messages in written chunks
+        self._end_time: int | None = None
+        self._worker = ThreadPoolExecutor(1, "mcap-chunks") if background else None
+        self._in_flight: Future | None = None
         self._write(MAGIC + _record(Header(profile=profile, library=library)))
 
     def _write(self, data: bytes) -> None:
@@ -160,7 +180,8 @@ class McapStream:
 
     def add_records(self, records: bytes, channels, log_times, offsets) -> None:
         """Append Message records made elsewhere (the compiled core's period recording):
-        `records` back to back, each record's channel id, log time and offset in `records`."""
+        `records` back to back, each record's channel id, log time and offset in `records`
+        (sequences or, cheaper, numpy arrays)."""
         import numpy as np  # lazy: the bags package imports fast without it
 
         chunk, index = self._chunk, self._index
@@ -171,17 +192,56 @@ class McapStream:
         # per channel in order of its first record, as add_message would have indexed them
         ids, first = np.unique(channels, return_index=True)
         for channel_id in ids[np.argsort(first)].tolist():
-            index[channel_id].extend(entries[channels == channel_id].ravel().tolist())
+            index[channel_id].frombytes(entries[channels == channel_id].tobytes())
         chunk += records
         if len(chunk) > self._chunk_size:
             self.close_chunk()
 
+    @property
+    def channel_counts(self) -> dict[int, int]:
+        """Channel id -> messages in written chunks, in order of each channel's first one."""
+        self.wait()
+        return self._channel_counts
+
+    @property
+    def start_time(self) -> int | None:
+        """First log time [ns] of the messages in written chunks (None: none yet)."""
+        self.wait()
+        return self._start_time
+
+    @property
+    def end_time(self) -> int | None:
+        """Last log time [ns] of the messages in written chunks (None: none yet)."""
+        self.wait()
+        return self._end_time
+
     def close_chunk(self) -> None:
-        """Compress and write the chunk in progress with its message indexes (none: no-op)."""
+        """Compress and write the chunk in progress with its message indexes (none: no-op);
+        with ``background``, on the worker thread once the chunk before is written."""
         index = self._index
         if not index:  # schema / channel records alone wait for the next message, as in mcap
             return
         data = self._chunk
+        self._chunk = bytearray()
+        self._index = defaultdict(_index_entries)
+        if self._worker is None:
+            self._write_chunk(data, index)
+            return
+        self.wait()
+        self._in_flight = self._worker.submit(self._write_chunk, data, index)
+
+    def wait(self) -> None:
+        """Until the chunk in flight is written (re-raises what its writing raised)."""
+        in_flight, self._in_flight = self._in_flight, None
+        if in_flight is not None:
+            in_flight.result()
+
+    def flush(self) -> None:
+        """Write the chunk in progress now and wait until it is on file."""
+        self.close_chunk()
+        self.wait()
+
+    def _write_chunk(self, data: bytearray, index: dict[int, array]) -> None:
         start = min(min(entries[0::2]) for entries in index.values())
         end = max(max(entries[0::2]) for entries in index.values())
         compressed = self._compress(data)
@@ -203,8 +263,8 @@ class McapStream:
             parts.append(_message_index(channel_id, entries))
             offsets[channel_id] = offset
             offset += len(parts[-1])
-            self.channel_counts[channel_id] = (
-                self.channel_counts.get(channel_id, 0) + len(entries) // 2
+            self._channel_counts[channel_id] = (
+                self._channel_counts.get(channel_id, 0) + len(entries) // 2
             )
         self._write(b"".join(parts))
         self._chunk_indexes.append(
@@ -220,15 +280,14 @@ class McapStream:
                 uncompressed_size=len(data),
             )
         )
-        self.start_time = start if self.start_time is None else min(self.start_time, start)
-        self.end_time = end if self.end_time is None else max(self.end_time, end)
-        self._chunk = bytearray()
-        self._index = defaultdict(list)
+        self._start_time = start if self._start_time is None else min(self._start_time, start)
+        self._end_time = end if self._end_time is None else max(self._end_time, end)
         if self._fsync:
             os.fsync(self._fd)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """A Metadata record, written now (outside the chunk in progress, as mcap does)."""
+        self.wait()
         record = _record(Metadata(name=name, metadata=data))
         self._metadata_indexes.append(MetadataIndex(self._pos, len(record), name))
         self._write(record)
@@ -237,7 +296,7 @@ class McapStream:
     def finish(self) -> None:
         """Write the last chunk, data end, summary and footer; close the file."""
         try:
-            self.close_chunk()
+            self.flush()
             self._write(_record(DataEnd(data_section_crc=0)))
             self._write(self._summary_and_footer())
             if self._fsync:
@@ -246,20 +305,29 @@ class McapStream:
             self.close()
 
     def close(self) -> None:
-        """Close the file as it is (what is on disk: every chunk written so far)."""
-        if self._fd >= 0:
-            os.close(self._fd)
-            self._fd = -1
+        """Close the file as it is (what is on disk: every chunk written so far, the one in
+        flight included)."""
+        try:
+            if self._worker is not None:
+                worker, self._worker = self._worker, None
+                try:
+                    self.wait()
+                finally:
+                    worker.shutdown()
+        finally:
+            if self._fd >= 0:
+                os.close(self._fd)
+                self._fd = -1
 
     def _summary_and_footer(self) -> bytes:
         statistics = Statistics(
             attachment_count=0,
             channel_count=len(self._channels),
-            channel_message_counts=self.channel_counts,
+            channel_message_counts=self._channel_counts,
             chunk_count=len(self._chunk_indexes),
-            message_count=sum(self.channel_counts.values()),
-            message_end_time=self.end_time or 0,
-            message_start_time=self.start_time or 0,
+            message_count=sum(self._channel_counts.values()),
+            message_end_time=self._end_time or 0,
+            message_start_time=self._start_time or 0,
             metadata_count=len(self._metadata_indexes),
             schema_count=len(self._schemas),
         )

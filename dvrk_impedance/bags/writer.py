@@ -60,6 +60,9 @@ class BagWriter:
         less than ``chunk_span`` of log time (0.2 s). ``None``: chunks by size only.
     :param overwrite: replace an existing file instead of raising :class:`BagError`.
     :param fsync: fsync after every chunk (survives power loss, not only process death).
+    :param background: compress and write each full chunk on a worker thread while the caller
+        fills the next (the in-process engine: its compiled periods release the GIL); a crash
+        then loses at most one chunk more. Same bytes.
     """
 
     def __init__(
@@ -70,6 +73,7 @@ class BagWriter:
         chunk_span: float | None = 0.2,
         overwrite: bool = False,
         fsync: bool = False,
+        background: bool = False,
     ):
         self.path = Path(path)
         if chunk_size <= 0:
@@ -90,6 +94,7 @@ class BagWriter:
                 library=LIBRARY,
                 overwrite=overwrite,
                 fsync=fsync,
+                background=background,
             )
         except OSError as exc:
             raise BagError(f"{self.path}: cannot open for writing ({exc.strerror})") from None
@@ -215,11 +220,14 @@ class BagWriter:
         self._check_open()
         if not len(channels):
             return
+        import numpy as np  # lazy: the bags package imports fast without it
+
         by_channel = {state.channel_id: state for state in self._topics.values()}
-        for channel_id in channels:
-            by_channel[channel_id].count += 1
+        ids, counts = np.unique(np.asarray(channels), return_counts=True)
+        for channel_id, count in zip(ids.tolist(), counts.tolist(), strict=True):
+            by_channel[channel_id].count += count
         self._mcap.add_records(records, channels, log_times, offsets)
-        last = max(log_times)
+        last = int(np.max(log_times))
         if last >= self._chunk_due:
             self._chunk_span_reached(last)
 
@@ -242,7 +250,7 @@ class BagWriter:
     def flush(self) -> None:
         """Write the chunk in progress now (it then survives a crash)."""
         self._check_open()
-        self._mcap.close_chunk()
+        self._mcap.flush()
         if self._chunk_span_ns is not None and self._mcap.end_time is not None:
             self._chunk_due = self._mcap.end_time + self._chunk_span_ns
 

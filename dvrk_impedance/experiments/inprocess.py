@@ -91,7 +91,8 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
     pushes = [(at, world.check_wrench(w)) for at, w in pushes]
     gains = [e for e in run.events if "set" in e]
     end_ns = round(run.duration * 1e9)
-    with BagWriter(bag_path) as bag:
+    # Chunks compress on a second thread while the next periods run (same bytes).
+    with BagWriter(bag_path, background=True) as bag:
         for topic, kind in topics.items():
             bag.add_topic(topic, kind)
         frames = Recorder(bag, world, base_frame=frame)
