@@ -21,21 +21,33 @@ Vec3 log3_of(const Eigen::Matrix3d& Ra, const Eigen::Matrix3d& Rb) {
   return pinocchio::log3(R);
 }
 
+// X <- L^-1 X for the lower triangle L of `LL` (n, n), a row of X at a time (for a 7-joint
+// arm's six task axes, one 6-wide vector operation per entry of L): Eigen's triangular
+// solves, per column (0.5 us for the six here) or blocked, spend more on loop and packing
+// set-up than on the 150-odd multiply-adds.
+template <typename Rows>
+void forward_substitute(const Mat& LL, Rows& X) {
+  for (int i = 0; i < X.rows(); ++i) {
+    for (int k = 0; k < i; ++k) X.row(i) -= LL(i, k) * X.row(k);
+    X.row(i) /= LL(i, i);
+  }
+}
+
 // TaskInertia.__call__: Lambda from Cholesky factors, eigenvalues capped near a singularity;
 // leaves llt_A holding the factor of Lambda^-1 and Y = L^-1 J^T (M = L L^T), so that
 // J M^-1 J^T = Y^T Y: one triangular solve per task axis instead of two.
 void cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
   law.llt_M.compute(M);
-  // A column at a time: at these sizes the vector solves beat the blocked matrix solve, whose
-  // packing and kernel set-up cost more than its arithmetic.
   law.Y = J.transpose();
-  for (int k = 0; k < 6; ++k) law.llt_M.matrixL().solveInPlace(law.Y.col(k));
+  forward_substitute(law.llt_M.matrixLLT(), law.Y);
   const Mat6 A = law.Y.transpose().lazyProduct(law.Y);
   law.llt_A.compute(A);
   if (law.llt_A.info() == Eigen::Success) {
-    // The inverse a column at a time: fixed-size vector solves, not the blocked matrix solve.
-    law.Lambda.setIdentity();
-    for (int k = 0; k < 6; ++k) law.llt_A.solveInPlace(law.Lambda.col(k));
+    // Lambda = A^-1 = L_A^-T L_A^-1: six one-sided solves and a fixed-size product, not six
+    // two-sided solves (Lambda exactly symmetric too: entry ij and ji sum the same terms).
+    Mat6 Linv = Mat6::Identity();
+    for (int k = 0; k < 6; ++k) law.llt_A.matrixL().solveInPlace(Linv.col(k));
+    law.Lambda.noalias() = Linv.transpose().lazyProduct(Linv);
     if (law.Lambda.diagonal().sum() <= law.max_task_inertia) {
       law.capped = false;
       return;
@@ -55,7 +67,7 @@ void cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
 Vec6 solve_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
   cholesky_task_inertia(law, M, J);
   law.Lb = law.b;  // J M^-1 b = Y^T (L^-1 b)
-  law.llt_M.matrixL().solveInPlace(law.Lb);
+  forward_substitute(law.llt_M.matrixLLT(), law.Lb);
   Vec6 f = law.Y.transpose().lazyProduct(law.Lb);
   f -= law.r;
   return law.Lambda * f;
@@ -75,7 +87,7 @@ void modal_damping(ImpedanceLaw& law) {
 
 void init_impedance(ImpedanceLaw& law, int n) {
   law.llt_M = Eigen::LLT<Mat>(n);
-  law.Y = Mat::Zero(n, 6);
+  law.Y.setZero(n, 6);
   law.Lb = Vec::Zero(n);
   law.b = Vec::Zero(n);
   law.s = Vec::Zero(n);

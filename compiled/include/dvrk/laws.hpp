@@ -74,7 +74,8 @@ struct ImpedanceLaw {
   bool capped = false;
   // workspace
   Eigen::LLT<Mat> llt_M;
-  Mat Y;   // L^-1 J^T, M = L L^T
+  // L^-1 J^T (M = L L^T), row-major: the forward substitution updates a row of six at a time
+  Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor> Y;
   Vec Lb;  // L^-1 b
   Eigen::LLT<Mat6> llt_A;
   Eigen::SelfAdjointEigenSolver<Mat6> eig, eig_modal;
