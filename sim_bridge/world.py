@@ -100,6 +100,15 @@ class World:
         self.model = m
         # NaNs must reach us (to reset to *our* initial state), not MuJoCo's silent qpos0 reset.
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+        # Without a geom pair that may touch (robot geoms never touch each other, so: no
+        # scene) collision detection finds nothing, every step: skip it (about 15 % of
+        # MuJoCo's step for the MTM). The arm's constraints (loops, joint limits) then form
+        # one island at most: skip the island search too (another 8 %). Same physics, bit
+        # for bit (test_world).
+        if not self._any_contact_possible(m) and m.ntree <= 1:
+            m.opt.disableflags |= int(
+                mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_ISLAND
+            )
         self.data = mujoco.MjData(m)
 
         def joint(name):
@@ -139,6 +148,18 @@ class World:
         self._p_wb = self.data.xpos[self._root].copy()
 
     # --- construction checks ------------------------------------------------------------
+
+    @staticmethod
+    def _any_contact_possible(m) -> bool:
+        """Whether any two geoms pass MuJoCo's contype/conaffinity filter, or pairs are
+        given explicitly (bodies' own filters left aside: a superset of what collides)."""
+        if m.npair:
+            return True
+        ct = m.geom_contype.astype(np.int64)
+        ca = m.geom_conaffinity.astype(np.int64)
+        touch = (np.bitwise_and.outer(ct, ca) | np.bitwise_and.outer(ca, ct)) != 0
+        np.fill_diagonal(touch, False)
+        return bool(touch.any())
 
     @staticmethod
     def _check_object(k: int, obj: dict) -> str:

@@ -172,6 +172,27 @@ def test_contact_wrench_balances_a_push_into_a_block(kuka):
     np.testing.assert_allclose(w.object_poses()["block"][:3, 3], block["position"])
 
 
+def test_without_a_scene_collision_detection_is_skipped_with_the_same_steps(mtm):
+    """Robot geoms never touch each other: without a scene the world skips MuJoCo's collision
+    detection and island search, and its steps are, bit for bit, those of the same world that
+    runs them (the arm driven into a joint limit, its loop closed); with a scene they stay
+    on."""
+    import mujoco
+
+    skips = int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    skipped, detected = World(mtm), World(mtm)
+    assert skipped.model.opt.disableflags & skips == skips
+    detected.model.opt.disableflags &= ~skips
+    tau = 0.3 * np.asarray(mtm.effort_limits)  # into a joint limit within the 400 steps
+    Q, V = run(skipped, mtm, 400, lambda q, v: tau)
+    assert skipped.data.nefc > 3  # the loop's 3 rows and a limit
+    Q_ref, V_ref = run(detected, mtm, 400, lambda q, v: tau)
+    np.testing.assert_array_equal(Q, Q_ref)
+    np.testing.assert_array_equal(V, V_ref)
+    box = {"name": "box", "size": [0.05] * 3, "position": [1.0, 1.0, 0.0]}
+    assert not World(mtm, scene=[box]).model.opt.disableflags & skips
+
+
 def test_dynamic_object_pose(mtm):
     cube = {"name": "cube", "size": [0.05] * 3, "mass": 0.1, "position": [1.0, 1.0, 0.0]}
     w = World(mtm, scene=[cube])
