@@ -178,10 +178,10 @@ class McapStream:
         if len(chunk) > self._chunk_size:
             self.close_chunk()
 
-    def add_records(self, records: bytes, channels, log_times, offsets) -> None:
+    def add_records(self, records: bytes, channels, log_times, offsets) -> dict[int, int]:
         """Append Message records made elsewhere (the compiled core's period recording):
         `records` back to back, each record's channel id, log time and offset in `records`
-        (sequences or, cheaper, numpy arrays)."""
+        (sequences or, cheaper, numpy arrays). Returns channel id -> records added."""
         import numpy as np  # lazy: the bags package imports fast without it
 
         chunk, index = self._chunk, self._index
@@ -189,13 +189,19 @@ class McapStream:
         entries = np.empty((len(channels), 2), dtype=np.int64)
         entries[:, 0], entries[:, 1] = log_times, offsets
         entries[:, 1] += len(chunk)
-        # per channel in order of its first record, as add_message would have indexed them
-        ids, first = np.unique(channels, return_index=True)
-        for channel_id in ids[np.argsort(first)].tolist():
-            index[channel_id].frombytes(entries[channels == channel_id].tobytes())
+        # One stable sort groups each channel's entries, in record order (a mask per channel
+        # cost more than the rest of the call); the groups go in order of each channel's
+        # first record, as add_message would have indexed them.
+        ids, first, counts = np.unique(channels, return_index=True, return_counts=True)
+        grouped = entries[np.argsort(channels, kind="stable")]
+        ends = np.cumsum(counts).tolist()
+        ids, counts = ids.tolist(), counts.tolist()
+        for k in np.argsort(first).tolist():
+            index[ids[k]].frombytes(grouped[ends[k] - counts[k] : ends[k]].tobytes())
         chunk += records
         if len(chunk) > self._chunk_size:
             self.close_chunk()
+        return dict(zip(ids, counts, strict=True))
 
     @property
     def channel_counts(self) -> dict[int, int]:

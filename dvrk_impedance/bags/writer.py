@@ -223,10 +223,12 @@ class BagWriter:
         import numpy as np  # lazy: the bags package imports fast without it
 
         by_channel = {state.channel_id: state for state in self._topics.values()}
-        ids, counts = np.unique(np.asarray(channels), return_counts=True)
-        for channel_id, count in zip(ids.tolist(), counts.tolist(), strict=True):
+        unknown = set(np.unique(channels).tolist()) - by_channel.keys()
+        if unknown:
+            raise BagError(f"{self.path}: records on channels {sorted(unknown)} of no topic")
+        counts = self._mcap.add_records(records, channels, log_times, offsets)
+        for channel_id, count in counts.items():
             by_channel[channel_id].count += count
-        self._mcap.add_records(records, channels, log_times, offsets)
         last = int(np.max(log_times))
         if last >= self._chunk_due:
             self._chunk_span_reached(last)
