@@ -25,8 +25,8 @@ Vec3 log3_of(const Eigen::Matrix3d& Ra, const Eigen::Matrix3d& Rb) {
 // arm's six task axes, one 6-wide vector operation per entry of L): Eigen's triangular
 // solves, per column (0.5 us for the six here) or blocked, spend more on loop and packing
 // set-up than on the 150-odd multiply-adds.
-template <typename Rows>
-void forward_substitute(const Mat& LL, Rows& X) {
+template <typename Factor, typename Rows>
+void forward_substitute(const Factor& LL, Rows& X) {
   for (int i = 0; i < X.rows(); ++i) {
     for (int k = 0; k < i; ++k) X.row(i) -= LL(i, k) * X.row(k);
     X.row(i) /= LL(i, i);
@@ -43,10 +43,10 @@ void cholesky_task_inertia(ImpedanceLaw& law, const Mat& M, const Mat& J) {
   const Mat6 A = law.Y.transpose().lazyProduct(law.Y);
   law.llt_A.compute(A);
   if (law.llt_A.info() == Eigen::Success) {
-    // Lambda = A^-1 = L_A^-T L_A^-1: six one-sided solves and a fixed-size product, not six
-    // two-sided solves (Lambda exactly symmetric too: entry ij and ji sum the same terms).
-    Mat6 Linv = Mat6::Identity();
-    for (int k = 0; k < 6; ++k) law.llt_A.matrixL().solveInPlace(Linv.col(k));
+    // Lambda = A^-1 = L_A^-T L_A^-1: one forward substitution and a fixed-size product, not
+    // six two-sided solves (Lambda exactly symmetric too: entry ij and ji sum the same terms).
+    Eigen::Matrix<double, 6, 6, Eigen::RowMajor> Linv = Mat6::Identity();
+    forward_substitute(law.llt_A.matrixLLT(), Linv);
     law.Lambda.noalias() = Linv.transpose().lazyProduct(Linv);
     if (law.Lambda.diagonal().sum() <= law.max_task_inertia) {
       law.capped = false;
