@@ -237,9 +237,11 @@ void couple(const RobotModelImpl& m, RobotData& out, const VecIn& q, const VecIn
       if (v) d.v_full = *v;
       break;
     case Coupling::affine:
-      out.q_full.noalias() = m.P * q;
+      // P's nonzeros only: two dense (nq_full, n) matrix-vector calls (perf: 2.6 % of the
+      // period) for the MTM's 13 multiply-adds each.
+      out.q_full.noalias() = m.P_sparse * q;
       out.q_full += m.c;
-      if (v) d.v_full.noalias() = m.P * *v;
+      if (v) d.v_full.noalias() = m.P_sparse * *v;
       break;
     case Coupling::solved:
       solve_coupling(m, d, q);
