@@ -19,7 +19,9 @@ class Recording:
         # Our serializer, not rclpy's: its bytes are the wire's (rclpy pads differently).
         self._serialize = serialize
         self.node, self.path = node, path
-        self.writer = _LockedWriter(BagWriter(path))
+        # Full chunks compressed and written on the writer's thread: never a stall of the
+        # physics thread's period (a chunk's zstd took milliseconds there).
+        self.writer = _LockedWriter(BagWriter(path, background=True))
         self.topic_of = {}  # id(publisher) -> topic
         self.type_of = {}
         self.now_ns = 0

@@ -1,8 +1,11 @@
 // The Python module dvrk_impedance._compiled: converts and forwards, nothing else.
+#include <mujoco/mujoco.h>
 #include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
+
+#include <stdexcept>
 
 #include "dvrk/controller.hpp"
 #include "dvrk/run.hpp"
@@ -98,6 +101,19 @@ PYBIND11_MODULE(_compiled, m) {
       .def_readonly("nv", &RobotModel::nv)
       .def_readonly("nq_full", &RobotModel::nq_full)
       .def_readonly("name", &RobotModel::name);
+  // MuJoCo's conversion, for the Python side's messages and models: the same bits as the
+  // compiled run's poses, without importing MuJoCo's Python package (0.5 s a node start).
+  m.def(
+      "quaternion_wxyz",
+      [](py::array_t<double, py::array::c_style | py::array::forcecast> R) {
+        if (R.ndim() != 2 || R.shape(0) != 3 || R.shape(1) != 3) {
+          throw std::invalid_argument("quaternion_wxyz: expected a (3, 3) rotation matrix");
+        }
+        py::array_t<double> quat(4);
+        mju_mat2Quat(quat.mutable_data(), R.data());
+        return quat;
+      },
+      "(4,) unit quaternion (w, x, y, z) of a rotation matrix (3, 3), mju_mat2Quat's");
   m.def("robot_model", &robot_model);
 
   py::class_<RobotData>(m, "RobotData")

@@ -1,20 +1,29 @@
 """Rotation matrix -> quaternion, the one home for it (pure): MuJoCo's (w, x, y, z) order for
-models and bodies, ROS's (x, y, z, w) for messages. `mju_mat2Quat` is the fastest exact
-conversion at hand (a message per period is filled with it)."""
+models and bodies, ROS's (x, y, z, w) for messages. MuJoCo's `mju_mat2Quat` (a message per
+period is filled with it), through the compiled core: the same bits as the compiled run's
+poses (the engines' bags are compared exactly), and no import of MuJoCo's Python package,
+half a second of each node's start-up."""
 
 from __future__ import annotations
 
 import numpy as np
-from mujoco import mju_mat2Quat
+
+try:
+    from dvrk_impedance._compiled import quaternion_wxyz as _mat2quat
+except ImportError as exc:
+    # Not built at all: the compiled core's own message (how to build it) is raised here.
+    from dvrk_impedance.model.robot_terms import _compiled  # noqa: F401
+
+    raise ImportError(
+        f"dvrk_impedance._compiled is older than compiled/ ({exc}): run ./dev"
+    ) from exc
 
 __all__ = ["quaternion_wxyz", "quaternion_xyzw"]
 
 
 def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
     """(4,) unit quaternion (w, x, y, z) of a rotation matrix R (3, 3)."""
-    q = np.empty(4)
-    mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
-    return q
+    return _mat2quat(R)
 
 
 def quaternion_xyzw(R: np.ndarray) -> tuple[float, float, float, float]:

@@ -190,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             chunk_size=args.chunk_size,
             chunk_span=args.chunk_span,
             overwrite=args.overwrite,
+            background=True,  # a chunk's compression never holds up the subscriptions
         )
     except BagError as exc:
         print(f"dvrk-record: error: {exc}", file=sys.stderr)
