@@ -171,7 +171,15 @@ class DvrkClient(ArmClient):
         self.joints(topic, values)
         self.wait(lambda: len(self.history["goal_reached"]) > before, f"{topic} goal", 60)
         assert self.history["goal_reached"][before][1].data is True
-        self.wait(lambda: not self.states[-1].is_busy, "is_busy false")
+
+        def busy_then_done():
+            # Its states, not goal_reached's order: a stalled executor takes ready messages in
+            # its own order, goal_reached perhaps before the state that said busy.
+            states = self.states[n_states:]
+            k = next((i for i, s in enumerate(states) if s.is_busy), None)
+            return k is not None and any(not s.is_busy for s in states[k:])
+
+        self.wait(busy_then_done, f"{topic}: is_busy, then not")
         states = self.states[n_states:]
         busy = next(s for s in states if s.is_busy)
         done = next(s for s in states if _stamp(s) >= _stamp(busy) and not s.is_busy)
