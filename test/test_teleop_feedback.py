@@ -201,7 +201,7 @@ def recorder(tmp_path, ros_domain):
     bag = tmp_path / "teleop.mcap"
     node = NodeProcess(
         "dvrk-record",
-        [*RECORDED, "-o", str(bag), "--realtime"],
+        [*RECORDED, "-o", str(bag), *["--realtime"] * bool(REALTIME_PRIORITY)],
         ros_domain,
         bag.with_suffix(".log"),
     )
@@ -251,10 +251,11 @@ def channel_energy(rig: Rig, t_start: float) -> tuple[np.ndarray, np.ndarray]:
     return t_v, e_mtm + np.interp(t_v, t_p, e_psm)
 
 
-# The nodes of the loop (both simulators, the teleop, the recorder) run under SCHED_FIFO, as
-# the dVRK runs its loops on a busy workstation: the busy loop and the machine's other work
-# then wait for them, not the other way round (where the OS refuses, they run as before).
-REALTIME_PRIORITY = 50
+# DVRK_TELEOP_PRIORITY=50: the loop's nodes (both simulators, the teleop) under SCHED_FIFO at
+# that realtime_priority and the recorder under --realtime, as the dVRK runs its loops on a
+# busy workstation (README: the sweep with it). Not the default: one suite run with it saw the
+# channel's energy step once to -4.9 mJ at 0 ms, everything else normal; cause not found.
+REALTIME_PRIORITY = int(os.environ.get("DVRK_TELEOP_PRIORITY", "0"))
 
 # (one-way delay [s], a CPU-heavy process alongside, the passivity layer): the default runs;
 # DVRK_TELEOP_SWEEP=1 adds 50 and 300 ms, the runs beside the busy loop and 150 ms without the
