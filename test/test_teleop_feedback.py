@@ -251,11 +251,13 @@ def channel_energy(rig: Rig, t_start: float) -> tuple[np.ndarray, np.ndarray]:
     return t_v, e_mtm + np.interp(t_v, t_p, e_psm)
 
 
-# DVRK_TELEOP_PRIORITY=50: the loop's nodes (both simulators, the teleop) under SCHED_FIFO at
-# that realtime_priority and the recorder under --realtime, as the dVRK runs its loops on a
-# busy workstation (README: the sweep with it). Not the default: one suite run with it saw the
-# channel's energy step once to -4.9 mJ at 0 ms, everything else normal; cause not found.
-REALTIME_PRIORITY = int(os.environ.get("DVRK_TELEOP_PRIORITY", "0"))
+# The loop's nodes (both simulators, the teleop) under SCHED_FIFO at this realtime_priority
+# and the recorder under --realtime, as the dVRK runs its loops on a busy workstation (where
+# the OS refuses, they run as before; DVRK_TELEOP_PRIORITY=0: normal scheduling). In suite
+# runs under normal scheduling 150 ms once did not settle (late kinetic energy 6.1e-4 against
+# 3.1e-4 J/kg) while the other worker's processes wound down; with it, one run in three
+# workers saw the 0 ms channel step once to -4.9 mJ, every other figure normal.
+REALTIME_PRIORITY = int(os.environ.get("DVRK_TELEOP_PRIORITY", "50"))
 
 # (one-way delay [s], a CPU-heavy process alongside, the passivity layer): the default runs;
 # DVRK_TELEOP_SWEEP=1 adds 50 and 300 ms, the runs beside the busy loop and 150 ms without the
