@@ -28,7 +28,7 @@ import yaml
 from dvrk_impedance.errors import EXIT_BAD_INPUT
 from dvrk_impedance.model.mujoco_model import load_scene
 from dvrk_impedance.parameter_spec import cli
-from dvrk_impedance.ros.common import set_fifo
+from dvrk_impedance.ros.common import use_realtime_priority
 from dvrk_impedance.topics import controller_setpoint_cp
 from sim_bridge import loops, parameters
 from sim_bridge.adapters import adapter_class
@@ -54,9 +54,8 @@ class Simulator:
         self.node, self.stop = node, stop
         self.log = node.get_logger()
         p = parameters.declare(node)
-        if p["realtime_priority"]:  # before the physics thread starts: it inherits it
-            set_fifo(True, "dvrk-sim", priority=p["realtime_priority"], every_thread=True,
-                     what="realtime_priority")  # fmt: skip
+        # Before the physics thread starts: it inherits the policy.
+        use_realtime_priority("dvrk-sim", p["realtime_priority"])
         robot = calibration.load(p["robot"], p["overlay"])
         self.arm = p["arm"] or default_arm(p["robot"], robot)
         initial = p["initial_joint_positions"]

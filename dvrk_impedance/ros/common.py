@@ -38,6 +38,13 @@ def set_fifo(
         return False
 
 
+def use_realtime_priority(program: str, priority: int) -> None:
+    """A node's `realtime_priority` parameter: SCHED_FIFO at it for every thread of the
+    process (0: the OS's normal scheduling, left as it is)."""
+    if priority:
+        set_fifo(True, program, priority=priority, every_thread=True, what="realtime_priority")
+
+
 def spin(node, report, *, events: bool = False) -> None:
     """Spin `node` until the context shuts down (SIGINT, external shutdown). A sample rclpy
     fails to take is reported through `report(text)` and lost alone, not the node; while the

@@ -46,7 +46,7 @@ from dvrk_impedance.control.parameters import PARAMETERS, ROBOTS, SPECS, robot_k
 from dvrk_impedance.model.robot import DescriptionError, default_arm
 from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.ros import conversions as cv
-from dvrk_impedance.ros.common import set_fifo, spin
+from dvrk_impedance.ros.common import spin, use_realtime_priority
 from dvrk_impedance.ros.declare import declare
 from dvrk_impedance.topics import (
     controller_servo_cf,
@@ -74,9 +74,7 @@ class ControllerNode(Node):
             raise ValueError("overlay: a gc-MTMx.json gravity model runs with engine:=python")
         self.arm = values["arm"] or default_arm(robot_param, self.robot)
         self.controller = Controller(self.robot, values)
-        if values["realtime_priority"]:
-            set_fifo(True, "dvrk-controller", priority=values["realtime_priority"],
-                     every_thread=True, what="realtime_priority")  # fmt: skip
+        use_realtime_priority("dvrk-controller", values["realtime_priority"])
         self.joint_names = self.robot.joint_names
         self._index = None  # measured_js order -> ours
         self._index_names = None

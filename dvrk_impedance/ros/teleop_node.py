@@ -27,7 +27,7 @@ import numpy as np
 from dvrk_impedance.errors import EXIT_BAD_INPUT
 from dvrk_impedance.parameter_spec import cli
 from dvrk_impedance.ros import conversions as cv
-from dvrk_impedance.ros.common import set_fifo, spin
+from dvrk_impedance.ros.common import spin, use_realtime_priority
 from dvrk_impedance.teleop import (
     NonFinite,
     Teleop,
@@ -51,9 +51,7 @@ class TeleopNode:
 
         self.node, self.log = node, node.get_logger()
         p = declare(node, PARAMETERS)
-        if p["realtime_priority"]:
-            set_fifo(True, "dvrk-teleop", priority=p["realtime_priority"], every_thread=True,
-                     what="realtime_priority")  # fmt: skip
+        use_realtime_priority("dvrk-teleop", p["realtime_priority"])
         self.teleop = Teleop(settings_from(p), p["mtm"], p["psm"])
         self.p = p
         self.channel = TeleopChannel(
