@@ -40,7 +40,7 @@ class NodeProcess:
     """One executable in its own process group, its output in `log`."""
 
     def __init__(self, name: str, args: list[str], domain: int, log: Path, env=None):
-        self.name, self.log = name, log
+        self.name, self.log, self.sent = name, log, set()
         self.proc = subprocess.Popen(
             [*console_script(name), *args],
             env=dict(os.environ, ROS_DOMAIN_ID=str(domain), **(env or {})),
@@ -52,9 +52,16 @@ class NodeProcess:
     def running(self) -> bool:
         return self.proc.poll() is None
 
+    def interrupt(self, sig=signal.SIGINT) -> None:
+        """Send sig once, not waiting: several nodes then shut down at once (stop waits). A
+        second SIGINT would reach a node whose shutdown restored the default handler."""
+        if self.proc.poll() is None and sig not in self.sent:
+            self.sent.add(sig)
+            os.killpg(self.proc.pid, sig)
+
     def stop(self, sig=signal.SIGINT, timeout: float = 20.0) -> int:
         if self.proc.poll() is None:
-            os.killpg(self.proc.pid, sig)
+            self.interrupt(sig)
             try:
                 self.proc.wait(timeout)
             except subprocess.TimeoutExpired:

@@ -41,7 +41,7 @@ class Rig:
         self.history: dict[str, list] = {}
         self.errors: list[str] = []
 
-        def keep(topic, msg_type, qos=10):
+        def keep(topic, msg_type, qos=1000):
             def store(msg):
                 self.last[topic] = msg
                 self.history.setdefault(topic, []).append((time.monotonic(), msg))
@@ -91,20 +91,29 @@ class Rig:
         return cv.pose_matrix(self.last[f"/{arm}/measured_cp"].pose)
 
     def home_both(self) -> None:
-        """Home both arms, re-sending `home` to an idle, unhomed arm every 3 s (a command
-        sent before the arm's subscription matched is lost)."""
+        """Home both arms: `home` to an idle, unhomed arm once its state_command subscription
+        has matched, again every second until it says busy (the simulator's side of a new
+        match can take a few seconds to accept what this side sends)."""
         arms = ("MTMR", "PSM1")
         deadline = time.monotonic() + 45.0
-        while True:
-            states = [self.last.get(f"/{a}/operating_state") for a in arms]
-            if all(s is not None and s.is_homed and not s.is_busy for s in states):
-                return
+
+        def states():
+            return [self.last.get(f"/{a}/operating_state") for a in arms]
+
+        def homed() -> bool:
+            return all(s is not None and s.is_homed and not s.is_busy for s in states())
+
+        while not homed():
             if time.monotonic() > deadline:
-                raise AssertionError(f"arms not homed: {states}{said(self.procs)}")
-            for arm, state in zip(arms, states, strict=True):
-                if state is not None and not state.is_homed and not state.is_busy:
-                    self.state_cmd[arm].publish(self._StringStamped(string="home"))
-            self.spin(3.0)
+                raise AssertionError(f"arms not homed: {states()}{said(self.procs)}")
+            for arm, state in zip(arms, states(), strict=True):
+                command = self.state_cmd[arm]
+                idle = state is not None and not state.is_homed and not state.is_busy
+                if idle and command.get_subscription_count() > 0:
+                    command.publish(self._StringStamped(string="home"))
+            resend = time.monotonic() + 1.0
+            while time.monotonic() < resend and not homed():
+                self.spin(0.02)
 
     def pedals(self, *, operator: bool, clutch: bool = False) -> None:
         self.operator.publish(self._Bool(data=operator))

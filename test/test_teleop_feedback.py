@@ -3,9 +3,9 @@
 the PSM follows
 at the scale into a static block (config/scenes/psm_box.yaml); the feedback wrench on the MTM
 rises with the PSM's contact force, the MTM slows, and the coupled loop comes to rest, with
-dvrk-teleop's `delay` added each way (0 and 150 ms; 50 and 300 ms, a busy loop sharing the
-machine, and 150 ms without the layer, which must fail, with DVRK_TELEOP_SWEEP=1) through its
-passivity layer. The undelayed run records both arms into one bag that one dvrk-analyze run
+dvrk-teleop's `delay` added each way (0, 150 and 300 ms, 150 ms beside a busy loop, 150 ms
+without the layer, which must fail; DVRK_TELEOP_SWEEP=1 adds the rest) through its passivity
+layer. The undelayed run records both arms into one bag that one dvrk-analyze run
 reports.
 
 Compared: what the PSM simulator measured (spatial/measured_cf) with what the teleop sent the
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_testing import NodeProcess, console_script
+from ros_testing import console_script
 from test_teleop import Rig, start_rig
 
 from dvrk_impedance.ros import conversions as cv
@@ -196,18 +196,14 @@ def series(rig: Rig, topic: str, field) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.fixture
-def recorder(tmp_path, ros_domain):
-    """dvrk-record of both arms' topics into one bag (no --ros-args: start_node adds them)."""
+def recorder(tmp_path, start_node):
+    """dvrk-record of both arms' topics into one bag, stopped with the loop's nodes."""
     bag = tmp_path / "teleop.mcap"
-    node = NodeProcess(
-        "dvrk-record",
-        [*RECORDED, "-o", str(bag), *["--realtime"] * bool(REALTIME_PRIORITY)],
-        ros_domain,
-        bag.with_suffix(".log"),
+    node = start_node(
+        "dvrk-record", *RECORDED, "-o", str(bag), *["--realtime"] * bool(REALTIME_PRIORITY)
     )
     node.bag = bag
-    yield node
-    node.stop()
+    return node
 
 
 class BusyLoop:
@@ -228,11 +224,13 @@ class BusyLoop:
 def channel_energy(rig: Rig, t_start: float) -> tuple[np.ndarray, np.ndarray]:
     """(stamps [s], energy [J]) into the channel since t_start, at its two ports, from what
     the arms measured and were sent (not from the teleop's own observers): the feedback force
-    the MTM was sent (held until the next) against its measured tip velocity; the PSM's
-    measured contact force against the rate of its servo_cp, scaled by force_scale / scale."""
-    t_v, v = series(rig, "/MTMR/measured_cv", lambda m: cv.twist_vector(m.twist)[:3])
+    the MTM was sent (held until the next) on its measured tip's motion; the PSM's measured
+    contact force on the motion of its servo_cp, scaled by force_scale / scale. Work on
+    displacements, not power on sampled velocities: across a stalled simulator's gap in its
+    samples the displacement is still exact."""
+    t_v, x = series(rig, "/MTMR/measured_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
     t_c, f = series(rig, "/MTMR/spatial/servo_cf", lambda m: cv.wrench_vector(m.wrench)[:3])
-    assert t_v.size and t_c.size, "no MTM velocity or feedback received"
+    assert t_v.size and t_c.size, "no MTM pose or feedback received"
     t_p, p = series(rig, "/PSM1/servo_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
     t_e, f_e = series(rig, "/PSM1/spatial/measured_cf", lambda m: cv.wrench_vector(m.wrench)[:3])
 
@@ -241,9 +239,9 @@ def channel_energy(rig: Rig, t_start: float) -> tuple[np.ndarray, np.ndarray]:
         return np.where((k >= 0)[:, None], x[np.maximum(k, 0)], 0.0)
 
     keep = t_v > t_start
-    t_v, v = t_v[keep], v[keep]
-    p_mtm = -np.einsum("ij,ij->i", held(t_c, f, t_v), v)
-    e_mtm = np.concatenate(([0.0], np.cumsum(p_mtm[:-1] * np.diff(t_v))))
+    t_v, x = t_v[keep], x[keep]
+    w_mtm = -np.einsum("ij,ij->i", held(t_c, f, t_v[:-1]), np.diff(x, axis=0))
+    e_mtm = np.concatenate(([0.0], np.cumsum(w_mtm)))
     keep = t_p > t_start
     t_p, p = t_p[keep], p[keep]
     e_psm = FORCE_SCALE / SCALE * np.einsum("ij,ij->i", held(t_e, f_e, t_p[1:]), np.diff(p, axis=0))
@@ -255,21 +253,16 @@ def channel_energy(rig: Rig, t_start: float) -> tuple[np.ndarray, np.ndarray]:
 # and the recorder under --realtime, as the dVRK runs its loops on a busy workstation (where
 # the OS refuses, they run as before; DVRK_TELEOP_PRIORITY=0: normal scheduling). In suite
 # runs under normal scheduling 150 ms once did not settle (late kinetic energy 6.1e-4 against
-# 3.1e-4 J/kg) while the other worker's processes wound down; with it, one run in three
-# workers saw the 0 ms channel step once to -4.9 mJ, every other figure normal.
+# 3.1e-4 J/kg) while the other worker's processes wound down.
 REALTIME_PRIORITY = int(os.environ.get("DVRK_TELEOP_PRIORITY", "50"))
 
-# (one-way delay [s], a CPU-heavy process alongside, the passivity layer): the default runs;
-# DVRK_TELEOP_SWEEP=1 adds 50 and 300 ms, the runs beside the busy loop and 150 ms without the
-# layer (which must fail). Beside the busy loop the runs are not met every time. Under normal
-# scheduling, at load 5-8 on the 2-core machine, 0 ms failed 1 of 3 (a 1.84x peak), 150 ms 2
-# of 3 (the channel at -2.4 and -2.9 mJ), 300 ms 1 of 1 (1.73x, before the damper's bound).
-# Under SCHED_FIFO (load 2-5), 150 ms passed 3 of 3 (1.00-1.02x, the channel >= 0), 0 ms 2 of
-# 3 (the channel at -1.99 mJ once), 300 ms 0 of 1 (-1.46 mJ; -1.15 mJ without the busy loop).
-CASES = [(0.0, False, True), (0.15, False, True)]
+# (one-way delay [s], a CPU-heavy process alongside, the passivity layer): every suite runs
+# 0, 150 and 300 ms, 150 ms beside the busy loop and 150 ms without the layer (which must
+# fail); DVRK_TELEOP_SWEEP=1 adds 50 ms and 0 and 300 ms beside the busy loop.
+CASES = [(0.0, False, True), (0.15, False, True), (0.3, False, True), (0.15, True, True)]
+CASES += [(0.15, False, False)]
 if os.environ.get("DVRK_TELEOP_SWEEP"):
-    CASES += [(0.0, True, True), (0.05, False, True), (0.15, True, True), (0.3, False, True)]
-    CASES += [(0.3, True, True), (0.15, False, False)]
+    CASES += [(0.05, False, True), (0.0, True, True), (0.3, True, True)]
 
 
 @pytest.mark.wall_clock
@@ -421,9 +414,10 @@ def test_force_feedback_contact_is_felt_and_stable(
     else:
         return  # the bag and its analysis are the undelayed run's claim
 
-    for node in procs[::-1]:
+    for node in [*procs, recorder]:
+        node.interrupt()
+    for node in [*procs, recorder]:
         assert node.stop() == 0, node.output()
-    assert recorder.stop() == 0, recorder.output()
     report = subprocess.run(
         [*console_script("dvrk-analyze"), str(bag), "--json"],
         capture_output=True,
