@@ -41,7 +41,7 @@ class Rig:
         self.history: dict[str, list] = {}
         self.errors: list[str] = []
 
-        def keep(topic, msg_type, qos=1000):
+        def keep(topic, msg_type, qos=10):
             def store(msg):
                 self.last[topic] = msg
                 self.history.setdefault(topic, []).append((time.monotonic(), msg))

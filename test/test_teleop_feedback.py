@@ -171,9 +171,10 @@ def push(rig: Rig, press: float) -> tuple[float, float]:
         return cv.stamp_ns(rig.last["/MTMR/measured_cv"].header.stamp) * 1e-9
 
     def touched() -> float:
-        t, f = series(rig, "/PSM1/spatial/measured_cf", lambda m: cv.wrench_vector(m.wrench))
-        k = np.flatnonzero((t > t0) & (np.linalg.norm(f[:, :3], axis=1) > TOUCH)) if t.size else []
-        return t[k[0]] if len(k) else np.inf
+        h = [(cv.stamp_ns(m.header.stamp) * 1e-9, m.wrench.force) for _, m in rig.history.get(
+            "/PSM1/spatial/measured_cf", [])]  # fmt: skip
+        k = [t for t, f in h if t > t0 and np.linalg.norm([f.x, f.y, f.z]) > TOUCH]
+        return k[0] if k else np.inf
 
     t0, deadline = stamp(), time.monotonic() + 5 * (PUSH + press)
     while stamp() < touched() + press and time.monotonic() < deadline:
@@ -187,12 +188,15 @@ def release(rig: Rig) -> None:
     rig.push.publish(rig.hand_msg)
 
 
-def series(rig: Rig, topic: str, field) -> tuple[np.ndarray, np.ndarray]:
-    """(header stamps [s], values) received on topic, the test's own non-finite wrench left
-    out. Stamps, not receive times: a loaded machine delays this test's own executor."""
-    h = [(cv.stamp_ns(m.header.stamp) * 1e-9, field(m)) for _, m in rig.history.get(topic, [])]
-    h = [(t, x) for t, x in h if np.all(np.isfinite(x)) and t > 0]
-    return np.array([t for t, _ in h]), np.array([x for _, x in h])
+def series(bag, topic: str, field: str) -> tuple[np.ndarray, np.ndarray]:
+    """(header stamps [s], values (N, 3)) of topic in the recorder's bag (read_bag), the
+    test's own non-finite wrench left out. The recorder's, not this test's subscriptions:
+    those keep the last 10 messages and this process, a Python executor on 10 streams, lost
+    runs of 30-430 ms of them. Stamps, not receive times: a loaded machine delays delivery."""
+    data = bag.topic(topic)
+    t, x = data.stamp, data[field]
+    keep = np.all(np.isfinite(x), axis=1) & (t > 0)
+    return t[keep], x[keep]
 
 
 @pytest.fixture
@@ -221,18 +225,18 @@ class BusyLoop:
         self.proc.wait(10)
 
 
-def channel_energy(rig: Rig, t_start: float) -> tuple[np.ndarray, np.ndarray]:
+def channel_energy(bag, t_start: float) -> tuple[np.ndarray, np.ndarray]:
     """(stamps [s], energy [J]) into the channel since t_start, at its two ports, from what
     the arms measured and were sent (not from the teleop's own observers): the feedback force
     the MTM was sent (held until the next) on its measured tip's motion; the PSM's measured
     contact force on the motion of its servo_cp, scaled by force_scale / scale. Work on
     displacements, not power on sampled velocities: across a stalled simulator's gap in its
     samples the displacement is still exact."""
-    t_v, x = series(rig, "/MTMR/measured_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
-    t_c, f = series(rig, "/MTMR/spatial/servo_cf", lambda m: cv.wrench_vector(m.wrench)[:3])
+    t_v, x = series(bag, "/MTMR/measured_cp", "position")
+    t_c, f = series(bag, "/MTMR/spatial/servo_cf", "force")
     assert t_v.size and t_c.size, "no MTM pose or feedback received"
-    t_p, p = series(rig, "/PSM1/servo_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
-    t_e, f_e = series(rig, "/PSM1/spatial/measured_cf", lambda m: cv.wrench_vector(m.wrench)[:3])
+    t_p, p = series(bag, "/PSM1/servo_cp", "position")
+    t_e, f_e = series(bag, "/PSM1/spatial/measured_cf", "force")
 
     def held(t_from, x, t_to):
         k = np.searchsorted(t_from, t_to, side="right") - 1
@@ -327,14 +331,23 @@ def test_force_feedback_contact_is_felt_and_stable(
     rig.until(lambda: any("feedback dropped" in e for e in rig.errors), 5.0, "the drop")
     rig.spin(0.2)
     release(rig)
+    rig.spin(0.2)
+    for node in [*procs, recorder]:  # every node exits cleanly; the bag is then complete
+        node.interrupt()
+    for node in [*procs, recorder]:
+        assert node.stop() == 0, node.output()
+    from dvrk_impedance.bags.reader import read_bag
 
-    t_f, f_psm = series(rig, "/PSM1/spatial/measured_cf", lambda m: cv.wrench_vector(m.wrench))
-    t_c, f_mtm = series(rig, "/MTMR/spatial/servo_cf", lambda m: cv.wrench_vector(m.wrench))
-    t_vm, v_mtm = series(rig, "/MTMR/measured_cv", lambda m: cv.twist_vector(m.twist)[:3])
-    t_vp, v_psm = series(rig, "/PSM1/measured_cv", lambda m: cv.twist_vector(m.twist)[:3])
-    assert np.all(np.isfinite(f_mtm)), "a non-finite wrench reached the MTM"
-    contact = np.linalg.norm(f_psm[:, :3], axis=1)
-    felt = np.interp(t_f, t_c, np.linalg.norm(f_mtm[:, :3], axis=1))
+    recorded = read_bag(bag)
+    assert np.all(np.isfinite(recorded.topic("/MTMR/spatial/servo_cf").force)), (
+        "a non-finite wrench reached the MTM"
+    )
+    t_f, f_psm = series(recorded, "/PSM1/spatial/measured_cf", "force")
+    t_c, f_mtm = series(recorded, "/MTMR/spatial/servo_cf", "force")
+    t_vm, v_mtm = series(recorded, "/MTMR/measured_cv", "linear")
+    t_vp, v_psm = series(recorded, "/PSM1/measured_cv", "linear")
+    contact = np.linalg.norm(f_psm, axis=1)
+    felt = np.interp(t_f, t_c, np.linalg.norm(f_mtm, axis=1))
     touching = (t_f > t_start) & (contact > TOUCH)
     assert touching.any(), f"the PSM never met the block (peak {contact.max():.3g} N)"
     t_touch = t_f[touching][0]
@@ -348,7 +361,7 @@ def test_force_feedback_contact_is_felt_and_stable(
     energy = 0.5 * speed**2 + 0.5 * np.interp(t_vm, t_vp, np.linalg.norm(v_psm, axis=1)) ** 2
     late = energy[(t_vm > t_end - 0.8) & (t_vm < t_end)]  # pressing, at rest on it
     settle = energy[(t_vm > t_touch) & (t_vm < t_touch + 0.8)]
-    t_w, channel = channel_energy(rig, t_start)
+    t_w, channel = channel_energy(recorded, t_start)
     t_w, channel = t_w[t_w < t_end], channel[t_w < t_end]
     pushing = (t_vm > t_start) & (t_vm < t_end)
     figures = {
@@ -369,7 +382,7 @@ def test_force_feedback_contact_is_felt_and_stable(
         "energy_peak_after_contact": float(energy[t_vm > t_touch].max()),
         "energy_late_max": float(late.max()),
         "energy_late_p95": float(np.quantile(late, 0.95)),
-        "psm_lag_s": psm_lag(rig, t_start + 0.3, t_touch),
+        "psm_lag_s": psm_lag(recorded, t_start + 0.3, t_touch),
     }
     print(json.dumps(figures, indent=1))
     if os.environ.get("TELEOP_FIGURE"):
@@ -414,10 +427,6 @@ def test_force_feedback_contact_is_felt_and_stable(
     else:
         return  # the bag and its analysis are the undelayed run's claim
 
-    for node in [*procs, recorder]:
-        node.interrupt()
-    for node in [*procs, recorder]:
-        assert node.stop() == 0, node.output()
     report = subprocess.run(
         [*console_script("dvrk-analyze"), str(bag), "--json"],
         capture_output=True,
@@ -429,11 +438,11 @@ def test_force_feedback_contact_is_felt_and_stable(
     assert set(arms) == {"MTMR", "PSM1"}, report.stdout[:2000]
 
 
-def psm_lag(rig: Rig, t0: float, t1: float) -> float:
+def psm_lag(bag, t0: float, t1: float) -> float:
     """[s] how far the PSM's measured tip runs behind its servo_cp between t0 and t1 (free
     motion): the distance to the command over the command's speed, median."""
-    t_c, p_c = series(rig, "/PSM1/servo_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
-    t_m, p_m = series(rig, "/PSM1/measured_cp", lambda m: cv.pose_matrix(m.pose)[:3, 3])
+    t_c, p_c = series(bag, "/PSM1/servo_cp", "position")
+    t_m, p_m = series(bag, "/PSM1/measured_cp", "position")
     keep = (t_m > t0) & (t_m < t1)
     if keep.sum() < 10 or t_c.size < 10:
         return float("nan")
