@@ -332,9 +332,16 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client):
     c.wait_state(n_states, lambda s: s.is_busy, "the move running")
     c.state_command("disable")
     c.wait(lambda: c.states[-1].state == "DISABLED" and not c.states[-1].is_busy, "DISABLED")
-    n = len(c.history["measured_js"])
-    c.wait(lambda: len(c.history["measured_js"]) > n + 300, "300 states disabled", 60)
-    Q = np.array([m.position for _, m in c.history["measured_js"][n + 100 :]])
+    # Judged on the simulator's clock (stamps), not on how many states this process took:
+    # the brake stops the move within 0.2 s (simulated), then holds for 0.5 s.
+    braked = stamp(c.states[-1]) + 0.2
+
+    def braked_states() -> np.ndarray:
+        return np.array([m.position for _, m in c.history["measured_js"] if stamp(m) >= braked])
+
+    c.wait(lambda: stamp(c.last["measured_js"]) > braked + 0.5, "0.7 s disabled", 60)
+    Q = braked_states()
+    assert len(Q) > 100, f"{len(Q)} states in 0.5 s disabled"
     assert np.abs(Q - Q[0]).max() < 1e-3, "disabled: the arm stays put"
 
 
