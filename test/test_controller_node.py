@@ -320,7 +320,7 @@ def test_out_of_bounds_at_start_up_is_refused_with_the_reason(ros_domain):
         assert "Traceback" not in run.stderr, run.stderr
 
 
-def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_node, peer):
+def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_node, peer, tmp_path):
     """As on a real dVRK arm: the arm starts DISABLED; the controller enables and homes it,
     commands only once it is ENABLED and homed, turns the arm's own gravity compensation off
     (it adds its own), and stops when the arm leaves ENABLED, saying so."""
@@ -345,9 +345,11 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
     peer.spin_until(
         lambda: node.count_publishers("/MTMR/servo_jf") > 0, 60.0, "the controller", (ctl,)
     )
+    bag = tmp_path / "sim.mcap"  # the simulator's own record: every state and command
     sim = start_node(
-        "dvrk-sim", robot="mtm", mode="lockstep", initial_joint_positions=list(home + 0.05)
-    )
+        "dvrk-sim", robot="mtm", mode="lockstep", initial_joint_positions=list(home + 0.05),
+        record=str(bag),
+    )  # fmt: skip
     peer.spin_until(lambda: watch.commands, 60.0, "the controller's first servo_jf", (sim, ctl))
     # The arm started DISABLED (dvrk-sim's default) and 0.05 rad off home; only the
     # controller talks to it, so an ENABLED, homed arm at home is its handshake's doing.
@@ -361,15 +363,7 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
     assert last.state == "ENABLED" and last.is_homed and not last.is_busy, last
     assert gravity and gravity[-1].data is False  # the controller adds gravity: the arm not
     # Homed: the arm was driven to its home pose before the controller took over.
-    t0 = watch.commands[0]
-    watch.until(t0, (sim, ctl))
-    # The state the first command answered (its stamp is that state's), or, when this test's
-    # queue dropped it on a busy machine, the last one before: the arm still holding home
-    # itself. A later one would show the arm already floating on the controller's gravity,
-    # drifting at its homing's last speed (a CI run judged one 0.0203 rad off so).
-    q_first = [q for t, q in watch.states if t <= t0][-1]
-    assert np.max(np.abs(q_first - home)) < 0.02, q_first - home  # it started 0.05 rad off
-    watch.until(watch.t + 1.0, (sim, ctl))
+    watch.until(watch.commands[0] + 1.0, (sim, ctl))
     assert not watch.errors, watch.errors
 
     msg = StringStamped(string="disable")
@@ -389,6 +383,22 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
 
     peer.spin_until(quiet_for_a_second, 10.0, "a second without commands", (sim, ctl))
     assert len(watch.commands) <= n + QOS.depth, (n, len(watch.commands))
+
+    # The state the controller's first command answered (its stamp is that state's), from
+    # the simulator's record (this test's own subscription may match the simulator late, or
+    # drop states on a busy machine): the arm at home, held there by its homing. A later one
+    # would show the arm already floating on the controller's gravity, drifting at its
+    # homing's last speed (a CI run judged one 0.0203 rad off so).
+    from dvrk_impedance.bags.reader import read_bag
+
+    sim.interrupt()
+    assert sim.stop() == 0, sim.output()
+    record = read_bag(bag)
+    states, t0 = record.topic("/MTMR/measured_js"), record.topic("/MTMR/servo_jf").stamp[0]
+    k = int(np.argmin(np.abs(states.stamp - t0)))
+    assert abs(states.stamp[k] - t0) < 1e-6, "the first command answers a recorded state"
+    q_first = states.position[k, : len(home)]
+    assert np.max(np.abs(q_first - home)) < 0.02, q_first - home  # it started 0.05 rad off
 
 
 def test_first_command_answers_a_state_sampled_after_the_ready_report(start_node, peer):

@@ -405,19 +405,27 @@ def test_applied_wrench_pushes_tip_and_reset(robots, start_sim, controller, tmp_
 
 
 def run_sequence(start_sim, controller, robot, sig):
-    """A lockstep run of a fixed command law; returns the states."""
+    """A lockstep run of a fixed command law of the state's stamp; returns the first 1000
+    states. The first state comes again until this side's answer reaches the simulator (so
+    no run starts unanswered): its repeats, the same state, are counted once."""
     sim = start_sim(robot="kuka", mode="lockstep", initial_joint_positions=KUKA_BENT)
     c = controller("KUKA")
 
     def policy(msg):
-        k = len(c.states)
+        k = msg.header.stamp.sec * 1000 + msg.header.stamp.nanosec // 1_000_000  # [ms]
         q = np.array(msg.position)
         tau = robot.gravity(q) + 2.0 * np.sin(0.01 * k + np.arange(len(q)))
         return [servo(msg.header.stamp, msg.name, tau)]
 
+    def distinct():
+        first = {}
+        for state in c.states:
+            first.setdefault(state[0], state)
+        return list(first.values())
+
     c.start(policy)
-    c.steps(1000)
-    states = list(c.states[:1000])
+    c.spin_until(lambda: len(distinct()) >= 1000, 30.0, "1000 states")
+    states = distinct()[:1000]
     assert sim.stop(sig) == 0
     c.close()
     return states
