@@ -128,9 +128,12 @@ class Controller:
 
     def _on_state(self, msg):
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        self.states.append(
-            (stamp, np.array(msg.position), np.array(msg.velocity), np.array(msg.effort))
-        )
+        # In lockstep the first state comes again until an answer reaches the simulator (no
+        # run starts unanswered): each repeat is answered, the state counted once.
+        if not (self.states and self.states[-1][0] == stamp):
+            self.states.append(
+                (stamp, np.array(msg.position), np.array(msg.velocity), np.array(msg.effort))
+            )
         self.pending += self.policy(msg) if self.policy else []
         if self.pending and self.pub_jf.get_subscription_count():
             for answer in self.pending:
@@ -406,8 +409,7 @@ def test_applied_wrench_pushes_tip_and_reset(robots, start_sim, controller, tmp_
 
 def run_sequence(start_sim, controller, robot, sig):
     """A lockstep run of a fixed command law of the state's stamp; returns the first 1000
-    states. The first state comes again until this side's answer reaches the simulator (so
-    no run starts unanswered): its repeats, the same state, are counted once."""
+    states."""
     sim = start_sim(robot="kuka", mode="lockstep", initial_joint_positions=KUKA_BENT)
     c = controller("KUKA")
 
@@ -417,15 +419,9 @@ def run_sequence(start_sim, controller, robot, sig):
         tau = robot.gravity(q) + 2.0 * np.sin(0.01 * k + np.arange(len(q)))
         return [servo(msg.header.stamp, msg.name, tau)]
 
-    def distinct():
-        first = {}
-        for state in c.states:
-            first.setdefault(state[0], state)
-        return list(first.values())
-
     c.start(policy)
-    c.spin_until(lambda: len(distinct()) >= 1000, 30.0, "1000 states")
-    states = distinct()[:1000]
+    c.steps(1000)
+    states = list(c.states[:1000])
     assert sim.stop(sig) == 0
     c.close()
     return states
