@@ -151,6 +151,7 @@ def bench_realtime(
             topic = data.topic(f"/{ARM}/error")
             errors = [(t, m.data) for t, m in zip(topic.t, topic.messages, strict=True)]
         js_stamps, jf_stamps = set(js.stamp.tolist()), jf.stamp.tolist()
+        js_wall = js.stamp
         js_t, jf_t = js.t, jf.t
     # The window: the last `seconds` of the run, once the controller answers.
     t_end = jf_t[-1]
@@ -166,6 +167,10 @@ def bench_realtime(
     trips = [e for t, e in errors if "watchdog" in e and t0 <= t <= t_end]
     after = sum("watchdog" in e for t, e in errors if t > t_end)
     print(f"  watchdog trips after the controller stopped (the watchdog's job): {after}")
+    if record == "sim":  # log times simulated, stamps the wall clock: who went silent
+        for t, e in errors:
+            if "watchdog" in e and t0 <= t <= t_end:
+                print(f"  trip at {t:.3f} s: {trip_cause(js_t, js_wall, t)}")
     return {
         "window": window,
         "answer_rate": answered / window,
@@ -177,6 +182,23 @@ def bench_realtime(
         "servo_jf_sim": int(received[-1]) if received else None,
         "sim_log": [s for s in texts["sim"].splitlines() if "realtime:" in s][-1:],
     }
+
+
+def trip_cause(js_t, js_wall, t: float, timeout: float = 0.030) -> str:
+    """Which side stalled before a watchdog trip at simulated time t, from the simulator's
+    own record: the wall-clock span (stamps) of the states it published in the last
+    `timeout` of simulated time. Much shorter than the timeout: the simulator ran those
+    periods at once, catching up after a stall of its own; about as long: it ran on time
+    and the controller's answers stopped."""
+    k = (js_t > t - timeout) & (js_t <= t)
+    if np.count_nonzero(k) < 2:
+        return "no states recorded before it"
+    span = float(js_wall[k][-1] - js_wall[k][0])
+    side = "the simulator caught up after its own stall" if span < timeout / 2 else (
+        "the controller's answers stopped"
+    )  # fmt: skip
+    gap = float(np.diff(js_wall[(js_t > t - 0.2) & (js_t <= t)]).max())
+    return f"{side} (states' wall span {span * 1e3:.1f} ms, largest gap {gap * 1e3:.1f} ms)"
 
 
 def main() -> int:
