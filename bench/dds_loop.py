@@ -185,20 +185,20 @@ def bench_realtime(
 
 
 def trip_cause(js_t, js_wall, t: float, timeout: float = 0.030) -> str:
-    """Which side stalled before a watchdog trip at simulated time t, from the simulator's
-    own record: the wall-clock span (stamps) of the states it published in the last
-    `timeout` of simulated time. Much shorter than the timeout: the simulator ran those
-    periods at once, catching up after a stall of its own; about as long: it ran on time
-    and the controller's answers stopped."""
+    """What the simulator's own record shows before a watchdog trip at simulated time t: the
+    wall-clock span (stamps) of the states it published in the last `timeout` of simulated
+    time (under `timeout`: it ran faster than real time there, catching up after falling
+    behind; about `timeout`: on time, and the controller's answers stopped) and the largest
+    wall-clock gap between its states in the last 0.2 s simulated."""
     k = (js_t > t - timeout) & (js_t <= t)
     if np.count_nonzero(k) < 2:
         return "no states recorded before it"
     span = float(js_wall[k][-1] - js_wall[k][0])
-    side = "the simulator caught up after its own stall" if span < timeout / 2 else (
-        "the controller's answers stopped"
-    )  # fmt: skip
     gap = float(np.diff(js_wall[(js_t > t - 0.2) & (js_t <= t)]).max())
-    return f"{side} (states' wall span {span * 1e3:.1f} ms, largest gap {gap * 1e3:.1f} ms)"
+    return (
+        f"the last {timeout * 1e3:.0f} ms simulated took {span * 1e3:.1f} ms of wall clock, "
+        f"largest gap {gap * 1e3:.1f} ms"
+    )
 
 
 def main() -> int:
