@@ -96,15 +96,13 @@ def start_node(tmp_path, ros_domain):
 
     def start(name, *args, env=None, domain=None, **params):
         log = tmp_path / f"{name}-{len(started)}.log"
-        args = [*args, *ros_args(**params)] if params else list(args)
+        args = [*args, *ros_args(**params)]
         node = NodeProcess(name, args, domain or ros_domain, log, env=env)
         started.append(node)
         return node
 
     yield start
-    for node in started:
-        node.interrupt()
-    codes = [node.stop() for node in started]
+    codes = NodeProcess.stop_together(started)
     for node, code in zip(started, codes, strict=True):
         assert code == 0, f"{node.name} exited with {code}:\n{node.output()}"
 

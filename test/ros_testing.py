@@ -26,6 +26,10 @@ def console_script(name: str) -> list[str]:
 
 
 def ros_args(**params) -> list[str]:
+    """`--ros-args -p name:=value ...`; nothing without params (not every executable takes
+    ROS arguments: dvrk-record's own parser refuses them)."""
+    if not params:
+        return []
     args = ["--ros-args"]
     for name, value in params.items():
         if isinstance(value, bool):
@@ -71,6 +75,13 @@ class NodeProcess:
                     f"{self.name} did not stop on {sig!r}: {self.output()}"
                 ) from None
         return self.proc.returncode
+
+    @staticmethod
+    def stop_together(nodes) -> list[int]:
+        """Stop nodes at once (each shuts down while the others do); their exit codes."""
+        for node in nodes:
+            node.interrupt()
+        return [node.stop() for node in nodes]
 
     def output(self, tail: int = 3000) -> str:
         return self.log.read_text()[-tail:] if self.log.exists() else ""

@@ -391,7 +391,6 @@ def test_handshake_enables_homes_then_commands_and_stops_when_disabled(start_nod
     # homing's last speed (a CI run judged one 0.0203 rad off so).
     from dvrk_impedance.bags.reader import read_bag
 
-    sim.interrupt()
     assert sim.stop() == 0, sim.output()
     record = read_bag(bag)
     states, t0 = record.topic("/MTMR/measured_js"), record.topic("/MTMR/servo_jf").stamp[0]

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_testing import console_script
+from ros_testing import NodeProcess, console_script
 from test_teleop import Rig, start_rig
 
 from dvrk_impedance.ros import conversions as cv
@@ -332,10 +332,9 @@ def test_force_feedback_contact_is_felt_and_stable(
     rig.spin(0.2)
     release(rig)
     rig.spin(0.2)
-    for node in [*procs, recorder]:  # every node exits cleanly; the bag is then complete
-        node.interrupt()
-    for node in [*procs, recorder]:
-        assert node.stop() == 0, node.output()
+    nodes = [*procs, recorder]  # every node exits cleanly; the bag is then complete
+    for node, code in zip(nodes, NodeProcess.stop_together(nodes), strict=True):
+        assert code == 0, node.output()
     from dvrk_impedance.bags.reader import read_bag
 
     recorded = read_bag(bag)
