@@ -209,7 +209,11 @@ class Simulator:
                 self._recorded.add(id(publisher))
 
     def record(self, publisher_or_topic, msg) -> None:
-        if self.recording is not None:
+        """Write msg if its topic is part of the record: a topic named, or a publisher the
+        record has (`recorded`); the others are published only (e.g. setpoint_js)."""
+        if self.recording is not None and (
+            isinstance(publisher_or_topic, str) or id(publisher_or_topic) in self._recorded
+        ):
             self.recording.write(publisher_or_topic, msg, self.world.time_ns)
 
     def stamp_ns(self, t_ns: int) -> int:

@@ -7,7 +7,7 @@ from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
 
 from dvrk_impedance.bags import cdr
 
@@ -50,13 +50,17 @@ def string():
     return String(data="warning " * rng.randint(0, 3))
 
 
+def boolean():
+    return Bool(data=rng.random() < 0.5)
+
+
 def clock():
     m = Clock()
     m.clock.sec, m.clock.nanosec = rng.randint(0, 99), rng.randint(0, 999_999_999)
     return m
 
 
-MAKERS = [joint_state, pose_stamped, twist_stamped, wrench_stamped, string, clock]
+MAKERS = [joint_state, pose_stamped, twist_stamped, wrench_stamped, string, boolean, clock]
 
 
 @pytest.mark.parametrize("make", MAKERS, ids=[m.__name__ for m in MAKERS])

@@ -245,9 +245,10 @@ def _sine_errors(c, q0) -> np.ndarray:
     return np.degrees(np.array(errors))
 
 
-def test_moves_servo_cp_and_bad_input(start_node, arm_client):
+def test_moves_servo_cp_and_bad_input(start_node, arm_client, tmp_path):
     c = arm_client
-    sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True)
+    bag = tmp_path / "sim.mcap"  # the simulator's own record: every state it published
+    sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True, record=str(bag))
     c.connect(sim)
     c.wait(lambda: c.clock is not None and "measured_cp" in c.last, "/clock and measured_cp")
     c.enable_and_home()
@@ -320,29 +321,44 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client):
         send()
         c.said(words, n, words)
     n = len(c.errors)
-    c.joints("move_jp", goal)
-    c.joints("move_jp", q0)  # while the first runs: refused
+    c.joints("move_jp", q0)  # back home: 0.3 rad
+    c.joints("move_jp", goal)  # while the first runs: refused
     c.said("a move is running", n, "the second move's refusal")
     n_states = len(c.states)
     c.state_command("enable")  # changes nothing, still answered
     c.wait_state(n_states, lambda s: s.state == "ENABLED", "the answer to enable")
     assert sim.running()
 
-    # disable stops all motion (here: the running move).
+    # disable stops all motion: sent while the move runs at speed (a third of the way in),
+    # judged on the simulator's own record (this process's queue drops states under load).
     c.wait_state(n_states, lambda s: s.is_busy, "the move running")
-    c.state_command("disable")
+    start = c.q()
+    span = np.abs(q0 - start).max()
+    c.wait(lambda: np.abs(c.q() - start).max() > span / 3, "a third of the move", 10)
+    n_states = c.state_command("disable")
     c.wait(lambda: c.states[-1].state == "DISABLED" and not c.states[-1].is_busy, "DISABLED")
-    # Judged on the simulator's clock (stamps), not on how many states this process took:
-    # the brake stops the move within 0.2 s (simulated), then holds for 0.5 s.
-    braked = stamp(c.states[-1]) + 0.2
+    disabled = stamp(next(s for s in c.states[n_states:] if s.state == "DISABLED"))
+    c.wait(lambda: stamp(c.last["measured_js"]) > disabled + REST[1], "disabled, at rest", 60)
+    assert sim.stop() == 0, sim.output()
+    from dvrk_impedance.bags.reader import read_bag
 
-    def braked_states() -> np.ndarray:
-        return np.array([m.position for _, m in c.history["measured_js"] if stamp(m) >= braked])
+    js = read_bag(bag).topic("/MTMR/measured_js")
+    t, Q = js.stamp, js.position
+    k = int(np.argmin(np.abs(t - disabled)))  # the state the brake holds (its stamp's)
+    speed = np.abs(Q[k] - Q[k - 10]).max() / (t[k] - t[k - 10])
+    assert speed > 0.05, f"{speed:.3f} rad/s when DISABLED: no move running (or it ran on)"
+    left = np.abs(q0 - Q[k]).max()
+    assert left > span / 4, f"disabled {left:.3f} rad before the move's end: too late"
+    rest = Q[(t >= disabled + REST[0]) & (t <= disabled + REST[1])]
+    assert len(rest) > 0.9 * (REST[1] - REST[0]) / 1e-3, f"{len(rest)} states recorded at rest"
+    assert np.ptp(rest, axis=0).max() < 1e-4, "disabled: the arm comes to rest"
+    stopped = np.abs(rest[0] - Q[k]).max()
+    assert stopped < 1e-3, f"disabled: at rest {stopped:.4f} rad from where the brake took it"
 
-    c.wait(lambda: stamp(c.last["measured_js"]) > braked + 0.5, "0.7 s disabled", 60)
-    Q = braked_states()
-    assert len(Q) > 10, f"{len(Q)} states in 0.5 s disabled"  # of 500 (this queue drops)
-    assert np.abs(Q - Q[0]).max() < 1e-3, "disabled: the arm stays put"
+
+# [s] after the DISABLED state: the brake (the joints' PD on where they were, with gravity
+# compensation) stops a move at 0.6-0.7 rad/s ringing up to 16 mrad, within 0.01 mrad by 1 s.
+REST = (1.0, 1.5)
 
 
 def test_servo_cf_accelerates_as_the_model_and_presses_a_wall(start_node, arm_client, tmp_path):

@@ -106,6 +106,10 @@ def _string(b: _Buffer, m) -> None:
     b.string(m.data)
 
 
+def _bool(b: _Buffer, m) -> None:
+    b.raw(struct.pack("<?", m.data))
+
+
 def _clock(b: _Buffer, m) -> None:
     b.raw(struct.pack("<iI", m.clock.sec, m.clock.nanosec))
 
@@ -173,6 +177,7 @@ WRITERS = {
     "geometry_msgs/msg/TwistStamped": _twist_stamped,
     "geometry_msgs/msg/WrenchStamped": _wrench_stamped,
     "std_msgs/msg/String": _string,
+    "std_msgs/msg/Bool": _bool,
     "rosgraph_msgs/msg/Clock": _clock,
     "tf2_msgs/msg/TFMessage": _tf_message,
     "visualization_msgs/msg/MarkerArray": _marker_array,
