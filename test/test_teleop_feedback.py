@@ -1,12 +1,11 @@
 """The teleoperation scenario with force feedback, over real DDS in realtime: a scripted hand
 (a steady push on /MTMR/sim/applied_wrench, its damping the held MTM's own) moves the MTM;
-the PSM follows
-at the scale into a static block (config/scenes/psm_box.yaml); the feedback wrench on the MTM
-rises with the PSM's contact force, the MTM slows, and the coupled loop comes to rest, with
-dvrk-teleop's `delay` added each way (0, 150 and 300 ms, 150 ms beside a busy loop, 150 ms
-without the layer, which must fail; DVRK_TELEOP_SWEEP=1 adds the rest) through its passivity
-layer. The undelayed run records both arms into one bag that one dvrk-analyze run
-reports.
+the PSM follows at the scale into a static block (config/scenes/psm_box.yaml); the feedback
+wrench on the MTM rises with the PSM's contact force, the MTM slows, and the coupled loop
+comes to rest, with dvrk-teleop's `delay` added each way (0 ms, 150 ms beside a busy loop,
+150 ms without the layer, which must fail; DVRK_TELEOP_SWEEP=1 adds the rest) through its
+passivity layer; the press at 150 and 300 ms also in lockstep. The undelayed run records
+both arms into one bag that one dvrk-analyze run reports.
 
 Compared: what the PSM simulator measured (spatial/measured_cf) with what the teleop sent the
 MTM (spatial/servo_cf); each simulator's own tip velocity; the contact peak against the same
@@ -30,13 +29,15 @@ from dvrk_impedance.ros import conversions as cv
 
 SCENE = str(Path(__file__).resolve().parents[1] / "config/scenes/psm_box.yaml")
 HAND_F = 0.5  # [N] the hand's push down the MTM's -z (its damping: HAND_JOINT_DAMPING)
-PUSH = 4.0  # [s] in lockstep: the free hand's speed is HAND_F / hand_damping = 5 cm/s, contact
-# after ~0.8 s. Over DDS the push lasts until PRESS [s] after the contact (stamps): when the
-# push's first message lands and how fast a loaded simulator gets there varies by a second.
-# Delayed, 10 round trips longer: the overshoot's return (the excess feedback pushing the MTM
-# back against the hand) is paced by the energy the PSM's side gives back, one round trip late
-# (a CI run beside the busy loop was still returning at 3 cm/s 3.2 s after the touch).
+# The push: the free hand's speed is HAND_F / hand_damping = 5 cm/s, the touch ~0.8 s after it
+# began. Over DDS it lasts until PRESS [s] after the touch (stamps): when the push's first
+# message lands and how fast a loaded simulator gets there varies by a second. Delayed, 10
+# round trips longer: the overshoot's return (the excess feedback pushing the MTM back against
+# the hand) is paced by the energy the PSM's side gives back, one round trip late (a CI run
+# beside the busy loop was still returning at 3 cm/s 3.2 s after the touch). In lockstep it
+# lasts as long: REACH + PRESS + 20 delay.
 PRESS = 3.2
+REACH = 1.2  # [s] the push's start to (a little after) the touch
 TOUCH = 1.0  # [N] the contact force that counts as touching
 FORCE_SCALE, SCALE = 0.1, 0.2  # the teleop's (SCALE its default)
 PERIOD = 0.01  # [s] the teleop's (the simulators publish their state at 100 Hz)
@@ -46,6 +47,17 @@ RECORDED = [
     for arm in ("MTMR", "PSM1")
     for t in ("measured_cp", "setpoint_cp", "measured_cv", "spatial/measured_cf")
 ] + ["/MTMR/spatial/servo_cf", "/PSM1/servo_cp"]
+
+# (one-way delay [s], a CPU-heavy process alongside, the passivity layer): every suite runs
+# 0 ms (the undelayed claims and the bag's analysis), 150 ms beside the busy loop (delay and
+# load at once) and 150 ms without the layer (which must fail): one DDS check each, the delays
+# themselves in lockstep (below, and the teleop_delay scenario's in-process runs, on and off).
+# DVRK_TELEOP_SWEEP=1 adds 50, 150 and 300 ms alone and 0 and 300 ms beside the busy loop.
+CASES = [(0.0, False, True), (0.15, True, True), (0.15, False, False)]
+if os.environ.get("DVRK_TELEOP_SWEEP"):
+    CASES += [(0.05, False, True), (0.15, False, True), (0.3, False, True)]
+    CASES += [(0.0, True, True), (0.3, True, True)]
+PRESSED = [0.15, 0.3] + [0.05] * bool(os.environ.get("DVRK_TELEOP_SWEEP"))
 
 
 # The operator's hand: a steady push HAND_F down the MTM's -z, through a damper. A real
@@ -79,15 +91,16 @@ class Lockstep:
     """The same contact in lockstep, in one process (experiments.teleop_inprocess), per
     one-way delay: the same push, the hand's damping as a Cartesian damper of the MTM's
     controller (hand_damping, acting at once), its orientation held, the same PSM arm, block,
-    scale, force_scale, max_force and teleop period; each delay's run once per module."""
+    scale, force_scale, max_force and teleop period, pressing as long as over DDS; each
+    delay's run once per module."""
 
     def __init__(self, folder: Path, held: Path):
         self.folder, self.held, self.runs = folder, held, {}
 
-    def __call__(self, delay: float, push: float = PUSH) -> dict:
-        if (delay, push) not in self.runs:
-            self.runs[delay, push] = self._run(delay, push)
-        return self.runs[delay, push]
+    def __call__(self, delay: float) -> dict:
+        if delay not in self.runs:
+            self.runs[delay] = self._run(delay, REACH + PRESS + 20 * delay)
+        return self.runs[delay]
 
     def _run(self, delay: float, push: float) -> dict:
         import yaml
@@ -127,7 +140,7 @@ def lockstep(tmp_path_factory, held_mtm) -> Lockstep:
     return Lockstep(tmp_path_factory.mktemp("lockstep"), held_mtm)
 
 
-@pytest.mark.parametrize("delay", [0.05, 0.15, 0.3])
+@pytest.mark.parametrize("delay", PRESSED)
 def test_in_lockstep_the_press_as_long_as_over_dds_comes_to_rest(lockstep, held_mtm, delay):
     """The DDS run's hand in lockstep, pressing as long as over DDS (PRESS + 20 delay after
     the touch, ~1.2 s after the push began), at each delay with the layer on: the peak within
@@ -135,7 +148,7 @@ def test_in_lockstep_the_press_as_long_as_over_dds_comes_to_rest(lockstep, held_
     (measured at its ports) never under -1 mJ, and at rest at the end (the tips' kinetic
     energy under 1e-7 J/kg: 0.45 mm/s). Without the contact damper the press at 150 ms
     cycled at 3-5 mm/s (1.2e-5 J/kg) and at 300 ms at up to 12 mm/s."""
-    run = lockstep(delay, 1.2 + PRESS + 20 * delay)
+    run = lockstep(delay)
     undelayed = lockstep(0.0)
     commanded = HAND_F / hand_damping(held_mtm)
     assert run["peak_contact_n"] <= 1.5 * undelayed["peak_contact_n"]
@@ -176,7 +189,7 @@ def push(rig: Rig, press: float) -> tuple[float, float]:
         k = [t for t, f in h if t > t0 and np.linalg.norm([f.x, f.y, f.z]) > TOUCH]
         return k[0] if k else np.inf
 
-    t0, deadline = stamp(), time.monotonic() + 5 * (PUSH + press)
+    t0, deadline = stamp(), time.monotonic() + 5 * (REACH + press)
     while stamp() < touched() + press and time.monotonic() < deadline:
         rig.push.publish(msg)
         rig.spin(0.1)
@@ -259,14 +272,6 @@ def channel_energy(bag, t_start: float) -> tuple[np.ndarray, np.ndarray]:
 # runs under normal scheduling 150 ms once did not settle (late kinetic energy 6.1e-4 against
 # 3.1e-4 J/kg) while the other worker's processes wound down.
 REALTIME_PRIORITY = int(os.environ.get("DVRK_TELEOP_PRIORITY", "50"))
-
-# (one-way delay [s], a CPU-heavy process alongside, the passivity layer): every suite runs
-# 0, 150 and 300 ms, 150 ms beside the busy loop and 150 ms without the layer (which must
-# fail); DVRK_TELEOP_SWEEP=1 adds 50 ms and 0 and 300 ms beside the busy loop.
-CASES = [(0.0, False, True), (0.15, False, True), (0.3, False, True), (0.15, True, True)]
-CASES += [(0.15, False, False)]
-if os.environ.get("DVRK_TELEOP_SWEEP"):
-    CASES += [(0.05, False, True), (0.0, True, True), (0.3, True, True)]
 
 
 @pytest.mark.wall_clock
