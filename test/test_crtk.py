@@ -27,6 +27,11 @@ QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
+# Subscribing to a latched topic: every message kept (a move's busy state and its end, taken
+# late by a loaded process, left only the end in a queue of one).
+LATCHED_ALL = QoSProfile(
+    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 MOVE_VELOCITY, MOVE_ACCELERATION = 1.0, 2.0  # [rad/s, rad/s^2] the simulator's defaults
 
 
@@ -68,7 +73,9 @@ class ArmClient:
         ):
             node.create_subscription(msg_type, f"{ns}/{topic}", self._keeper(topic), QOS)
         node.create_subscription(String, f"{ns}/error", lambda m: self.errors.append(m.data), QOS)
-        node.create_subscription(OperatingState, f"{ns}/operating_state", self._on_state, LATCHED)
+        node.create_subscription(
+            OperatingState, f"{ns}/operating_state", self._on_state, LATCHED_ALL
+        )
         node.create_subscription(Clock, "/clock", self._on_clock, QOS)
         self.pub = {}
         for topic, msg_type in (

@@ -22,7 +22,7 @@ from geometry_msgs.msg import PoseStamped, Quaternion, TwistStamped, WrenchStamp
 from ros_testing import console_script
 from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Bool, Empty, Float64, Float64MultiArray, String
-from test_crtk import LATCHED, QOS, ArmClient, planned_duration, pose_of
+from test_crtk import LATCHED, LATCHED_ALL, QOS, ArmClient, planned_duration, pose_of
 
 # What each class of dvrk_python 2.4 connects to under /<arm>/: (topic, type) it publishes
 # (the arm must subscribe) and subscribes (the arm must publish), and its services.
@@ -134,7 +134,7 @@ class DvrkClient(ArmClient):
             self.pub[topic] = node.create_publisher(msg_type, f"{ns}/{topic}", QOS)
         self.ratios: list[float] = []
         node.create_subscription(  # transient local: the latched value reaches it
-            Float64, f"{ns}/trajectory_j/ratio", lambda m: self.ratios.append(m.data), LATCHED
+            Float64, f"{ns}/trajectory_j/ratio", lambda m: self.ratios.append(m.data), LATCHED_ALL
         )
         for topic in ("jaw/measured_js", "jaw/setpoint_js"):
             node.create_subscription(JointState, f"{ns}/{topic}", self._keeper(topic), QOS)
@@ -343,7 +343,7 @@ def test_a_latched_state_command_sent_before_the_arm_is_there_is_taken(start_nod
     takes what a latched publisher sent before discovery, and nothing replays it later."""
     states = []
     node = peer.node
-    node.create_subscription(OperatingState, "/PSM1/operating_state", states.append, LATCHED)
+    node.create_subscription(OperatingState, "/PSM1/operating_state", states.append, LATCHED_ALL)
     latched = node.create_publisher(StringStamped, "/PSM1/state_command", LATCHED)
     latched.publish(StringStamped(string="enable"))  # no arm yet
     sim = start_node("dvrk-sim", robot="psm", arm="PSM1", use_sim_time=True)  # starts DISABLED
