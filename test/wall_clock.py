@@ -10,7 +10,8 @@ Two `flock` locks in a folder the workers share do it: every test holds the main
 while it runs (set-up and teardown included, so module fixtures count), a wall_clock test holds
 it exclusive. The turnstile in front keeps a waiting wall_clock test from being starved by the
 other worker's stream of short tests: it holds the turnstile while it waits, and every test
-passes the turnstile before it takes the main lock. Without xdist the locks are never contended.
+passes the turnstile before it takes the main lock. A worker's consecutive wall_clock tests
+keep the exclusive lock between them. Without xdist the locks are never contended.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ import fcntl
 import os
 import shutil
 import tempfile
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -40,23 +40,47 @@ def configure(config) -> None:
     )
 
 
-@contextmanager
-def alone(exclusive: bool):
-    """Hold the suite's main lock: exclusive (no other test runs) or shared (others may)."""
-    with open(_FOLDER / "turnstile", "a") as turnstile, open(_FOLDER / "main", "a") as main:
-        fcntl.flock(turnstile, fcntl.LOCK_EX)
+class _Hold:
+    """The suite's main lock, held by this worker: exclusive (no other test runs) or shared
+    (others may)."""
+
+    def __init__(self, exclusive: bool):
+        self.exclusive = exclusive
+        self.turnstile, self.main = open(_FOLDER / "turnstile", "a"), open(_FOLDER / "main", "a")
+        fcntl.flock(self.turnstile, fcntl.LOCK_EX)
         if exclusive:  # waits for the tests running now; new ones queue at the turnstile
-            fcntl.flock(main, fcntl.LOCK_EX)
-        fcntl.flock(turnstile, fcntl.LOCK_UN)
+            fcntl.flock(self.main, fcntl.LOCK_EX)
+        fcntl.flock(self.turnstile, fcntl.LOCK_UN)
         if not exclusive:
-            fcntl.flock(main, fcntl.LOCK_SH)
-        try:
-            yield
-        finally:
-            fcntl.flock(main, fcntl.LOCK_UN)
+            fcntl.flock(self.main, fcntl.LOCK_SH)
+
+    def release(self) -> None:
+        fcntl.flock(self.main, fcntl.LOCK_UN)
+        self.main.close()
+        self.turnstile.close()
+
+
+def _judged_on_the_wall_clock(item) -> bool:
+    return item is not None and item.get_closest_marker(MARKER) is not None
+
+
+_kept: list[_Hold] = []  # an exclusive hold kept for this worker's next wall_clock test
 
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_protocol(item, nextitem):
-    with alone(item.get_closest_marker(MARKER) is not None):
+    exclusive = _judged_on_the_wall_clock(item)
+    hold = _kept.pop() if _kept else None
+    if hold is None or hold.exclusive != exclusive:
+        if hold is not None:
+            hold.release()
+        hold = _Hold(exclusive)
+    try:
         return (yield)
+    finally:
+        # Consecutive wall_clock tests keep the lock: released in between, the other worker
+        # would start a test, which the next one would then wait for.
+        if exclusive and _judged_on_the_wall_clock(nextitem):
+            _kept.append(hold)
+        else:
+            hold.release()
