@@ -352,6 +352,47 @@ def test_bad_commands_rejected_and_watchdog(robots, start_sim, controller):
     assert c.states[-1][3].any()
 
 
+@pytest.mark.wall_clock
+def test_realtime_pace_clock_rate_and_watchdog(robots, start_sim, controller):
+    robot = robots["mtm"]
+    wall0 = time.time()
+    start_sim(robot="mtm")  # realtime is the default
+    c = controller()
+    clock, rate = [], []
+
+    def sim_time():  # simulated time is on /clock (the stamps are the ROS clock)
+        return clock[-1].clock.sec + clock[-1].clock.nanosec * 1e-9
+
+    def on_rate(m):  # each report with the wall and simulated times it arrived at
+        rate.append((time.monotonic(), sim_time() if clock else None, m.data))
+
+    c.node.create_subscription(Clock, "/clock", lambda m: clock.append(m), QOS)
+    c.node.create_subscription(Float64, "/MTMR/sim/rate", on_rate, QOS)
+    c.start(gravity_policy(robot))
+    c.steps(300)
+    c.spin_until(lambda: clock, 10, "/clock")
+    n = len(rate)
+    c.spin_until(lambda: len(rate) >= n + 2, 10, "two /MTMR/sim/rate reports")
+    # Over the window of the last report (between two reports, 1 s of wall time apart): the
+    # simulated time against the wall clock. Paced, never ahead of the wall clock (that is the
+    # wall-clock point here); a busy machine may hold it back, and then the rate it reports
+    # must say so (its own count of 1 ms steps against the test's clocks).
+    (w0, s0, _), (w1, s1, reported) = rate[-2], rate[-1]
+    measured = (s1 - s0) / (w1 - w0)
+    assert measured < 1.1, f"simulated time ran at {measured:.2f}x real time"
+    assert reported / 1000 == pytest.approx(measured, abs=0.15), (reported, measured)
+    assert clock and clock[-1].clock.sec * 10**9 + clock[-1].clock.nanosec > 0
+    # Realtime stamps are the ROS clock (wall time here), as the real arm's.
+    stamps = np.array([s[0] for s in c.states])
+    assert np.all(np.diff(stamps) > 0)
+    # (ordered against the test's wall clock, no bound: simulated time would be near 0)
+    assert wall0 < stamps[0] * 1e-9 < stamps[-1] * 1e-9 < time.time(), "stamped with wall clock"
+
+    c.policy = None
+    c.spin_until(lambda: any("watchdog" in e for e, _ in c.errors), 5, "the watchdog")
+    assert "no valid servo_jf for 30 ms" in next(e for e, _ in c.errors if "watchdog" in e)
+
+
 def test_applied_wrench_pushes_tip_and_reset(robots, start_sim, controller, tmp_path):
     robot = robots["mtm"]
     scene = tmp_path / "scene.yaml"
@@ -435,47 +476,6 @@ def test_lockstep_is_deterministic(robots, start_sim, controller):
         A, B = np.array([s[field] for s in a]), np.array([s[field] for s in b])
         assert np.array_equal(A, B), f"field {field} differs by {np.abs(A - B).max()}"
     assert np.abs(a[-1][1] - a[0][1]).max() > 0.01  # it did move
-
-
-@pytest.mark.wall_clock
-def test_realtime_pace_clock_rate_and_watchdog(robots, start_sim, controller):
-    robot = robots["mtm"]
-    wall0 = time.time()
-    start_sim(robot="mtm")  # realtime is the default
-    c = controller()
-    clock, rate = [], []
-
-    def sim_time():  # simulated time is on /clock (the stamps are the ROS clock)
-        return clock[-1].clock.sec + clock[-1].clock.nanosec * 1e-9
-
-    def on_rate(m):  # each report with the wall and simulated times it arrived at
-        rate.append((time.monotonic(), sim_time() if clock else None, m.data))
-
-    c.node.create_subscription(Clock, "/clock", lambda m: clock.append(m), QOS)
-    c.node.create_subscription(Float64, "/MTMR/sim/rate", on_rate, QOS)
-    c.start(gravity_policy(robot))
-    c.steps(300)
-    c.spin_until(lambda: clock, 10, "/clock")
-    n = len(rate)
-    c.spin_until(lambda: len(rate) >= n + 2, 10, "two /MTMR/sim/rate reports")
-    # Over the window of the last report (between two reports, 1 s of wall time apart): the
-    # simulated time against the wall clock. Paced, never ahead of the wall clock (that is the
-    # wall-clock point here); a busy machine may hold it back, and then the rate it reports
-    # must say so (its own count of 1 ms steps against the test's clocks).
-    (w0, s0, _), (w1, s1, reported) = rate[-2], rate[-1]
-    measured = (s1 - s0) / (w1 - w0)
-    assert measured < 1.1, f"simulated time ran at {measured:.2f}x real time"
-    assert reported / 1000 == pytest.approx(measured, abs=0.15), (reported, measured)
-    assert clock and clock[-1].clock.sec * 10**9 + clock[-1].clock.nanosec > 0
-    # Realtime stamps are the ROS clock (wall time here), as the real arm's.
-    stamps = np.array([s[0] for s in c.states])
-    assert np.all(np.diff(stamps) > 0)
-    # (ordered against the test's wall clock, no bound: simulated time would be near 0)
-    assert wall0 < stamps[0] * 1e-9 < stamps[-1] * 1e-9 < time.time(), "stamped with wall clock"
-
-    c.policy = None
-    c.spin_until(lambda: any("watchdog" in e for e, _ in c.errors), 5, "the watchdog")
-    assert "no valid servo_jf for 30 ms" in next(e for e, _ in c.errors if "watchdog" in e)
 
 
 def test_help_and_params_template_exit_0_without_a_node(tmp_path):
