@@ -208,13 +208,15 @@ class Simulator:
             if publisher is not None:
                 self._recorded.add(id(publisher))
 
-    def record(self, publisher_or_topic, msg) -> None:
+    def record(self, publisher_or_topic, msg, t_ns: int | None = None) -> None:
         """Write msg if its topic is part of the record: a topic named, or a publisher the
-        record has (`recorded`); the others are published only (e.g. setpoint_js)."""
+        record has (`recorded`); the others are published only (e.g. setpoint_js). Logged at
+        t_ns [ns] of simulated time (the time its content was sampled; default: now)."""
         if self.recording is not None and (
             isinstance(publisher_or_topic, str) or id(publisher_or_topic) in self._recorded
         ):
-            self.recording.write(publisher_or_topic, msg, self.world.time_ns)
+            at = self.world.time_ns if t_ns is None else t_ns
+            self.recording.write(publisher_or_topic, msg, at)
 
     def stamp_ns(self, t_ns: int) -> int:
         """The header stamp of a state sampled at simulated time t_ns: the ROS clock in
@@ -227,20 +229,25 @@ class Simulator:
     def command(self, verb: str, apply, *args, **kwargs) -> bool:
         """Apply one command to the arm under the lock; a refusal is reported on error (the
         dVRK's convention) and changes nothing. Returns whether it was applied."""
+        at = None
         try:
             with self.lock:
                 apply(*args, **kwargs)
+                at = self.world.time_ns
             ok = True
         except Refused as exc:
             self.error(str(exc), f"refused:{verb}")
             ok = False
-        self.deliver()
+        self.deliver(at)
         return ok
 
-    def deliver(self) -> None:
-        """Hand what the arm said (state changes, goals, faults) to the adapters."""
+    def deliver(self, at: int | None = None) -> None:
+        """Hand what the arm said (state changes, goals, faults) to the adapters, with the
+        simulated time [ns] it said it at: `at` (a command's, taken as it was applied: the
+        physics may run periods before this), else now."""
         with self.lock:
             outbox, self.core.outbox = self.core.outbox, []
+            at = self.world.time_ns if at is None else at
         if not outbox:
             return
         for kind, text in outbox:
@@ -249,7 +256,7 @@ class Simulator:
         for adapter in self.adapters:
             on_arm = getattr(adapter, "on_arm", None)
             if on_arm is not None:
-                on_arm(outbox)
+                on_arm(outbox, at)
 
     # --- reporting ----------------------------------------------------------------------
 

@@ -1,10 +1,12 @@
 """Our CDR bytes are the DDS wire bytes: published by rclpy, taken raw, compared."""
 
 import random
+from pathlib import Path
 
 import pytest
+from crtk_msgs.msg import OperatingState
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
@@ -12,6 +14,9 @@ from std_msgs.msg import Bool, String
 from dvrk_impedance.bags import cdr
 
 rng = random.Random(3)
+OPERATING_STATE = (
+    Path(__file__).resolve().parents[1] / "interfaces/crtk_msgs/msg/OperatingState.msg"
+)
 
 
 def joint_state():
@@ -54,6 +59,13 @@ def boolean():
     return Bool(data=rng.random() < 0.5)
 
 
+def operating_state():
+    m = OperatingState(state=rng.choice(["DISABLED", "ENABLED", "FAULT", ""]))
+    m.is_homed, m.is_busy = rng.random() < 0.5, rng.random() < 0.5
+    m.header.stamp.sec, m.header.frame_id = rng.randint(0, 99), "MTMR"[: rng.randint(0, 4)]
+    return m
+
+
 def clock():
     m = Clock()
     m.clock.sec, m.clock.nanosec = rng.randint(0, 99), rng.randint(0, 999_999_999)
@@ -61,6 +73,7 @@ def clock():
 
 
 MAKERS = [joint_state, pose_stamped, twist_stamped, wrench_stamped, string, boolean, clock]
+MAKERS += [operating_state]
 
 
 @pytest.mark.parametrize("make", MAKERS, ids=[m.__name__ for m in MAKERS])
@@ -79,6 +92,9 @@ def test_serialize_equals_the_dds_wire_bytes(peer, make):
         assert cdr.serialize(msg) == wire
     # And a strict reader takes them: rosbags' own decoder and encoder give the bytes back.
     typestore = get_typestore(Stores.ROS2_JAZZY)
+    typestore.register(
+        get_types_from_msg(OPERATING_STATE.read_text(), "crtk_msgs/msg/OperatingState")
+    )
     for msg in sent:
         data, msg_type = cdr.serialize(msg), cdr.message_type(msg)
         assert typestore.serialize_cdr(typestore.deserialize_cdr(data, msg_type), msg_type) == data

@@ -337,30 +337,39 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client, tmp_path):
     assert sim.running()
 
     # disable stops all motion: sent while the move runs at speed (a third of the way in),
-    # judged on the simulator's own record (this process's queue drops states under load).
+    # judged on the simulator's own record (this process's queue drops states under load), by
+    # its log times: the simulated time each state was sampled at (the stamps are the node's
+    # clock in realtime, /clock as the simulator received it: several states share one).
     c.wait_state(n_states, lambda s: s.is_busy, "the move running")
     start = c.q()
     span = np.abs(q0 - start).max()
     c.wait(lambda: np.abs(c.q() - start).max() > span / 3, "a third of the move", 10)
     n_states = c.state_command("disable")
     c.wait(lambda: c.states[-1].state == "DISABLED" and not c.states[-1].is_busy, "DISABLED")
-    disabled = stamp(next(s for s in c.states[n_states:] if s.state == "DISABLED"))
-    c.wait(lambda: stamp(c.last["measured_js"]) > disabled + REST[1], "disabled, at rest", 60)
+    later = stamp(c.states[-1]) + REST[1] + 0.2
+    c.wait(lambda: stamp(c.last["measured_js"]) > later, "disabled, at rest", 60)
     assert sim.stop() == 0, sim.output()
     from dvrk_impedance.bags.reader import read_bag
 
-    js = read_bag(bag).topic("/MTMR/measured_js")
-    t, Q = js.stamp, js.position
-    k = int(np.argmin(np.abs(t - disabled)))  # the state the brake holds (its stamp's)
+    record = read_bag(bag)
+    js, states = record.topic("/MTMR/measured_js"), record.topic("/MTMR/operating_state")
+    moving = max(k for k, m in enumerate(states.messages) if m.is_busy)  # the move's
+    disabled = next(t for t, m in zip(states.t[moving:], states.messages[moving:], strict=True)
+                    if m.state == "DISABLED")  # fmt: skip
+    t, Q = js.t, js.position
+    # The brake holds the arm where its last period saw it: the state a period before.
+    k = int(np.argmin(np.abs(t - disabled))) - 1
+    assert abs(t[k + 1] - disabled) < 1e-6, "a state recorded at the DISABLED state's time"
     speed = np.abs(Q[k] - Q[k - 10]).max() / (t[k] - t[k - 10])
     assert speed > 0.05, f"{speed:.3f} rad/s when DISABLED: no move running (or it ran on)"
     left = np.abs(q0 - Q[k]).max()
     assert left > span / 4, f"disabled {left:.3f} rad before the move's end: too late"
     rest = Q[(t >= disabled + REST[0]) & (t <= disabled + REST[1])]
-    assert len(rest) > 0.9 * (REST[1] - REST[0]) / 1e-3, f"{len(rest)} states recorded at rest"
+    assert len(rest) > 0.99 * (REST[1] - REST[0]) / 1e-3, f"{len(rest)} states recorded at rest"
     assert np.ptp(rest, axis=0).max() < 1e-4, "disabled: the arm comes to rest"
     stopped = np.abs(rest[0] - Q[k]).max()
-    assert stopped < 1e-3, f"disabled: at rest {stopped:.4f} rad from where the brake took it"
+    # (a brake holding 98 % of gravity rests 0.24 mrad off; this one 7 urad, still ringing)
+    assert stopped < 1e-4, f"disabled: at rest {stopped:.2e} rad from where the brake took it"
 
 
 # [s] after the DISABLED state: the brake (the joints' PD on where they were, with gravity

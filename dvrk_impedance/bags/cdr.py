@@ -110,6 +110,12 @@ def _bool(b: _Buffer, m) -> None:
     b.raw(struct.pack("<?", m.data))
 
 
+def _operating_state(b: _Buffer, m) -> None:
+    b.header(m.header)
+    b.string(m.state)
+    b.raw(struct.pack("<??", m.is_homed, m.is_busy))
+
+
 def _clock(b: _Buffer, m) -> None:
     b.raw(struct.pack("<iI", m.clock.sec, m.clock.nanosec))
 
@@ -178,6 +184,7 @@ WRITERS = {
     "geometry_msgs/msg/WrenchStamped": _wrench_stamped,
     "std_msgs/msg/String": _string,
     "std_msgs/msg/Bool": _bool,
+    "crtk_msgs/msg/OperatingState": _operating_state,
     "rosgraph_msgs/msg/Clock": _clock,
     "tf2_msgs/msg/TFMessage": _tf_message,
     "visualization_msgs/msg/MarkerArray": _marker_array,

@@ -99,6 +99,7 @@ class CrtkAdapter(StatePublisher):
 
         node, ns = self.sim.node, self.sim.ns
         self.pub_state = node.create_publisher(OperatingState, f"{ns}/operating_state", _latched())
+        self.sim.recorded(f"{ns}/operating_state", "crtk_msgs/msg/OperatingState", self.pub_state)
         self.msg_state = OperatingState()
         # state_command from both kinds of publisher: the dVRK's Python client publishes it
         # latched, at once, and waits for the state to change; a volatile subscription alone
@@ -310,16 +311,16 @@ class CrtkAdapter(StatePublisher):
 
     # --- reports from the arm -----------------------------------------------------------
 
-    def on_arm(self, outbox) -> None:
-        """What the arm said: state changes (operating_state), goals (goal_reached), the
-        trajectory ratio (trajectory_j/ratio)."""
+    def on_arm(self, outbox, t_ns: int) -> None:
+        """What the arm said at simulated time t_ns [ns]: state changes (operating_state),
+        goals (goal_reached), the trajectory ratio (trajectory_j/ratio)."""
         for kind, payload in outbox:
             if kind == "goal_reached":
                 self.publish_goal_reached(payload)
             elif kind == "ratio":
                 self.publish_ratio(payload)
         if any(kind == "state" for kind, _ in outbox):
-            self.publish_operating_state()
+            self.publish_operating_state(t_ns)
 
     def publish_ratio(self, ratio: float) -> None:
         self.pub_ratio.publish(self._Float64(data=float(ratio)))

@@ -42,6 +42,7 @@ class StatePublisher:
         # read and sent as one (filling one message), or a stale read could be sent last and
         # stay the latched state.
         self._state_lock = threading.Lock()
+        self._state_ns = 0  # [ns] simulated time of the state sent last
         node, ns, qos = sim.node, sim.ns, sim.qos
         self._Bool = Bool
         topics = {
@@ -213,7 +214,9 @@ class StatePublisher:
         self.pubs["goal_reached"].publish(msg)
         self.sim.record(self.pubs["goal_reached"], msg)
 
-    def publish_operating_state(self) -> None:
+    def publish_operating_state(self, t_ns: int | None = None) -> None:
+        """The arm's state, stamped with t_ns [ns], the simulated time of its change (now
+        if None)."""
         pub = getattr(self, "pub_state", None)
         if pub is None:
             return
@@ -222,11 +225,18 @@ class StatePublisher:
             with self.sim.lock:
                 msg.state = core.state.value
                 msg.is_homed, msg.is_busy = bool(core.is_homed), bool(core.is_busy)
-                t_ns = self.sim.world.time_ns
+                now = self.sim.world.time_ns
+            # Never before the state sent last (read later, it is the newer: the latched
+            # stream stays in time order), unless a reset took the clock back since.
+            t_ns = now if t_ns is None else t_ns
+            if self._state_ns <= now:
+                t_ns = max(t_ns, self._state_ns)
+            self._state_ns = t_ns
             # On the states' clock (simulated time in lockstep): a controller tells the states
             # sampled before a change from those after it.
             cv.set_stamp(msg.header, self.sim.stamp_ns(t_ns))
             pub.publish(msg)
+            self.sim.record(pub, msg, t_ns)
 
 
 def _type_name(msg_class) -> str:
