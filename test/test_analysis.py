@@ -249,6 +249,24 @@ def test_step_response_not_settled_reports_none():
     assert response["settling_time_s"] is None
 
 
+def test_a_setpoint_that_never_overlaps_the_tip_leaves_tracking_unavailable(tmp_path):
+    """A short bag whose setpoint_cp is stamped after its last measured_cp (one seen from
+    dvrk-teleop-sim, 2 s after homing): the report says why there is no tracking error."""
+    path = tmp_path / "apart.mcap"
+    with BagWriter(path) as bag:
+        for topic in ("/PSM1/measured_cp", "/PSM1/setpoint_cp"):
+            bag.add_topic(topic, "geometry_msgs/msg/PoseStamped")
+        for i in range(50):
+            t = 0.01 * i
+            bag.write("/PSM1/measured_cp", pose_cdr(t, (0.0, 0.0, -0.1)), _stamp(t)[1])
+            bag.write("/PSM1/setpoint_cp", pose_cdr(t + 0.6, (0.0, 0.0, -0.1)), _stamp(t)[1] + 1)
+    arm = analyze.analyze(read_bag(path))["arms"]["PSM1"]
+    assert arm["tracking"] is None
+    assert arm["unavailable"]["tracking"] == (
+        "/PSM1/setpoint_cp and the measured tip never overlap in time"
+    )
+
+
 def test_plots_are_written(run_bag, tmp_path):
     paths = plots.analysis_plots(read_bag(run_bag), tmp_path / "plots")
     names = sorted(Path(p).name for p in paths)

@@ -207,8 +207,15 @@ def arm_report(tr: Trace, **params: Any) -> dict[str, Any]:
     if not events and tr.q.size:
         events.append({"event": "hold", "model": "drift from the first state",
                        "joint_drift_rad": joint_drift(tr)})  # fmt: skip
+    # The target at the tip's samples (interpolated within its span): none where they never
+    # overlap in time (a short bag's setpoint_cp stamped after its last measured_cp).
+    tracked = has_target and bool(np.isfinite(tr.error).all(axis=1).any())
     if not has_target:
         unavailable["tracking"] = "no setpoint_cp (controller/ or the arm's) in the bag"
+    elif not tracked:
+        unavailable["tracking"] = (
+            f"{tr.sources['target']} and the measured tip never overlap in time"
+        )
     if topic is None:
         unavailable["pushes"] = (
             "no sim/applied_wrench in the bag (its measured_cf is the scene's contact)"
@@ -235,7 +242,7 @@ def arm_report(tr: Trace, **params: Any) -> dict[str, Any]:
         "duration_s": float(tr.time[-1]),
         "force_source": {"topic": topic, "what": what},
         "params": p,
-        "tracking": _tracking(tr.error) if has_target else None,
+        "tracking": _tracking(tr.error) if tracked else None,
         "velocity_noise_m_s": noise,
         "objects_moved_m": {
             name: float(np.nanmax(np.linalg.norm(pos - pos[0], axis=1)))
