@@ -232,16 +232,15 @@ def test_mtm_connects_as_dvrk_arm_mtm_and_ecm_moves_relatively_ratio_and_servo_c
     assert slow == pytest.approx(planned_duration(0.3) * np.sqrt(2.0), rel=0.05)  # short move
 
     # Bad input, refused on error naming the field; nothing applied. The setpoint is read by
-    # its own stamps: its queue trailed measured_cp's on a loaded machine (a move's last
-    # setpoints arrived 0.1 s of simulated time late).
-    def setpoint_after(t: float) -> np.ndarray:
-        def at(msg) -> float:
-            return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    # its own stamps after the move's done state: measured_cp's queue, and setpoint_js's,
+    # trailed on a loaded machine (a move's last setpoints, 6e-6 rad short, read as "held").
+    done = max(_stamp(s) for s in c.states if not s.is_busy)
 
-        c.wait(lambda: at(c.last["setpoint_js"]) > t, f"a setpoint_js after {t:.3f} s", 30)
+    def setpoint_after(t: float) -> np.ndarray:
+        c.wait(lambda: _stamp(c.last["setpoint_js"]) > t, f"a setpoint_js after {t:.3f} s", 30)
         return np.array(c.last["setpoint_js"].position)
 
-    held = setpoint_after(c.t() + 0.1)
+    held = setpoint_after(done + 0.1)
     for send, words in (
         (lambda: c.pub["trajectory_j/set_ratio"].publish(Float64(data=1.5)), "data 1.5"),
         (lambda: c.joints("move_jr", [3.0, 0, 0, 0, 0, 0, 0]), "move_jr refused: outer_yaw"),
@@ -250,7 +249,7 @@ def test_mtm_connects_as_dvrk_arm_mtm_and_ecm_moves_relatively_ratio_and_servo_c
         n = len(c.errors)
         send()
         c.said(words, n, words)
-    np.testing.assert_allclose(setpoint_after(c.t() + 0.3), held, atol=1e-6)
+    np.testing.assert_allclose(setpoint_after(_stamp(c.last["setpoint_js"]) + 0.3), held, atol=1e-6)
     assert c.ratios[-1] == 0.5 and len(c.ratios) == n_ratio + 1
 
     # servo_ci, 200 N/m along z and nothing in x/y: 2 N along z deflects 10 mm.
