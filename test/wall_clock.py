@@ -45,7 +45,6 @@ class _Hold:
     (others may)."""
 
     def __init__(self, exclusive: bool):
-        self.exclusive = exclusive
         self.turnstile, self.main = open(_FOLDER / "turnstile", "a"), open(_FOLDER / "main", "a")
         fcntl.flock(self.turnstile, fcntl.LOCK_EX)
         if exclusive:  # waits for the tests running now; new ones queue at the turnstile
@@ -70,11 +69,8 @@ _kept: list[_Hold] = []  # an exclusive hold kept for this worker's next wall_cl
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     exclusive = _judged_on_the_wall_clock(item)
-    hold = _kept.pop() if _kept else None
-    if hold is None or hold.exclusive != exclusive:
-        if hold is not None:
-            hold.release()
-        hold = _Hold(exclusive)
+    # A kept hold is exclusive, and kept only when this item is a wall_clock test.
+    hold = _kept.pop() if _kept else _Hold(exclusive)
     try:
         return (yield)
     finally:
