@@ -266,9 +266,8 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client, tmp_path):
     def stamp(msg) -> float:
         return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
-    def move(topic, target, distance):
-        """Send a move; its duration in simulated time, from the operating_state stamps
-        (the sim runs with use_sim_time: stamps are simulated time, whatever the load)."""
+    def move(topic, target):
+        """Send a move and wait for its end; its duration is judged on the record below."""
         before, n_states = len(c.history["goal_reached"]), len(c.states)
         if topic == "move_jp":
             c.joints(topic, target)
@@ -277,17 +276,11 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client, tmp_path):
         c.wait(lambda: len(c.history["goal_reached"]) > before, f"{topic} goal_reached", 60)
         assert c.history["goal_reached"][before][1].data is True
         c.wait(lambda: not c.states[-1].is_busy, "is_busy false")
-        states = c.states[n_states:]
-        busy = next((s for s in states if s.is_busy), None)
-        assert busy is not None, "is_busy while it moves"
-        done = next(s for s in states if stamp(s) >= stamp(busy) and not s.is_busy)
-        took = stamp(done) - stamp(busy)
-        assert took <= 1.1 * planned_duration(distance), (took, planned_duration(distance))
-        return took
+        assert any(s.is_busy for s in c.states[n_states:]), "is_busy while it moves"
 
-    took = move("move_jp", goal, 0.3)
-    assert took > 0.9 * planned_duration(0.3)  # it did interpolate
+    move("move_jp", goal)
     c.wait(lambda: np.abs(c.q() - goal).max() < 2e-3, "the arm at the move_jp goal", 5)
+    moves = [("move_jp", 0.3)]
 
     # move_cp: 3 cm along y; the joint distance comes from the arm's inverse kinematics.
     T = c.cp()
@@ -299,8 +292,8 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client, tmp_path):
     future = c.ik.call_async(request)
     c.wait(future.done, "the inverse kinematics answer")
     assert future.result().result, future.result().message
-    distance = float(np.abs(np.array(future.result().jp) - c.q()).max())
-    move("move_cp", T, distance)
+    moves.append(("move_cp", float(np.abs(np.array(future.result().jp) - c.q()).max())))
+    move("move_cp", T)
     c.wait(lambda: np.linalg.norm(c.cp()[:3, 3] - T[:3, 3]) < 1e-3, "the tip at the goal", 5)
 
     # servo_cp holds a pose within 1 mm and 1 degree.
@@ -353,7 +346,18 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client, tmp_path):
 
     record = read_bag(bag)
     js, states = record.topic("/MTMR/measured_js"), record.topic("/MTMR/operating_state")
-    moving = max(k for k, m in enumerate(states.messages) if m.is_busy)  # the move's
+    # Each move's duration in simulated time, busy to done (a state's log time is when the
+    # arm changed; header stamps in realtime are the node's lagging clock): the last busy
+    # spans are move_jp, move_cp and the disabled move.
+    busy = np.array([m.is_busy for m in states.messages])
+    starts = np.flatnonzero(busy[1:] & ~busy[:-1]) + 1
+    ends = np.flatnonzero(~busy[1:] & busy[:-1]) + 1
+    assert len(starts) >= 3 and len(ends) == len(starts), (starts, ends)
+    for (topic, distance), a, b in zip(moves, starts[-3:-1], ends[-3:-1], strict=True):
+        took, planned = states.t[b] - states.t[a], planned_duration(distance)
+        # (the arm's profile to a period: 0.949 s for 0.949, 0.573 for 0.572 measured)
+        assert abs(took - planned) < 0.03 * planned + 2e-3, (topic, took, planned)
+    moving = ends[-1] - 1  # the move's last busy state
     disabled = next(t for t, m in zip(states.t[moving:], states.messages[moving:], strict=True)
                     if m.state == "DISABLED")  # fmt: skip
     t, Q = js.t, js.position
