@@ -65,6 +65,7 @@ WorldLayout world_layout(std::uintptr_t model, std::uintptr_t data, int n_subste
                          const std::vector<int>& object_bodies, const std::vector<bool>& distal,
                          bool can_touch, const Eigen::Matrix3d& R_wb, const Vec3& p_wb,
                          const Vec& effort_limits) {
+  disable_step_timers();
   WorldLayout w;
   w.m = reinterpret_cast<const mjModel*>(model);
   w.d = reinterpret_cast<mjData*>(data);

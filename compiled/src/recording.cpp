@@ -7,10 +7,9 @@ namespace dvrk {
 
 namespace {
 template <typename T>
-void put(std::vector<std::uint8_t>& out, T value) {  // little endian, as MCAP and CDR LE
-  const auto at = out.size();
-  out.resize(at + sizeof(T));
-  std::memcpy(out.data() + at, &value, sizeof(T));
+std::uint8_t* put(std::uint8_t* at, T value) {  // little endian, as MCAP and CDR LE
+  std::memcpy(at, &value, sizeof(T));
+  return at + sizeof(T);
 }
 }  // namespace
 
@@ -33,13 +32,18 @@ void record_message(Recording& out, MessageTemplate& t, long long log_ns, long l
   out.channel.push_back(t.channel);
   out.log_time.push_back(log_ns);
   // Message: opcode, length, channel u16, sequence u32, log_time u64, publish_time u64, data
-  put<std::uint8_t>(out.records, 0x05);
-  put<std::uint64_t>(out.records, 2 + 4 + 8 + 8 + t.bytes.size());
-  put<std::uint16_t>(out.records, static_cast<std::uint16_t>(t.channel));
-  put<std::uint32_t>(out.records, t.sequence++);
-  put<std::uint64_t>(out.records, static_cast<std::uint64_t>(log_ns));
-  put<std::uint64_t>(out.records, static_cast<std::uint64_t>(log_ns));
-  out.records.insert(out.records.end(), t.bytes.begin(), t.bytes.end());
+  // (one resize per record: growing it field by field zero-filled and copied it in pieces)
+  const std::size_t length = 2 + 4 + 8 + 8 + t.bytes.size();
+  const std::size_t start = out.records.size();
+  out.records.resize(start + 1 + 8 + length);
+  std::uint8_t* at = out.records.data() + start;
+  at = put<std::uint8_t>(at, 0x05);
+  at = put<std::uint64_t>(at, length);
+  at = put<std::uint16_t>(at, static_cast<std::uint16_t>(t.channel));
+  at = put<std::uint32_t>(at, t.sequence++);
+  at = put<std::uint64_t>(at, static_cast<std::uint64_t>(log_ns));
+  at = put<std::uint64_t>(at, static_cast<std::uint64_t>(log_ns));
+  std::memcpy(at, t.bytes.data(), t.bytes.size());
 }
 
 }  // namespace dvrk

@@ -37,6 +37,8 @@ bool contact_wrench(const WorldLayout& w, Vec6& total) {
 }
 }  // namespace
 
+void disable_step_timers() { mjcb_time = nullptr; }
+
 bool step_world(const WorldLayout& w, WorldState& s) {
   const mjModel* m = w.m;
   mjData* d = w.d;

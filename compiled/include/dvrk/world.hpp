@@ -39,6 +39,11 @@ struct WorldState {
   Vec6 cf_w = Vec6::Zero();  // contact wrench on the distal bodies, world axes, about the tip
 };
 
+// MuJoCo's profiler (mjData.timer) reads the clock around every stage of a step while
+// mjcb_time is set, and the library sets it by default: nothing here reads those timers, so
+// the compiled step turns them off, process-wide (4 % of an in-process period, in clock reads).
+void disable_step_timers();
+
 // Advance one control period; false if the state went non-finite or huge (no reset here:
 // the caller resets and reports, as World.step does).
 bool step_world(const WorldLayout& w, WorldState& s);
