@@ -228,6 +228,44 @@ void acceleration_bias(const RobotModelImpl& m, RobotDataImpl& d, const Vec& q_f
   for (int k = 0; k < m.ip.size(); ++k) d.bias[m.ip[k]] = bp[k];
 }
 
+// C v + g (Newton-Euler with a = 0, the base accelerating against gravity) into data.nle, in
+// world axes on what crba left: the placements oMi and the joints' world motion subspaces J
+// (every joint here has one dof). pinocchio::nonLinearEffects would compute each joint's
+// placement again (its sincos, two SE3 products); with a_gf and v at the origin the recursion
+// needs none: a joint's subspace moves with its body, so its rate is v_parent x S qdot.
+void bias_forces(const pin::Model& model, pin::Data& data, const Vec& v) {
+  data.ov[0].setZero();
+  data.oa_gf[0] = -model.gravity;
+  for (pin::JointIndex i = 1; i < static_cast<pin::JointIndex>(model.njoints); ++i) {
+    const pin::JointIndex parent = model.parents[i];
+    const int k = model.idx_vs[i];
+    const pin::Motion Sv(data.J.col(k) * v[k]);
+    data.ov[i] = data.ov[parent] + Sv;
+    data.oa_gf[i] = data.oa_gf[parent] + data.ov[parent].cross(Sv);
+    const pin::Inertia Y = data.oMi[i].act(model.inertias[i]);
+    data.of[i] = Y * data.oa_gf[i] + data.ov[i].cross(Y * data.ov[i]);
+  }
+  for (pin::JointIndex i = static_cast<pin::JointIndex>(model.njoints) - 1; i > 0; --i) {
+    const int k = model.idx_vs[i];
+    data.nle[k] = data.J.col(k).dot(data.of[i].toVector());
+    const pin::JointIndex parent = model.parents[i];
+    if (parent > 0) data.of[parent] += data.of[i];
+  }
+}
+
+// The classical acceleration of a point p (world) on joint i's body (a = 0), world axes:
+// its spatial acceleration at p plus omega x its velocity (getFrameClassicalAcceleration, LWA).
+Vec6 classical_bias_acceleration(const pin::Model& model, const pin::Data& data,
+                                 pin::JointIndex i, const Vec3& p) {
+  const pin::Motion a = data.oa_gf[i] + model.gravity;
+  const pin::Motion& v = data.ov[i];
+  Vec6 out;
+  out.head<3>() = a.linear() + a.angular().cross(p) +
+                  v.angular().cross(v.linear() + v.angular().cross(p));
+  out.tail<3>() = a.angular();
+  return out;
+}
+
 // q_full (and v_full, bias) of actuated (q, v); d.S valid for the non-serial couplings.
 void couple(const RobotModelImpl& m, RobotData& out, const VecIn& q, const VecIn* v) {
   RobotDataImpl& d = *out.impl;
@@ -287,15 +325,14 @@ void compute_terms(const RobotModel& model, RobotData& out, const VecIn& q, cons
   // momentum map's columns on the way) and the bias forces C v + g. computeAllTerms does it in
   // one but also forms dJ, the momentum map's derivative and the energies, never read here.
   pin::crba(m.model, data, out.q_full, pin::Convention::WORLD);
-  pin::nonLinearEffects(m.model, data, out.q_full, d.v_full);
+  bias_forces(m.model, data, d.v_full);
   // g = -Ag_lin^T g0 (computeAllTerms' own formula): Ag's linear rows are each subtree's mass
   // times its centre of mass' velocity per unit joint rate.
   data.g.noalias() = -data.Ag.topRows<3>().transpose() * m.model.gravity.linear();
-  // The tip joint's bias acceleration (a = 0): the bias pass leaves a_gf = a - iXo g0.
-  const pin::JointIndex tip = m.model.frames[m.ee].parentJoint;
-  data.a[tip] = data.a_gf[tip] + data.oMi[tip].actInv(m.model.gravity);
-  t.oMee = pin::updateFramePlacement(m.model, data, m.ee).toHomogeneousMatrix();
-  t.Jdot_v = pin::getFrameClassicalAcceleration(m.model, data, m.ee, LWA).toVector();
+  const pin::SE3& oMee = pin::updateFramePlacement(m.model, data, m.ee);
+  t.oMee = oMee.toHomogeneousMatrix();
+  t.Jdot_v = classical_bias_acceleration(m.model, data, m.model.frames[m.ee].parentJoint,
+                                         oMee.translation());
   data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
   d.Jframe.setZero();
   pin::getFrameJacobian(m.model, data, m.ee, LWA, d.Jframe);
