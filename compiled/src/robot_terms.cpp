@@ -4,7 +4,6 @@
 #include <Eigen/QR>
 #include <Eigen/SparseCore>
 #include <cmath>
-#include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
@@ -36,6 +35,8 @@ struct RobotModelImpl {
   Mat P;
   Eigen::SparseMatrix<double> P_sparse;  // P's nonzeros (a parallelogram: a few beside a selection)
   Vec c, spring_k, spring_q_eq, q_full_start;
+  std::vector<Vec3> axis;       // per joint (0: the universe), as the joint model has it
+  std::vector<bool> prismatic;  // per joint: prismatic, else revolute
   bool springs = false;
   int n = 0;
 };
@@ -72,7 +73,11 @@ RobotModel make_robot_model(const RobotSpec& spec) {
   pin::Model& model = impl->model;
   model.name = spec.name;
   model.gravity = pin::Motion(spec.gravity, Vec3::Zero());
+  impl->axis.assign(1, Vec3::Zero());
+  impl->prismatic.assign(1, false);
   for (const JointSpec& j : spec.joints) {
+    impl->axis.push_back(j.axis);
+    impl->prismatic.push_back(j.prismatic);
     pin::JointIndex id;
     if (j.prismatic) {
       id = model.addJoint(j.parent, pin::JointModelPrismaticUnaligned(j.axis), se3(j.placement), j.name);
@@ -228,28 +233,64 @@ void acceleration_bias(const RobotModelImpl& m, RobotDataImpl& d, const Vec& q_f
   for (int k = 0; k < m.ip.size(); ++k) d.bias[m.ip[k]] = bp[k];
 }
 
-// C v + g (Newton-Euler with a = 0, the base accelerating against gravity) into data.nle, in
-// world axes on what crba left: the placements oMi and the joints' world motion subspaces J
-// (every joint here has one dof). pinocchio::nonLinearEffects would compute each joint's
-// placement again (its sincos, two SE3 products); with a_gf and v at the origin the recursion
-// needs none: a joint's subspace moves with its body, so its rate is v_parent x S qdot.
-void bias_forces(const pin::Model& model, pin::Data& data, const Vec& v) {
+// One pass over the tree for what crba and nonLinearEffects give (data.oMi, the joints' world
+// subspaces data.J, M with the armature, the momentum map data.Ag, C v + g in data.nle):
+// Pinocchio's two passes each compute every joint's placement (its sincos, two SE3 products)
+// through the joint variant and form M's rows by dynamic-size block products, which on a
+// 7-9 joint arm cost more than the arithmetic. Every joint here has one dof, a revolute or
+// prismatic one about `axis` (make_robot_model adds no other). Forward: placements, subspaces
+// and world inertias, with Newton-Euler's velocities, bias accelerations (a = 0, the base
+// accelerating against gravity) and forces at the world origin (a subspace moves with its
+// body: its rate is v_parent x S qdot); backward: composite inertias, M and the joint forces.
+void tree_terms(const RobotModelImpl& m, pin::Data& data, const Vec& q, const Vec& v) {
+  const pin::Model& model = m.model;
+  const auto n = static_cast<pin::JointIndex>(model.njoints);
   data.ov[0].setZero();
   data.oa_gf[0] = -model.gravity;
-  for (pin::JointIndex i = 1; i < static_cast<pin::JointIndex>(model.njoints); ++i) {
+  for (pin::JointIndex i = 1; i < n; ++i) {
     const pin::JointIndex parent = model.parents[i];
     const int k = model.idx_vs[i];
+    const pin::SE3& jMi = model.jointPlacements[i];
+    pin::SE3& liMi = data.liMi[i];
+    const Vec3& axis = m.axis[i];
+    if (m.prismatic[i]) {
+      liMi.rotation() = jMi.rotation();
+      liMi.translation() = jMi.translation() + jMi.rotation() * (axis * q[model.idx_qs[i]]);
+    } else {
+      Eigen::Matrix3d R;
+      pin::toRotationMatrix(axis, q[model.idx_qs[i]], R);
+      liMi.rotation().noalias() = jMi.rotation() * R;
+      liMi.translation() = jMi.translation();
+    }
+    pin::SE3& oMi = data.oMi[i];
+    oMi = parent > 0 ? data.oMi[parent] * liMi : liMi;
+    const Vec3 along = oMi.rotation() * axis;
+    if (m.prismatic[i]) {
+      data.J.col(k) << along, Vec3::Zero();
+    } else {
+      data.J.col(k) << oMi.translation().cross(along), along;
+    }
+    data.oinertias[i] = oMi.act(model.inertias[i]);
+    data.oYcrb[i] = data.oinertias[i];
     const pin::Motion Sv(data.J.col(k) * v[k]);
     data.ov[i] = data.ov[parent] + Sv;
     data.oa_gf[i] = data.oa_gf[parent] + data.ov[parent].cross(Sv);
-    const pin::Inertia Y = data.oMi[i].act(model.inertias[i]);
+    const pin::Inertia& Y = data.oinertias[i];
     data.of[i] = Y * data.oa_gf[i] + data.ov[i].cross(Y * data.ov[i]);
   }
-  for (pin::JointIndex i = static_cast<pin::JointIndex>(model.njoints) - 1; i > 0; --i) {
+  for (pin::JointIndex i = n - 1; i > 0; --i) {
     const int k = model.idx_vs[i];
+    const pin::Motion S(data.J.col(k));
+    data.Ag.col(k) = (data.oYcrb[i] * S).toVector();
+    // M's row k over the subtree of i (contiguous from k; its columns are formed already)
+    for (int c = k; c < k + data.nvSubtree[i]; ++c) data.M(k, c) = data.J.col(k).dot(data.Ag.col(c));
+    data.M(k, k) += model.armature[k];
     data.nle[k] = data.J.col(k).dot(data.of[i].toVector());
     const pin::JointIndex parent = model.parents[i];
-    if (parent > 0) data.of[parent] += data.of[i];
+    if (parent > 0) {
+      data.oYcrb[parent] += data.oYcrb[i];
+      data.of[parent] += data.of[i];
+    }
   }
 }
 
@@ -321,11 +362,9 @@ void compute_terms(const RobotModel& model, RobotData& out, const VecIn& q, cons
   Terms& t = out.terms;
   couple(m, out, q, &v);
   const bool projected = m.coupling != Coupling::serial;
-  // Two passes, only what the period reads: crba (placements, joint Jacobians, M, and the
-  // momentum map's columns on the way) and the bias forces C v + g. computeAllTerms does it in
-  // one but also forms dJ, the momentum map's derivative and the energies, never read here.
-  pin::crba(m.model, data, out.q_full, pin::Convention::WORLD);
-  bias_forces(m.model, data, d.v_full);
+  // One pass, only what the period reads (computeAllTerms does one too but also forms dJ, the
+  // momentum map's derivative and the energies, never read here).
+  tree_terms(m, data, out.q_full, d.v_full);
   // g = -Ag_lin^T g0 (computeAllTerms' own formula): Ag's linear rows are each subtree's mass
   // times its centre of mass' velocity per unit joint rate.
   data.g.noalias() = -data.Ag.topRows<3>().transpose() * m.model.gravity.linear();
