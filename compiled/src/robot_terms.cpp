@@ -236,8 +236,8 @@ void acceleration_bias(const RobotModelImpl& m, RobotDataImpl& d, const Vec& q_f
 // One pass over the tree for what crba and nonLinearEffects give (data.oMi, the joints' world
 // subspaces data.J, M with the armature, the momentum map data.Ag, C v + g in data.nle):
 // Pinocchio's two passes each compute every joint's placement (its sincos, two SE3 products)
-// through the joint variant and form M's rows by dynamic-size block products, which on a
-// 7-9 joint arm cost more than the arithmetic. Every joint here has one dof, a revolute or
+// through the joint variant, and crba forms M's rows by dynamic-size block products, which on
+// a 7-9 joint arm cost more than the arithmetic. Every joint here has one dof, a revolute or
 // prismatic one about `axis` (make_robot_model adds no other). Forward: placements, subspaces
 // and world inertias, with Newton-Euler's velocities, bias accelerations (a = 0, the base
 // accelerating against gravity) and forces at the world origin (a subspace moves with its
