@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from conftest import new_domain
 from geometry_msgs.msg import PoseStamped, WrenchStamped
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_testing import Peer, console_script, run_at_once, stamp_seconds
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -185,6 +185,59 @@ def test_stale_state_stops_commanding_and_says_so(start_node, peer):
     peer.spin_until(lambda: watch.errors, 10.0, "the controller's stale-state error", (ctl,))
     assert "no measured_js" in watch.errors[0] and "stopped commanding" in watch.errors[0]
     assert len(watch.commands) == n_commands
+
+
+@pytest.mark.wall_clock
+def test_a_clock_catching_up_with_the_states_is_not_a_stale_state(start_node, peer):
+    """On simulated time the node's clock (its /clock subscription) can trail the states it
+    receives on a loaded machine, then catch up at once (a CI run: the lockstep answered every
+    state, yet the controller stopped commanding). The test plays the arm: a state stamped
+    80 ms ahead of the clock, then the clock 20 ms past it (no stale state), then 120 ms past
+    it with no state since (stale)."""
+    from crtk_msgs.msg import OperatingState
+    from rosgraph_msgs.msg import Clock
+
+    robot = load("mtm")
+    ctl = start_node("dvrk-controller", robot="mtm", mode="gravity", **SIM_TIME)
+    watch = Watch(peer, "MTMR")
+    node = peer.node
+    clock = node.create_publisher(Clock, "/clock", QOS)
+    states = node.create_publisher(JointState, "/MTMR/measured_js", QOS)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)  # fmt: skip
+    ready = OperatingState(state="ENABLED", is_homed=True, is_busy=False)
+    ready.header.stamp.sec = 1
+    node.create_publisher(OperatingState, "/MTMR/operating_state", latched).publish(ready)
+
+    def tick(t):
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = int(t), round((t % 1) * 1e9)
+        clock.publish(msg)
+
+    def state(t):
+        msg = JointState(name=list(robot.joint_names), position=[float(x) for x in robot.home],
+                         velocity=[0.0] * robot.nv, effort=[0.0] * robot.nv)  # fmt: skip
+        msg.header.stamp.sec, msg.header.stamp.nanosec = int(t), round((t % 1) * 1e9)
+        states.publish(msg)
+
+    def answered(t):
+        return any(abs(stamp - t) < 1e-9 for stamp in watch.commands)
+
+    deadline = time.monotonic() + 60.0
+    while not answered(1.0):  # until the controller has matched and answers
+        assert ctl.running() and time.monotonic() < deadline, "no answer to the first state"
+        tick(1.0)
+        state(1.0)
+        peer.executor.spin_once(timeout_sec=0.05)
+    state(1.08)  # the clock trails: still at 1.0
+    peer.spin_until(lambda: answered(1.08), 5.0, "the answer to the state ahead", (ctl,))
+    tick(1.1)  # caught up: 20 ms past the newest state
+    wait = time.monotonic() + 0.3
+    peer.spin_until(lambda: time.monotonic() > wait, 5.0, "0.3 s")
+    assert not watch.errors, watch.errors
+    tick(1.2)  # 120 ms past it, no state since
+    peer.spin_until(lambda: watch.errors, 5.0, "the stale-state error", (ctl,))
+    assert "no measured_js" in watch.errors[0] and "node's clock" in watch.errors[0], watch.errors
 
 
 def test_realtime_priority_runs_every_thread_of_both_nodes_under_sched_fifo(start_node, peer):

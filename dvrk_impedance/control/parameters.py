@@ -139,7 +139,8 @@ PARAMETERS = (
     Spec("waypoint_delay", Type.DOUBLE, 0.0, "the first waypoint from this time on", "s",
          0.0, 3600.0, rebuilds=TRAJECTORY),
     Spec("stale_timeout", Type.DOUBLE, 0.05,
-         "no measured_js for this long (node clock) stops commanding", "s", 0.0, 10.0),
+         "no measured_js for this long (node clock; on simulated time from the later of "
+         "its arrival and its stamp) stops commanding", "s", 0.0, 10.0),
     Spec("stale_wall_timeout", Type.DOUBLE, 1.0,
          "same, in wall time, when running on simulated time", "s", 0.0, 60.0),
     REALTIME_PRIORITY,

@@ -15,8 +15,9 @@ the table of `dvrk_impedance.control.parameters.PARAMETERS` (`dvrk-controller --
 `--params-template [ROBOT]` prints a params file of their defaults); changes are validated
 atomically (a rejected change says why) and take effect at the next cycle, gains through a
 first-order filter. With no
-measured_js for `stale_timeout` of the node's clock (or `stale_wall_timeout` of wall time on
-simulated time) it stops commanding and says so on /<arm>/error.
+measured_js for `stale_timeout` of the node's clock (on simulated time counted from the later
+of a state's arrival and its stamp, as /clock can trail the states; and `stale_wall_timeout`
+of wall time) it stops commanding and says so on /<arm>/error.
 
 The same node runs against a real dVRK MTM over the same topics; set
 use_gravity_compensation:=false when the arm adds its own.
@@ -80,7 +81,7 @@ class ControllerNode(Node):
         self._index_names = None
         self._last_stamp_ns = None
         self._last_answer = None  # (servo_jf, setpoint_cp) bytes of the last state answered
-        self._last_state_clock = None
+        self._last_state_ns = None  # [ns, node clock] a state is fresh from
         self._last_state_wall = None
         self._stale = False
         self.add_on_set_parameters_callback(self._on_parameters)
@@ -334,7 +335,12 @@ class ControllerNode(Node):
         if self._last_stamp_ns is not None and stamp_ns > self._last_stamp_ns:
             dt = (stamp_ns - self._last_stamp_ns) * 1e-9
         self._last_stamp_ns = stamp_ns
-        self._last_state_clock = self.get_clock().now()
+        # On simulated time the state's stamp is on the node's clock too, and the clock (its own
+        # /clock subscription) can trail the states on a loaded machine, then catch up at once:
+        # a state is fresh from the later of its arrival and its stamp.
+        clock = self.get_clock()
+        now_ns = clock.now().nanoseconds
+        self._last_state_ns = max(now_ns, stamp_ns) if clock.ros_time_is_active else now_ns
         self._last_state_wall = time.monotonic()
         if self._stale:
             self._stale = False
@@ -351,16 +357,19 @@ class ControllerNode(Node):
             return
         params = self.controller.params
         wall_age = time.monotonic() - self._last_state_wall
-        clock_age = (self.get_clock().now() - self._last_state_clock).nanoseconds * 1e-9
-        on_sim_time = self.get_parameter("use_sim_time").value
-        if (on_sim_time and wall_age > params["stale_wall_timeout"]) or (
-            clock_age > params["stale_timeout"]
-        ):
-            self._stale = True
-            age = wall_age if on_sim_time else clock_age
-            self.report_error(
-                f"no measured_js for {age * 1e3:.0f} ms: stopped commanding /{self.arm}/servo_jf"
-            )
+        clock = self.get_clock()
+        clock_age = (clock.now().nanoseconds - self._last_state_ns) * 1e-9
+        if clock.ros_time_is_active and wall_age > params["stale_wall_timeout"]:
+            age, of = wall_age, "wall time"
+        elif clock_age > params["stale_timeout"]:
+            age, of = clock_age, "the node's clock"
+        else:
+            return
+        self._stale = True
+        self.report_error(
+            f"no measured_js for {age * 1e3:.0f} ms of {of}: stopped commanding "
+            f"/{self.arm}/servo_jf"
+        )
 
 
 def main(args=None) -> int:
