@@ -294,19 +294,6 @@ void tree_terms(const RobotModelImpl& m, pin::Data& data, const Vec& q, const Ve
   }
 }
 
-// The classical acceleration of a point p (world) on joint i's body (a = 0), world axes:
-// its spatial acceleration at p plus omega x its velocity (getFrameClassicalAcceleration, LWA).
-Vec6 classical_bias_acceleration(const pin::Model& model, const pin::Data& data,
-                                 pin::JointIndex i, const Vec3& p) {
-  const pin::Motion a = data.oa_gf[i] + model.gravity;
-  const pin::Motion& v = data.ov[i];
-  Vec6 out;
-  out.head<3>() = a.linear() + a.angular().cross(p) +
-                  v.angular().cross(v.linear() + v.angular().cross(p));
-  out.tail<3>() = a.angular();
-  return out;
-}
-
 // q_full (and v_full, bias) of actuated (q, v); d.S valid for the non-serial couplings.
 void couple(const RobotModelImpl& m, RobotData& out, const VecIn& q, const VecIn* v) {
   RobotDataImpl& d = *out.impl;
@@ -368,10 +355,13 @@ void compute_terms(const RobotModel& model, RobotData& out, const VecIn& q, cons
   // g = -Ag_lin^T g0 (computeAllTerms' own formula): Ag's linear rows are each subtree's mass
   // times its centre of mass' velocity per unit joint rate.
   data.g.noalias() = -data.Ag.topRows<3>().transpose() * m.model.gravity.linear();
-  const pin::SE3& oMee = pin::updateFramePlacement(m.model, data, m.ee);
-  t.oMee = oMee.toHomogeneousMatrix();
-  t.Jdot_v = classical_bias_acceleration(m.model, data, m.model.frames[m.ee].parentJoint,
-                                         oMee.translation());
+  t.oMee = pin::updateFramePlacement(m.model, data, m.ee).toHomogeneousMatrix();
+  // The tip joint's velocity and bias acceleration (a = 0) in its own frame, as Pinocchio's
+  // frame acceleration reads them: the pass above has them at the world origin, with -g0.
+  const pin::JointIndex tip = m.model.frames[m.ee].parentJoint;
+  data.v[tip] = data.oMi[tip].actInv(data.ov[tip]);
+  data.a[tip] = data.oMi[tip].actInv(data.oa_gf[tip] + m.model.gravity);
+  t.Jdot_v = pin::getFrameClassicalAcceleration(m.model, data, m.ee, LWA).toVector();
   data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
   d.Jframe.setZero();
   pin::getFrameJacobian(m.model, data, m.ee, LWA, d.Jframe);
