@@ -2,7 +2,6 @@
 #include "dvrk/robot_terms.hpp"
 
 #include <Eigen/QR>
-#include <Eigen/SparseCore>
 #include <cmath>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
@@ -23,6 +22,41 @@ constexpr double kNewtonTolerance = 1e-13;  // [m]
 constexpr double kClosedTolerance = 1e-9;   // [m]
 const auto LWA = pin::LOCAL_WORLD_ALIGNED;
 
+struct Nonzero {
+  int row, col;
+  double value;
+};
+
+// One product term of P^T M P's upper half: M_a(j, k) += w M(i, l), i <= l, w = P_ij P_lk.
+struct CoupledEntry {
+  int j, k, i, l;
+  double w;
+};
+
+// The products with the constant coupling P, over its nonzeros. Eigen's sparse-dense products
+// walked its compressed storage through iterators for every one of them (callgrind: most of
+// compute_terms' own instructions); these are the multiply-adds and nothing else.
+// y <- y + P x
+void coupling_times(const std::vector<Nonzero>& P, const VecIn& x, Vec& y) {
+  for (const Nonzero& e : P) y[e.row] += e.value * x[e.col];
+}
+
+// Y <- X P, X (rows, nq_full), Y (rows, n) zeroed by the caller (columns of a few rows: no
+// dynamic-size block expression around each).
+void times_coupling(const std::vector<Nonzero>& P, const Mat& X, Mat& Y) {
+  const Eigen::Index rows = X.rows();
+  for (const Nonzero& e : P) {
+    const double* x = X.data() + e.row * rows;
+    double* y = Y.data() + e.col * rows;
+    for (Eigen::Index r = 0; r < rows; ++r) y[r] += e.value * x[r];
+  }
+}
+
+// y <- P^T x, y zeroed by the caller.
+void coupling_transpose_times(const std::vector<Nonzero>& P, const Vec& x, Vec& y) {
+  for (const Nonzero& e : P) y[e.col] += e.value * x[e.row];
+}
+
 pin::SE3 se3(const Mat4& T) { return pin::SE3(T.topLeftCorner<3, 3>(), T.topRightCorner<3, 1>()); }
 }  // namespace
 
@@ -33,7 +67,9 @@ struct RobotModelImpl {
   std::vector<std::pair<pin::FrameIndex, pin::FrameIndex>> loops;
   Eigen::VectorXi ia, ip;
   Mat P;
-  Eigen::SparseMatrix<double> P_sparse;  // P's nonzeros (a parallelogram: a few beside a selection)
+  // P's nonzeros by column (a parallelogram adds a few to a selection: 13 for the MTM's 9x7)
+  std::vector<Nonzero> P_nz;
+  std::vector<CoupledEntry> PtMP;  // P^T M P over pairs of them, from M's upper half
   Vec c, spring_k, spring_q_eq, q_full_start;
   std::vector<Vec3> axis;       // per joint (0: the universe), as the joint model has it
   std::vector<bool> prismatic;  // per joint: prismatic, else revolute
@@ -111,7 +147,19 @@ RobotModel make_robot_model(const RobotSpec& spec) {
     impl->ip = spec.ip;
   }
   impl->P = spec.P;
-  impl->P_sparse = spec.P.sparseView(0.0, 0.0);  // every nonzero kept, however small
+  for (int j = 0; j < spec.P.cols(); ++j) {
+    for (int i = 0; i < spec.P.rows(); ++i) {
+      if (spec.P(i, j) != 0.0) impl->P_nz.push_back({i, j, spec.P(i, j)});  // however small
+    }
+  }
+  for (const Nonzero& a : impl->P_nz) {
+    for (const Nonzero& b : impl->P_nz) {
+      if (a.col <= b.col) {
+        impl->PtMP.push_back({a.col, b.col, std::min(a.row, b.row), std::max(a.row, b.row),
+                              a.value * b.value});
+      }
+    }
+  }
   impl->c = spec.c;
   impl->spring_k = spec.spring_k.size() ? spec.spring_k : Vec::Zero(model.nq);
   impl->spring_q_eq = spec.spring_q_eq.size() ? spec.spring_q_eq : Vec::Zero(model.nq);
@@ -303,11 +351,15 @@ void couple(const RobotModelImpl& m, RobotData& out, const VecIn& q, const VecIn
       if (v) d.v_full = *v;
       break;
     case Coupling::affine:
-      // P's nonzeros only: two dense (nq_full, n) matrix-vector calls (perf: 2.6 % of the
-      // period) for the MTM's 13 multiply-adds each.
-      out.q_full.noalias() = m.P_sparse * q;
+      // P's nonzeros only: dense (nq_full, n) matrix-vector calls cost 2.6 % of the period
+      // (perf) for the MTM's 13 multiply-adds each.
+      out.q_full.setZero();
+      coupling_times(m.P_nz, q, out.q_full);
       out.q_full += m.c;
-      if (v) d.v_full.noalias() = m.P_sparse * *v;
+      if (v) {
+        d.v_full.setZero();
+        coupling_times(m.P_nz, *v, d.v_full);
+      }
       break;
     case Coupling::solved:
       solve_coupling(m, d, q);
@@ -362,19 +414,27 @@ void compute_terms(const RobotModel& model, RobotData& out, const VecIn& q, cons
   data.v[tip] = data.oMi[tip].actInv(data.ov[tip]);
   data.a[tip] = data.oMi[tip].actInv(data.oa_gf[tip] + m.model.gravity);
   t.Jdot_v = pin::getFrameClassicalAcceleration(m.model, data, m.ee, LWA).toVector();
-  data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
+  if (m.coupling != Coupling::affine) {  // the products below read the whole of M
+    data.M.triangularView<Eigen::StrictlyLower>() = data.M.transpose().triangularView<Eigen::StrictlyLower>();
+  }
   d.Jframe.setZero();
   pin::getFrameJacobian(m.model, data, m.ee, LWA, d.Jframe);
   const Vec& nle = data.nle;
   if (m.coupling == Coupling::affine) {
     // P is constant and sparse (a parallelogram adds a few entries to a selection): for the
     // MTM its 13 nonzeros make these products a fifth of the dense ones' arithmetic.
-    const auto& P = m.P_sparse;
-    t.J.noalias() = d.Jframe * P;
-    t.h.noalias() = P.transpose() * nle;
-    d.MS.noalias() = data.M * P;
-    t.M.noalias() = P.transpose() * d.MS;
-    t.g.noalias() = P.transpose() * data.g;
+    const std::vector<Nonzero>& P = m.P_nz;
+    t.J.setZero();
+    times_coupling(P, d.Jframe, t.J);
+    t.h.setZero();
+    coupling_transpose_times(P, nle, t.h);
+    t.g.setZero();
+    coupling_transpose_times(P, data.g, t.g);
+    // P^T M P's upper half straight from the tree pass's upper half of M, then the mirror:
+    // no M P in between and no mirror of the tree's M.
+    t.M.setZero();
+    for (const CoupledEntry& e : m.PtMP) t.M(e.j, e.k) += e.w * data.M(e.i, e.l);
+    t.M.triangularView<Eigen::StrictlyLower>() = t.M.transpose().triangularView<Eigen::StrictlyLower>();
   } else if (m.coupling == Coupling::solved) {
     // Coefficient-wise (lazy) products: these matrices are a few rows wide, where Eigen's
     // blocked kernels cost more in packing than they save.
