@@ -268,15 +268,17 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client, tmp_path):
 
     def move(topic, target):
         """Send a move and wait for its end; its duration is judged on the record below."""
-        before, n_states = len(c.history["goal_reached"]), len(c.states)
+        before = len(c.history["goal_reached"])
         if topic == "move_jp":
             c.joints(topic, target)
         else:
             c.pose(topic, target)
         c.wait(lambda: len(c.history["goal_reached"]) > before, f"{topic} goal_reached", 60)
         assert c.history["goal_reached"][before][1].data is True
+        # Busy while it moves is judged on the record below (each move's busy span): the
+        # simulator's latched operating_state keeps only its latest state, so a client behind
+        # on a loaded machine may never get one (a CI run took goal_reached, not the busy state).
         c.wait(lambda: not c.states[-1].is_busy, "is_busy false")
-        assert any(s.is_busy for s in c.states[n_states:]), "is_busy while it moves"
 
     move("move_jp", goal)
     c.wait(lambda: np.abs(c.q() - goal).max() < 2e-3, "the arm at the move_jp goal", 5)
@@ -334,8 +336,7 @@ def test_moves_servo_cp_and_bad_input(start_node, arm_client, tmp_path):
     # judged on the simulator's own record (this process's queue drops states under load), by
     # its log times: the simulated time each state was sampled at (the stamps are the node's
     # clock in realtime, /clock as the simulator received it: several states share one).
-    c.wait_state(n_states, lambda s: s.is_busy, "the move running")
-    start = c.q()
+    start = c.q()  # the move's busy state may not reach this client (above): judged by q
     span = np.abs(q0 - start).max()
     c.wait(lambda: np.abs(c.q() - start).max() > span / 6, "a sixth of the move", 10)
     n_states = c.state_command("disable")
