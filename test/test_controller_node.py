@@ -4,6 +4,7 @@ The test is a third peer: it watches the state, pushes the tip and changes gains
 dvrk-gains, the way a user would.
 """
 
+import bisect
 import os
 import subprocess
 import sys
@@ -60,8 +61,18 @@ class Watch:
             lambda: self.t >= t, timeout, f"/{self.arm} simulated time {t} s", processes
         )
 
-    def tip_mean(self, t0, t1):
-        return np.mean([p for t, p in self.tip if t0 <= t <= t1], axis=0)
+    def tip_mean(self, t0, t1, processes, n=50):
+        """The tip's mean position over [t0, t1] of simulated time, once the stream is past t1.
+        This peer can fall behind the lockstep pair on a loaded machine, and the simulator's
+        writer keeps a bounded history: samples are then lost. When fewer than n of the window
+        arrived, the first n from t0 on count (each window lies where the arm has settled)."""
+        self.until(t1, processes)
+        start = bisect.bisect_left(self.tip, t0, key=lambda sample: sample[0])
+        self.peer.spin_until(
+            lambda: len(self.tip) - start >= n, 60.0, f"{n} tip poses from {t0} s", processes
+        )
+        window = [p for t, p in self.tip[start:] if t <= t1]
+        return np.mean(window if len(window) >= n else [p for _, p in self.tip[start:][:n]], axis=0)
 
     def push(self, force):
         msg = WrenchStamped()
@@ -136,25 +147,23 @@ def test_impedance_resists_a_push_in_proportion_to_stiffness(start_node, peer, r
     procs = (sim, ctl)
     watch.until(0.0, procs)  # the sim may run ahead before this peer is matched
     t0 = watch.t + 0.5
-    watch.until(t0, procs)
-    x0 = watch.tip_mean(t0 - 0.1, t0)
+    x0 = watch.tip_mean(t0 - 0.1, t0, procs)
     watch.push([0.0, 2.0, 0.0])
     t_push = watch.t
-    watch.until(t_push + 2.0, procs)
-    d1 = watch.tip_mean(t_push + 1.8, t_push + 2.0) - x0
+    d1 = watch.tip_mean(t_push + 1.8, t_push + 2.0, procs) - x0
     assert abs(d1[1] - 2.0 / K) < 0.05 * 2.0 / K, d1
 
     # A rejected change says why and changes nothing.
     bad = set_gains(peer, ros_domain, "stiffness:=[-1, 400, 400, 0.2, 0.2, 0.2]")
     assert bad.returncode == 1 and "stiffness" in bad.stderr and ">= 0" in bad.stderr, bad.stderr
-    watch.until(watch.t + 0.5, procs)
-    assert abs(watch.tip_mean(watch.t - 0.2, watch.t)[1] - x0[1] - 2.0 / K) < 0.05 * 2.0 / K
+    t_bad = watch.t
+    d_bad = watch.tip_mean(t_bad + 0.3, t_bad + 0.5, procs) - x0
+    assert abs(d_bad[1] - 2.0 / K) < 0.05 * 2.0 / K, d_bad
 
     good = set_gains(peer, ros_domain, f"stiffness:=[{2 * K}, {2 * K}, {2 * K}, 0.2, 0.2, 0.2]")
     assert good.returncode == 0, good.stderr
     t_change = watch.t
-    watch.until(t_change + 2.5, procs)
-    d2 = watch.tip_mean(t_change + 2.3, t_change + 2.5) - x0
+    d2 = watch.tip_mean(t_change + 2.3, t_change + 2.5, procs) - x0
     assert abs(d2[1] - 1.0 / K) < 0.05 * 1.0 / K, d2
 
     # controller/servo_cf (the teleoperation's force feedback) adds its wrench at the tip: the
@@ -165,8 +174,7 @@ def test_impedance_resists_a_push_in_proportion_to_stiffness(start_node, peer, r
     peer.spin_until(lambda: feedback.get_subscription_count() > 0, 10.0, "servo_cf matched", procs)
     feedback.publish(msg)
     t_cf = watch.t
-    watch.until(t_cf + 2.5, procs)
-    d3 = watch.tip_mean(t_cf + 2.3, t_cf + 2.5) - x0
+    d3 = watch.tip_mean(t_cf + 2.3, t_cf + 2.5, procs) - x0
     assert np.abs(d3).max() < 0.1 * 1.0 / K, d3
     assert not watch.errors, watch.errors  # no lockstep timeout: every state was answered
 
