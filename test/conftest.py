@@ -18,6 +18,8 @@ from skip_gate import (  # noqa: F401
 )
 from wall_clock import pytest_runtest_protocol  # noqa: F401
 
+from dvrk_impedance.ros.common import simulation_environment
+
 
 def pytest_configure(config):
     skip_gate.configure(config)
@@ -30,8 +32,9 @@ SHARED = Path(os.environ.get("DVRK_SHARED") or Path(__file__).resolve().parents[
 AMBF_MODELS = SHARED / "ambf_models"
 AMBF_ROBOTS = AMBF_MODELS / "descriptions/multi-bodies/robots"
 
-# Discovery and data on loopback / shared memory only: tests never send traffic off the host.
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# Discovery and data on loopback / shared memory only (tests never send traffic off the host),
+# with the simulation's discovery profile: every process a test starts inherits both.
+os.environ.update(simulation_environment({}))
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
 
 # Fast DDS on Linux can use these domain ids only (the others' ports do not fit).

@@ -47,6 +47,7 @@ from dvrk_impedance.experiments.conductor import Conductor, typed
 from dvrk_impedance.experiments.inprocess import run_inprocess
 from dvrk_impedance.experiments.results import results_table, verdict
 from dvrk_impedance.experiments.teleop_inprocess import run_teleop
+from dvrk_impedance.ros.common import simulation_environment
 
 ENGINES = ("dds", "inprocess", "python")
 
@@ -198,12 +199,6 @@ def plan_runs(scenario, out: Path, bags_dir: Path, engine: str, domains):
     return work, bags, run_domains
 
 
-def run_environment() -> dict:
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return env
-
-
 def run_scenario(
     scenario: scenarios.Scenario,
     out: Path,
@@ -222,7 +217,7 @@ def run_scenario(
     work, bags, run_domains = plan_runs(scenario, out, bags_dir or Path("bags"), engine, domains)
     if run_domains:
         log(f"  ROS domains: {describe_domains(run_domains)}")
-    env = run_environment()
+    env = simulation_environment()
     t_start = time.monotonic()
     for k, (run, bag) in enumerate(zip(scenario.runs, bags, strict=True)):
         log(f"  run {k + 1}/{len(scenario.runs)} {run.label}: {run.duration:g} s simulated")
@@ -291,7 +286,7 @@ def run_parallel(
     verdict are logged as they come."""
     from dask.distributed import as_completed
 
-    env, finishes, labels = run_environment(), [], {}
+    env, finishes, labels = simulation_environment(), [], {}
     for scenario in plans:
         work, bags, run_domains = plan_runs(scenario, out, bags_dir, engine, domains)
         if run_domains:
@@ -355,6 +350,7 @@ def main(argv=None) -> int:
     )  # fmt: skip
     where.add_argument("--scheduler", help="runs in parallel on this existing Dask scheduler")
     args = parser.parse_args(argv)
+    os.environ.update(simulation_environment())  # this process's own participant too
     if args.all == bool(args.scenario):
         parser.error("give SCENARIO names or --all")
     if args.workers < 1:

@@ -1,4 +1,5 @@
-"""Helpers shared by the package's ROS nodes: message classes by type name, SCHED_FIFO."""
+"""Helpers shared by the package's ROS nodes: message classes by type name, SCHED_FIFO, the
+environment of a simulation's processes."""
 
 from __future__ import annotations
 
@@ -14,6 +15,19 @@ def message_class(msg_type: str) -> Any:
     ValueError if not three parts)."""
     package, kind, name = msg_type.split("/")
     return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def simulation_environment(env=None) -> dict:
+    """The environment for a simulation's processes (`env`, default os.environ, copied): DDS
+    discovery on this machine only, and Fast DDS announcing every 250 ms
+    (config/dds/fastdds_local.xml: why), each unless the user chose otherwise."""
+    from dvrk_impedance.model.robot import config_dir  # Pinocchio: not for every node's import
+
+    env = dict(os.environ if env is None else env)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    profile = config_dir() / "dds" / "fastdds_local.xml"
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(profile))
+    return env
 
 
 def set_fifo(

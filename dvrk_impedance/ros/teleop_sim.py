@@ -20,6 +20,7 @@ import sys
 import time
 
 from dvrk_impedance.errors import EXIT_BAD_INPUT, EXIT_FAILED
+from dvrk_impedance.ros.common import simulation_environment
 
 
 def commands(args) -> list[tuple[str, list[str]]]:
@@ -135,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         "-p", "--param", action="append", default=[], help="teleop parameter NAME:=VALUE"
     )
     args = parser.parse_args(argv)
+    os.environ.update(simulation_environment())  # this process's own participant too
     for scene in (args.mtm_scene, args.psm_scene):
         if scene and not os.path.isfile(scene):
             print(f"dvrk-teleop-sim: scene file {scene} not found", file=sys.stderr)
