@@ -253,15 +253,7 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None) 
     path = resolve_path(path)
     wanted = None if topics is None else list(topics)
     scan = Scan(path, wanted)
-    raw: dict[str, tuple[list, list, list]] = {}
-    for channel, _seq, log_time, publish_time, data in scan.messages():
-        entry = raw.get(channel.topic)
-        if entry is None:
-            entry = raw[channel.topic] = ([], [], [])
-        entry[0].append(log_time)
-        entry[1].append(publish_time)
-        entry[2].append(data)
-    bag = Bag(path, scan, raw)
+    bag = Bag(path, scan, scan.by_topic())
     if wanted is not None:
         missing = [name for name in wanted if name not in bag.topics]
         if missing:

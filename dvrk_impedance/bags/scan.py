@@ -160,8 +160,9 @@ class Scan:
             self.header = record
         return []
 
-    def messages(self) -> Iterator[tuple[Channel, int, int, int, bytes]]:
-        """Yield (channel, sequence, log_time, publish_time, data) in file order."""
+    def _batches(self) -> Iterator[list[tuple[int, int, int, int, bytes]]]:
+        """The messages of each record in file order, a chunk's all at once:
+        (channel_id, sequence, log_time, publish_time, data)."""
         try:
             stream = open(self.path, "rb")
         except OSError as exc:
@@ -180,15 +181,40 @@ class Scan:
                     raise BagError(f"{self.path}: corrupt MCAP data ({exc})") from None
                 if self.header is None:
                     raise BagError(f"{self.path}: corrupt MCAP data (no header record first)")
-                for channel_id, sequence, log_time, publish_time, data in batch:
-                    channel = self._channel_wanted(channel_id)
-                    if channel is not None:
-                        yield channel, sequence, log_time, publish_time, data
+                yield batch
         self.truncated = not self.complete
         if self.header is None:
             raise BagError(f"{self.path}: truncated before the MCAP header")
         if self.truncated and self.chunks == 0 and not self.channels:
             raise BagError(f"{self.path}: truncated before the first complete chunk")
+
+    def messages(self) -> Iterator[tuple[Channel, int, int, int, bytes]]:
+        """Yield (channel, sequence, log_time, publish_time, data) in file order."""
+        for batch in self._batches():
+            for channel_id, sequence, log_time, publish_time, data in batch:
+                channel = self._channel_wanted(channel_id)
+                if channel is not None:
+                    yield channel, sequence, log_time, publish_time, data
+
+    def by_topic(self) -> dict[str, tuple[list[int], list[int], list[bytes]]]:
+        """Every wanted message, per topic: (log_times, publish_times, datas), each in file
+        order. The same pass as `messages`, without a generator step per message (a bag
+        holds tens of thousands: this is most of `read_bag`)."""
+        out: dict[str, tuple[list[int], list[int], list[bytes]]] = {}
+        lists: dict[int, tuple | None] = {}  # channel id -> its topic's lists (None: unwanted)
+        for batch in self._batches():
+            for channel_id, _sequence, log_time, publish_time, data in batch:
+                entry = lists.get(channel_id, False)
+                if entry is False:
+                    channel = self._channel_wanted(channel_id)
+                    entry = None if channel is None else out.setdefault(channel.topic, ([], [], []))
+                    if channel_id in self.channels:  # one not defined yet: looked up again
+                        lists[channel_id] = entry
+                if entry is not None:
+                    entry[0].append(log_time)
+                    entry[1].append(publish_time)
+                    entry[2].append(data)
+        return out
 
     def schema_of(self, channel: Channel) -> Schema | None:
         return self.schemas.get(channel.schema_id)

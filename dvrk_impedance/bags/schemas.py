@@ -8,6 +8,8 @@
 
 from __future__ import annotations
 
+import copy
+import functools
 import os
 import re
 import sys
@@ -179,12 +181,19 @@ def qos_profiles_yaml(profiles: Sequence[Mapping[str, Any]] | Mapping[str, Any] 
 
 def parse_qos_profiles(text: str) -> list[dict[str, Any]]:
     """Inverse of :func:`qos_profiles_yaml` (any rosbag2 QoS YAML); [] for empty text."""
+    return [copy.deepcopy(item) for item in _qos_profiles(text)]
+
+
+@functools.lru_cache(maxsize=256)
+def _qos_profiles(text: str) -> tuple[dict[str, Any], ...]:
+    """The parsed profiles, once per distinct text: a bag's channels mostly share one (a
+    whole evaluation's 492 channels cost 3 s in PyYAML's pure-Python loader)."""
     if not text.strip():
-        return []
+        return ()
     import yaml  # lazy: keeps this module's import fast
 
-    try:
-        items = yaml.safe_load(text)
+    try:  # libyaml's loader when PyYAML was built with it: the same safe subset, in C
+        items = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except yaml.YAMLError as exc:
         raise BagError(f"offered_qos_profiles: invalid YAML ({exc})") from None
-    return [dict(item) for item in items or []]
+    return tuple(dict(item) for item in items or [])
