@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dvrk_impedance.experiments.runner import executable  # noqa: E402
+from dvrk_impedance.ros.common import simulation_environment  # noqa: E402
 
 TARGET = 10_000 / 60.0  # [toggles/s]
 
@@ -33,7 +34,7 @@ def main() -> int:
     args = parser.parse_args()
     domain = 90 + os.getpid() % 10
     os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.update(simulation_environment())
     log = Path(tempfile.mkdtemp()) / "sim.log"
     sim = subprocess.Popen(
         [*executable("dvrk-sim"), "--ros-args", "-p", "interfaces:=[crtk, ambf]"],

@@ -16,7 +16,9 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+from dvrk_impedance.ros.common import simulation_environment
+
+os.environ.update(simulation_environment())
 
 
 def line(name: str, value: float, target: float, unit: str, higher_is_better=True) -> None:
