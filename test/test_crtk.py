@@ -395,7 +395,8 @@ def test_servo_cf_accelerates_as_the_model_and_presses_a_wall(start_node, arm_cl
         f"   position: [{tip[0]}, {tip[1]}, {below}], friction: 0.5}}\n"
     )
     c = arm_client
-    sim = start_node("dvrk-sim", robot="mtm", scene=str(scene))
+    bag = tmp_path / "sim.mcap"  # the simulator's own record: every state it published
+    sim = start_node("dvrk-sim", robot="mtm", scene=str(scene), record=str(bag))
     c.connect(sim)
     c.enable_and_home()
     c.pub["use_gravity_compensation"].publish(Bool(data=True))
@@ -406,19 +407,9 @@ def test_servo_cf_accelerates_as_the_model_and_presses_a_wall(start_node, arm_cl
     J, M = robot.jacobian(q), robot.mass_matrix(q)
     predicted = (J @ np.linalg.solve(M, J.T) @ np.concatenate((F, np.zeros(3))))[:3]
     start = len(c.history["measured_cv"])
+    sent_after = c.history["measured_cv"][-1][1].header.stamp  # the last state before it
     c.wrench("body/servo_cf", np.concatenate((R.T @ F, np.zeros(3))))
     c.wait(lambda: len(c.history["measured_cv"]) > start + 400, "400 states", 20)
-    V = np.array(
-        [
-            [m.twist.linear.x, m.twist.linear.y, m.twist.linear.z]
-            for _, m in c.history["measured_cv"][start:]
-        ]
-    )
-    moving = np.flatnonzero(np.linalg.norm(V, axis=1) > 1e-3)
-    assert moving.size, "the force must move the tip"
-    v_early = V[moving[0] : moving[0] + 10].mean(axis=0)  # v = a t from rest
-    cosine = v_early @ predicted / (np.linalg.norm(v_early) * np.linalg.norm(predicted))
-    assert cosine > 0.99, (v_early, predicted, cosine)
 
     # Back home, then press down on the wall with 2 N: the contact wrench balances it.
     c.pub["use_gravity_compensation"].publish(Bool(data=True))
@@ -430,3 +421,18 @@ def test_servo_cf_accelerates_as_the_model_and_presses_a_wall(start_node, arm_cl
     assert cf.z == pytest.approx(2.0, rel=0.05), (cf.x, cf.y, cf.z)
     assert abs(cf.x) < 0.1 and abs(cf.y) < 0.1
     assert c.cp()[2, 3] < tip[2] - 0.005, "the tip went down onto the wall"
+
+    # The acceleration's direction from the simulator's record of the 400 states after the
+    # push was sent: this client's own queue loses runs of them on a loaded machine (a CI
+    # run's first sample left was already at 0.49 m/s, the arm turned away from home).
+    assert sim.stop() == 0, sim.output()
+    from dvrk_impedance.bags.reader import read_bag
+
+    cv_bag = read_bag(bag).topic("/MTMR/measured_cv")
+    after = cv_bag.stamp > sent_after.sec + sent_after.nanosec * 1e-9
+    V = cv_bag["linear"][after][:400]
+    moving = np.flatnonzero(np.linalg.norm(V, axis=1) > 1e-3)
+    assert moving.size, "the force must move the tip"
+    v_early = V[moving[0] : moving[0] + 10].mean(axis=0)  # v = a t from rest
+    cosine = v_early @ predicted / (np.linalg.norm(v_early) * np.linalg.norm(predicted))
+    assert cosine > 0.99, (v_early, predicted, cosine)

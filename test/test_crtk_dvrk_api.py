@@ -417,11 +417,17 @@ def test_a_controller_servo_ci_wall_stops_a_push_one_way_only(start_node, peer):
     def until(t):
         peer.spin_until(lambda: tips[-1][0] >= t, 60 + 10 * t, f"simulated {t} s", [sim, ctrl])
 
-    def pushing(fz, seconds):
+    def pushing(fz, seconds, from_motion=False):
+        """The tip's z [m] from where it rested, `seconds` of simulated time on from the push
+        (from_motion: from when the tip starts to move: this peer's latest pose lags the
+        lockstep pair, by 0.2 s in a loaded CI run, so its stamp is not when the push lands)."""
         msg = WrenchStamped()
         msg.wrench.force.z = fz
         push.publish(msg)
         t0, z0 = tips[-1][0], tips[-1][3]
+        if from_motion:
+            peer.spin_until(lambda: abs(tips[-1][3] - z0) > 1e-4, 60, "the tip moving", [sim, ctrl])
+            t0 = next(t for t, _x, _y, z in tips if t >= t0 and abs(z - z0) > 1e-4)
         until(t0 + seconds)
         return [(t - t0, z - z0) for t, _x, _y, z in tips if t >= t0]
 
@@ -440,7 +446,7 @@ def test_a_controller_servo_ci_wall_stops_a_push_one_way_only(start_node, peer):
     down = pushing(-2.0, 1.5)  # into the wall: 2 N on 2 kN/m
     dz = down[-1][1]
     assert -1.3e-3 < dz < -0.7e-3, f"{dz * 1e3:.2f} mm into the wall"
-    up = pushing(2.0, 0.8)  # away from it: nothing holds the tip
+    up = pushing(2.0, 0.8, from_motion=True)  # away from it: nothing holds the tip
     assert up[-1][1] > 0.03, f"{up[-1][1] * 1e3:.1f} mm in 0.8 s along +z"
     pushing(0.0, 0.1)
     assert sim.running() and ctrl.running()
