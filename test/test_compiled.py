@@ -13,6 +13,7 @@ from dvrk_impedance.bags import read_bag
 from dvrk_impedance.control.core import Controller
 from dvrk_impedance.experiments import scenarios
 from dvrk_impedance.experiments.inprocess import run_inprocess
+from dvrk_impedance.experiments.teleop_inprocess import run_teleop
 from dvrk_impedance.model.robot import load
 from dvrk_impedance.model.robot_terms import compute_terms
 
@@ -187,8 +188,8 @@ def _bags_differ(a: Path, b: Path) -> str | None:
     x, y = read_bag(a), read_bag(b)
     if sorted(x.topics) != sorted(y.topics):
         return f"topics {sorted(x.topics)} != {sorted(y.topics)}"
-    tf = [_frames(bag) for bag in (x, y)]
-    if tf[0].shape != tf[1].shape or not np.allclose(tf[0], tf[1], rtol=0.0, atol=RUN_RTOL):
+    tf = [_frames(bag) for bag in (x, y) if "/tf" in bag.topics]  # a teleop bag has none
+    if tf and (tf[0].shape != tf[1].shape or not np.allclose(*tf, rtol=0.0, atol=RUN_RTOL)):
         return "/tf differs"
     for topic in x.topics:
         p, q = x.topic(topic).fields, y.topic(topic).fields
@@ -203,23 +204,21 @@ def _bags_differ(a: Path, b: Path) -> str | None:
     return None
 
 
-def _scenario_runs():
-    for path in scenarios.scenario_paths():
-        scenario = scenarios.plan(path, quick=True)
-        run = scenario.runs[0]
-        if run.teleop is None:
-            yield pytest.param(path, id=path.stem)
-
-
-@pytest.mark.parametrize("path", list(_scenario_runs()))
+@pytest.mark.parametrize("path", scenarios.scenario_paths(), ids=lambda path: path.stem)
 def test_every_scenario_records_the_same_bag_on_both_engines(path, tmp_path):
-    """World + controller stepped in-process, 0.6 s of each scenario's first (quick) run."""
+    """World + controller stepped in-process, 0.6 s of each scenario's first (quick) run; a
+    teleoperation run (two worlds, the PSM's servo_cp, the teleop, the channel) 1.5 s: its
+    PSM in contact with the block from about 1.2 s, the feedback on the MTM."""
     bags = {}
     for engine in ("python", "compiled"):
-        run = _with_engine(scenarios.plan(path, quick=True).runs[0], engine, 0.6)
+        run = scenarios.plan(path, quick=True).runs[0]
+        run = _with_engine(run, engine, 0.6 if run.teleop is None else 1.5)
         bags[engine] = tmp_path / f"{engine}.mcap"
-        run_inprocess(run, bags[engine])
+        (run_inprocess if run.teleop is None else run_teleop)(run, bags[engine])
     assert _bags_differ(bags["python"], bags["compiled"]) is None
+    if run.teleop is not None:
+        contact = read_bag(bags["compiled"]).topic("/PSM1/spatial/measured_cf").fields
+        assert np.linalg.norm(contact["force"], axis=1).max() > 0.5, "no contact with the block"
 
 
 def test_a_tampered_compiled_gain_is_caught(tmp_path):

@@ -9,6 +9,7 @@
 
 #include "dvrk/controller.hpp"
 #include "dvrk/run.hpp"
+#include "dvrk/state_messages.hpp"
 #include "dvrk/timing.hpp"
 
 namespace py = pybind11;
@@ -83,6 +84,16 @@ WorldLayout world_layout(std::uintptr_t model, std::uintptr_t data, int n_subste
   w.p_wb = p_wb;
   w.effort_limits = effort_limits;
   return w;
+}
+
+// (records, channels, log times, offsets) for BagWriter.write_records; the recording emptied.
+py::tuple take_records(Recording& rec) {
+  py::bytes blob(reinterpret_cast<const char*>(rec.records.data()), rec.records.size());
+  // numpy arrays, not lists: thousands of Python ints a call cost more than the bag
+  auto array = [](const auto& v) { return py::array(v.size(), v.data()); };
+  auto out = py::make_tuple(blob, array(rec.channel), array(rec.log_time), array(rec.offset));
+  rec.clear();
+  return out;
 }
 
 MessageTemplate message_template(py::bytes bytes, int stamp_offset,
@@ -258,15 +269,16 @@ PYBIND11_MODULE(_compiled, m) {
               const std::vector<MessageTemplate>& objects, const MessageTemplate& js,
               const MessageTemplate& jf, const MessageTemplate& setpoint,
               const MessageTemplate& wrench) {
-             r.topics = RunTopics{cp, cv, cf, js, jf, setpoint, wrench, objects};
+             r.topics = RunTopics{StateTopics{cp, cv, cf, js, objects}, jf, setpoint, wrench};
            })
       .def("topics",
            [](const Run& r) {
-             std::vector<const MessageTemplate*> out = {
-                 &r.topics.measured_cp, &r.topics.measured_cv, &r.topics.measured_cf};
-             for (const auto& t : r.topics.objects) out.push_back(&t);
-             for (const auto* t : {&r.topics.measured_js, &r.topics.servo_jf,
-                                   &r.topics.setpoint_cp, &r.topics.applied_wrench}) {
+             const StateTopics& state = r.topics.state;
+             std::vector<const MessageTemplate*> out = {&state.measured_cp, &state.measured_cv,
+                                                        &state.measured_cf};
+             for (const auto& t : state.objects) out.push_back(&t);
+             for (const auto* t : {&state.measured_js, &r.topics.servo_jf, &r.topics.setpoint_cp,
+                                   &r.topics.applied_wrench}) {
                out.push_back(t);
              }
              std::vector<std::pair<int, std::uint32_t>> counts;
@@ -295,17 +307,37 @@ PYBIND11_MODULE(_compiled, m) {
       .def_property_readonly("frames_sequence", [](const Run& r) { return r.frames.sequence; })
       .def_readwrite("end_ns", &Run::end_ns)
       .def_readwrite("nominal_dt", &Run::nominal_dt)
-      .def("take_records",
-           [](Run& r) {
-             Recording& rec = r.recording;
-             py::bytes blob(reinterpret_cast<const char*>(rec.records.data()), rec.records.size());
-             // numpy arrays, not lists: thousands of Python ints a call cost more than the bag
-             auto array = [](const auto& v) { return py::array(v.size(), v.data()); };
-             auto out = py::make_tuple(blob, array(rec.channel), array(rec.log_time),
-                                       array(rec.offset));
-             rec.clear();
-             return out;
-           });
+      .def("take_records", [](Run& r) { return take_records(r.recording); });
+
+  // One world's period as the teleoperation run steps it (experiments.teleop_recording):
+  // its state recorded, the caller's answer, its step.
+  py::class_<Recording>(m, "Recording")
+      .def(py::init<>())
+      .def("__len__", [](const Recording& r) { return r.channel.size(); })
+      .def("take_records", &take_records);
+  py::class_<StateTopics>(m, "StateTopics")
+      .def(py::init([](const MessageTemplate& cp, const MessageTemplate& cv,
+                       const MessageTemplate& cf, const std::vector<MessageTemplate>& objects,
+                       const MessageTemplate& js) {
+        return StateTopics{cp, cv, cf, js, objects};
+      }));
+  py::class_<MeasuredState>(m, "MeasuredState")
+      .def(py::init<>())
+      // copies: the next period's record rewrites these while the caller may keep them
+      .def_property_readonly("oMtip", [](const MeasuredState& x) -> Mat4 { return x.oMtip; })
+      .def_property_readonly("cv", [](const MeasuredState& x) -> Vec6 { return x.cv; })
+      .def_property_readonly("cf", [](const MeasuredState& x) -> Vec6 { return x.cf; })
+      .def_property_readonly("q", [](const MeasuredState& x) -> Vec { return x.q; })
+      .def_property_readonly("v", [](const MeasuredState& x) -> Vec { return x.v; });
+  m.def("record_state", &record_state);
+  m.def("record_message",
+        [](Recording& out, MessageTemplate& t, long long log_ns, long long stamp_ns,
+           VecRef values) {
+          record_message(out, t, log_ns, stamp_ns, values.data(), static_cast<int>(values.size()));
+        });
+  m.def("record_pose", &record_pose);
+  m.def("step_world", &step_world);
+  m.def("set_applied_wrench", &set_applied_wrench);
 
   py::enum_<RunStatus>(m, "RunStatus")
       .value("paused", RunStatus::paused)

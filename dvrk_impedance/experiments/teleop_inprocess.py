@@ -15,22 +15,23 @@ along a line: a hand holding the handle through a spring-damper) and/or timed pu
 
 Both arms go into one bag under the topics the DDS set-up has (/MTMR/..., /PSM1/..., the
 block's /sim/block/measured_cp, /MTMR_PSM1/current_state), so `dvrk-analyze` reports both.
+With the controller's compiled engine (the default) the worlds' steps, their state messages
+and the fixed-layout answers are the compiled core's (`teleop_recording.CompiledTeleopBag`);
+with `engine: python` all of it is the Python reference (`TeleopBag`); the bags are the same.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 
 from dvrk_impedance.bags import BagWriter
-from dvrk_impedance.bags.cdr import Template, serialize
 from dvrk_impedance.control.core import Controller
-from dvrk_impedance.experiments.inprocess import JOINT_STATE, POSE, TWIST, WRENCH, _shell
+from dvrk_impedance.experiments.inprocess import JOINT_STATE, POSE, WRENCH
+from dvrk_impedance.experiments.teleop_recording import STRING, CompiledTeleopBag, TeleopBag
 from dvrk_impedance.model.robot import default_arm, load
-from dvrk_impedance.ros.conversions import fill_pose
 from dvrk_impedance.teleop import (
     DVRK_REGISTRATION,
     NonFinite,
@@ -43,8 +44,6 @@ from dvrk_impedance.teleop import (
 from dvrk_impedance.teleop.channel import TeleopChannel, check_delay
 from dvrk_impedance.teleop.parameters import CONTACT_DAMPING, MAX_DAMPING
 from dvrk_impedance.topics import controller_servo_cf, controller_setpoint_cp
-
-STRING = "std_msgs/msg/String"
 
 # The stable defaults (see docs/results/RESULTS.md, teleop_contact): the loop gain of the
 # contact, force_scale x scale x k_psm (k_psm ~ 2.2 kN/m: the PSM's joint servo in series with
@@ -134,57 +133,6 @@ class TeleopSpec:
 
     def clutched(self, t: float) -> bool:
         return any(a <= t < b for a, b in self.clutch)
-
-
-class _Topics:
-    """Fixed-layout messages of one bag: per topic a CDR template, rewritten in place."""
-
-    def __init__(self, bag: BagWriter):
-        self.bag, self.template = bag, {}
-        self._pose = _shell("", POSE).pose
-        self._run7 = np.zeros(7)
-
-    def add(self, topic: str, kind: str, frame: str, names=(), efforts_only=False) -> None:
-        msg = _shell(frame, kind, names)
-        if efforts_only:  # servo_jf carries efforts only, as the controller sends it
-            msg.position = msg.velocity = []
-        self.template[topic] = Template(msg, kind)
-        self.bag.add_topic(topic, kind)
-
-    def pose(self, T) -> np.ndarray:
-        """The pose as the nodes write it (conversions.fill_pose), as one run of 7."""
-        fill_pose(self._pose, T)
-        p, o = self._pose.position, self._pose.orientation
-        self._run7[:] = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
-        return self._run7
-
-    def write(self, topic: str, t_ns: int, *runs, stamp_ns=None) -> None:
-        data = self.template[topic].fill(t_ns if stamp_ns is None else stamp_ns, *runs)
-        self.bag.write(topic, data, t_ns)
-
-
-def _state_topics(topics: _Topics, ns: str, frame: str, world) -> None:
-    for suffix, kind in (("measured_cp", POSE), ("measured_cv", TWIST)):
-        topics.add(f"{ns}/{suffix}", kind, frame)
-    topics.add(f"{ns}/spatial/measured_cf", WRENCH, frame)
-    for name in world.objects:
-        topics.add(f"/sim/{name}/measured_cp", POSE, frame)
-    topics.add(f"{ns}/measured_js", JOINT_STATE, frame, world.joint_names)
-
-
-def _publish_state(topics: _Topics, ns: str, world, t_ns: int):
-    """The simulator's state in its publishing order (measured_js last); (T, q, v, cf)."""
-    T = world.measured_cp()
-    topics.write(f"{ns}/measured_cp", t_ns, topics.pose(T))
-    topics.write(f"{ns}/measured_cv", t_ns, world.measured_cv())
-    cf = world.measured_cf()
-    topics.write(f"{ns}/spatial/measured_cf", t_ns, cf)
-    for name, T_obj in world.object_poses().items():
-        topics.write(f"/sim/{name}/measured_cp", t_ns, topics.pose(T_obj))
-    q, v, effort = world.measured_js()
-    q, v = q.copy(), v.copy()
-    topics.write(f"{ns}/measured_js", t_ns, q, v, effort)
-    return T, q, v, cf
 
 
 def aligned_start(mtm_robot, psm_robot, q_mtm, q_psm, registration) -> np.ndarray:
@@ -319,14 +267,13 @@ class TeleopRun:
                     self.channel.observe_psm(cf_psm[:3], T_cmd[:3, 3] - self.p_psm)
                 self.p_psm = T_cmd[:3, 3].copy()
                 self.psm.servo_cp(T_cmd)
-                topics.write(f"/{self.psm_arm_name}/servo_cp", t_ns, topics.pose(T_cmd))
+                topics.pose(f"/{self.psm_arm_name}/servo_cp", t_ns, T_cmd)
         except Refused as exc:
             self.errors.append(f"t = {t:.3f} s: {exc}")
         if cmd.changed or not self.states:
             text = tel.state.value + (f": {tel.reason}" if tel.reason else "")
             self.states.append((t, text))
-            data = serialize(SimpleNamespace(data=text), STRING)
-            topics.bag.write(f"/{self.mtm_arm}_{self.psm_arm_name}/current_state", data, t_ns)
+            topics.text(f"/{self.mtm_arm}_{self.psm_arm_name}/current_state", t_ns, text)
 
     def run_to(self, bag_path: Path) -> dict:
         """Run for the scenario's duration, recording to bag_path; message counts per topic."""
@@ -341,13 +288,14 @@ class TeleopRun:
         gains = [e for e in run.events if "set" in e]
         end_ns = round(run.duration * 1e9)
         with BagWriter(bag_path) as bag:
-            topics = _Topics(bag)
-            _state_topics(topics, m, fm, mtm_w)
+            compiled = self.controller.engine == "compiled"
+            topics = (CompiledTeleopBag if compiled else TeleopBag)(bag)
+            topics.add_state(m, fm, mtm_w)
             topics.add(f"{m}/servo_jf", JOINT_STATE, fm, mtm_w.joint_names, efforts_only=True)
             topics.add(controller_setpoint_cp(self.mtm_arm), POSE, fm)
             topics.add(controller_servo_cf(self.mtm_arm), WRENCH, fm)
             topics.add(f"{m}/sim/applied_wrench", WRENCH, fm)
-            _state_topics(topics, p, fp, psm_w)
+            topics.add_state(p, fp, psm_w)
             topics.add(f"{p}/setpoint_cp", POSE, fp)
             topics.add(f"{p}/servo_cp", POSE, fp)
             bag.add_topic(f"{m}_{self.psm_arm_name}/current_state", STRING)
@@ -357,52 +305,58 @@ class TeleopRun:
                  "psm_robot": self.spec.psm, "psm_scene": self.spec.scene,
                  "psm_arm": self.psm_arm_name},
             )  # fmt: skip
-            last_ns, k = None, 0  # k: control periods since the start
-            while True:
-                t_ns = mtm_w.time_ns
-                T_m, q_m, v_m, _ = _publish_state(topics, m, mtm_w, t_ns)
-                T_p, q_p, v_p, cf_p = _publish_state(topics, p, psm_w, t_ns)
-                if t_ns >= end_ns:
-                    break
-                t = t_ns * 1e-9
-                if k % self.every == 0:
-                    self._teleop(t, T_m, T_p, q_p, cf_p, topics, t_ns)
-                    w = self._feedback(t, cf_p, mtm_w.measured_cv()[:3], T_m[:3, 3])
-                    self.controller.servo_cf(w)
-                    topics.write(controller_servo_cf(self.mtm_arm), t_ns, w)
-                k += 1
-                while gains and t_ns >= round(float(gains[0]["at"]) * 1e9):
-                    changes = gains.pop(0)["set"]
-                    self.controller.configure(
-                        {k: self.typed(k, x) if self.typed else x for k, x in changes.items()}
-                    )
-                dt = self.controller.dt if last_ns is None else (t_ns - last_ns) * 1e-9
-                last_ns = t_ns
-                tau = self.controller.update(t, q_m, v_m, dt=min(dt, 0.1))
-                topics.write(f"{m}/servo_jf", t_ns, tau)
-                topics.write(
-                    controller_setpoint_cp(self.mtm_arm), t_ns,
-                    topics.pose(self.controller.target.oMd),
-                )  # fmt: skip
-                while pushes and pushes[0][0] <= t_ns:
-                    at, wrench = pushes.pop(0)
-                    mtm_w.set_applied_wrench(wrench)
-                    topics.write(f"{m}/sim/applied_wrench", t_ns, wrench, stamp_ns=at)
-                mtm_w.set_effort(mtm_w.check_effort(mtm_w.by_name(mtm_w.joint_names, tau))[0])
-                # The PSM simulator's period: its arm's servo loop on its measured state.
-                psm_w.set_effort(self.psm.update(q_p, v_p))
-                setpoint = self.psm.setpoint_js()
-                if setpoint is not None:
-                    T_sp = self.psm.robot.forward_kinematics(setpoint[0])
-                    topics.write(f"{p}/setpoint_cp", t_ns, topics.pose(T_sp))
-                for kind, payload in self.psm.outbox:
-                    if kind == "error":
-                        self.errors.append(f"{p}: {payload}")
-                self.psm.outbox.clear()
-                for world in (mtm_w, psm_w):
-                    if not world.step():
-                        raise RuntimeError(f"run {run.label}: {world.instability}")
+            try:
+                self._periods(topics, pushes, gains, end_ns)
+            finally:  # what the core recorded reaches the bag, even on an error
+                topics.close()
             return dict(bag.message_counts)
+
+    def _periods(self, topics, pushes: list, gains: list, end_ns: int) -> None:
+        """The lockstep periods until end_ns, recorded through `topics` (a TeleopBag)."""
+        run, mtm_w, psm_w = self.run, self.mtm_world, self.psm_world
+        m, p = f"/{self.mtm_arm}", f"/{self.psm_arm_name}"
+        last_ns, k = None, 0  # k: control periods since the start
+        while True:
+            t_ns = mtm_w.time_ns
+            T_m, q_m, v_m, cv_m, _ = topics.state(m, mtm_w, t_ns)
+            T_p, q_p, v_p, _, cf_p = topics.state(p, psm_w, t_ns)
+            if t_ns >= end_ns:
+                break
+            t = t_ns * 1e-9
+            if k % self.every == 0:
+                self._teleop(t, T_m, T_p, q_p, cf_p, topics, t_ns)
+                w = self._feedback(t, cf_p, cv_m[:3], T_m[:3, 3])
+                self.controller.servo_cf(w)
+                topics.message(controller_servo_cf(self.mtm_arm), t_ns, w)
+            k += 1
+            while gains and t_ns >= round(float(gains[0]["at"]) * 1e9):
+                changes = gains.pop(0)["set"]
+                self.controller.configure(
+                    {k: self.typed(k, x) if self.typed else x for k, x in changes.items()}
+                )
+            dt = self.controller.dt if last_ns is None else (t_ns - last_ns) * 1e-9
+            last_ns = t_ns
+            tau = self.controller.update(t, q_m, v_m, dt=min(dt, 0.1))
+            topics.message(f"{m}/servo_jf", t_ns, tau)
+            topics.pose(controller_setpoint_cp(self.mtm_arm), t_ns, self.controller.target.oMd)
+            while pushes and pushes[0][0] <= t_ns:
+                at, wrench = pushes.pop(0)
+                topics.set_applied_wrench(mtm_w, wrench)
+                topics.message(f"{m}/sim/applied_wrench", t_ns, wrench, stamp_ns=at)
+            mtm_w.set_effort(mtm_w.check_effort(mtm_w.by_name(mtm_w.joint_names, tau))[0])
+            # The PSM simulator's period: its arm's servo loop on its measured state.
+            psm_w.set_effort(self.psm.update(q_p, v_p))
+            setpoint = self.psm.setpoint_js()
+            if setpoint is not None:
+                T_sp = self.psm.robot.forward_kinematics(setpoint[0])
+                topics.pose(f"{p}/setpoint_cp", t_ns, T_sp)
+            for kind, payload in self.psm.outbox:
+                if kind == "error":
+                    self.errors.append(f"{p}: {payload}")
+            self.psm.outbox.clear()
+            for world in (mtm_w, psm_w):
+                if not topics.step(world):
+                    raise RuntimeError(f"run {run.label}: {world.instability}")
 
 
 def run_teleop(run, bag_path: Path, *, typed=None) -> dict:

@@ -7,6 +7,7 @@
 #include "dvrk/controller.hpp"
 #include "dvrk/link_frames.hpp"
 #include "dvrk/recording.hpp"
+#include "dvrk/state_messages.hpp"
 #include "dvrk/world.hpp"
 
 namespace dvrk {
@@ -29,11 +30,10 @@ struct Push {
   Vec6 wrench;
 };
 
-// The templates of one arm's topics, in the simulator's publishing order.
+// The templates of one arm's topics: its state, then the controller's answer and the pushes.
 struct RunTopics {
-  MessageTemplate measured_cp, measured_cv, measured_cf, measured_js, servo_jf, setpoint_cp,
-      applied_wrench;
-  std::vector<MessageTemplate> objects;  // /sim/<object>/measured_cp
+  StateTopics state;
+  MessageTemplate servo_jf, setpoint_cp, applied_wrench;
 };
 
 struct Run {
@@ -48,7 +48,7 @@ struct Run {
   bool has_last = false;
   long long last_ns = 0;
   Recording recording;
-  std::vector<double> joint_state;  // a period's measured_js runs, reused
+  MeasuredState measured;  // the state of the period being answered
 };
 
 enum class RunStatus { paused, done, unstable };
