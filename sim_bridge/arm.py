@@ -24,10 +24,18 @@ import math
 
 import numpy as np
 
+from dvrk_impedance.control.parameters import ENGINES
 from dvrk_impedance.servo_ci import ImpedanceGoal
 from sim_bridge.jaw import JawCommands, find_jaw
 from sim_bridge.joint_gains import default_gains
-from sim_bridge.motion import JointMove, Unreachable, dls, inverse_kinematics, wrench_torque
+from sim_bridge.motion import (
+    CompiledInverseKinematics,
+    JointMove,
+    Unreachable,
+    dls,
+    inverse_kinematics,
+    wrench_torque,
+)
 from sim_bridge.states import STATE_COMMANDS, Mode, Refused, State
 
 LIMIT_MARGIN = 0.02  # [rad or m] measured beyond a joint limit by this much: FAULT
@@ -56,8 +64,15 @@ class Arm(JawCommands):
         move_acceleration: float = 2.0,
         tracking_limit: float = 0.3,
         start_enabled: bool = False,
+        engine: str = "python",
     ):
+        if engine not in ENGINES:
+            raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
         self.robot = robot
+        # servo_cp's and move_cp's inverse kinematics: the reference, or the compiled core's
+        self._inverse_kinematics = (
+            CompiledInverseKinematics(robot) if engine == "compiled" else inverse_kinematics
+        )
         self.n = len(robot.joint_names)
         self.dt = control_period
         self.home = np.array(robot.home if home is None else home, dtype=float)
@@ -325,7 +340,7 @@ class Arm(JawCommands):
         if T_d.shape != (4, 4) or not np.all(np.isfinite(T_d)):
             raise Refused(f"{verb} refused: the pose must be finite")
         try:
-            return inverse_kinematics(self.robot, T_d, self.q_d)
+            return self._inverse_kinematics(self.robot, T_d, self.q_d)
         except Unreachable as exc:
             raise Refused(f"{verb} refused: {exc}") from None
 

@@ -55,13 +55,37 @@ def inverse_kinematics(robot, T_d: np.ndarray, q0: np.ndarray) -> np.ndarray:
             dq *= IK_STEP / biggest
         q = np.clip(q + dq, lo, hi)
         e = pose_error(T_d, robot.forward_kinematics(q))
-    dp, dr = np.linalg.norm(e[:3]), np.linalg.norm(e[3:])
+    _check_reached(np.linalg.norm(e[:3]), np.linalg.norm(e[3:]))
+    return q
+
+
+def _check_reached(dp: float, dr: float) -> None:
     if dp > REACH_TOLERANCE[0] or dr > REACH_TOLERANCE[1]:
         raise Unreachable(
             f"unreachable: the closest pose within the joint limits is {dp * 1e3:.2f} mm and "
             f"{np.degrees(dr):.2f} deg away"
         )
-    return q
+
+
+class CompiledInverseKinematics:
+    """`inverse_kinematics` for one robot in the compiled core (dvrk_impedance._compiled):
+    the same iterations on its robot terms, the same Unreachable."""
+
+    def __init__(self, robot):
+        from dvrk_impedance.model.robot_terms import _compiled, compiled_model
+
+        self._solve = _compiled.inverse_kinematics
+        self.model = compiled_model(robot)
+        self.data = _compiled.robot_data(self.model)
+        self._settings = (IK_ITERATIONS, IK_DAMPING, *IK_TOLERANCE, IK_STEP)
+
+    def __call__(self, robot, T_d: np.ndarray, q0: np.ndarray) -> np.ndarray:
+        """As inverse_kinematics(robot, T_d, q0), robot being the one this was made for."""
+        lo, hi = robot.joint_limits.T
+        T_d, q0 = np.asarray(T_d, dtype=float), np.asarray(q0, dtype=float)
+        q, dp, dr = self._solve(self.model, self.data, T_d, q0, lo, hi, *self._settings)
+        _check_reached(dp, dr)
+        return q
 
 
 class JointMove:

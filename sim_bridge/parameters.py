@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dvrk_impedance.control.parameters import ENGINES
 from dvrk_impedance.parameter_spec import REALTIME_PRIORITY, Spec, Type
 
 MODES = ("realtime", "lockstep")
@@ -50,6 +51,9 @@ PARAMETERS = (
         "interface adapters (sim_bridge.adapters): crtk (always on), ambf"),
     _ro("ambf_namespace", Type.STRING, "/ambf/env/",
         "AMBF interface: topic namespace of the bodies and the World"),
+    _ro("engine", Type.STRING, "compiled",
+        "where the arm's inverse kinematics (servo_cp, move_cp) runs: compiled (the C++ "
+        "core) or python (the reference)", choices=ENGINES),
     _ro("start_enabled", Type.BOOL, False,
         "start (and reset) ENABLED, homed and effort-driven (scenarios); else DISABLED"),
     _ro("home_joint_positions", Type.DOUBLE_ARRAY, [],
@@ -156,6 +160,7 @@ def make_arm(p: dict, world, robot):
         move_acceleration=p["move_acceleration"],
         tracking_limit=p["tracking_error_limit"],
         start_enabled=p["start_enabled"],
+        engine=p["engine"],
     )
     apply_dynamic(arm, p)
     arm.reset(world.initial_joint_positions)

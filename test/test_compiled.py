@@ -16,6 +16,7 @@ from dvrk_impedance.experiments.inprocess import run_inprocess
 from dvrk_impedance.experiments.teleop_inprocess import run_teleop
 from dvrk_impedance.model.robot import load
 from dvrk_impedance.model.robot_terms import compute_terms
+from sim_bridge.motion import CompiledInverseKinematics, Unreachable, inverse_kinematics
 
 TERMS = ("g", "M", "h", "c", "oMee", "J", "Jdot_v")
 TERM_RTOL = 1e-12  # per term, relative to the term's largest entry
@@ -67,6 +68,37 @@ def test_terms_agree_on_ambf_files_with_solved_loops():
             for key in TERMS:
                 assert _rel(getattr(ref, key), getattr(data, key)) <= TERM_RTOL, (path.name, key)
     assert solved >= 1  # the loops solved each call (not parallelograms) were among them
+
+
+def _ik_pairs(robot, count, seed=0):
+    """(goal pose, warm start) pairs: a pose of joints 0.1 rad from home, from 0.05 rad away."""
+    rng = np.random.default_rng(seed)
+    lo, hi = robot.joint_limits.T
+    for _ in range(count):
+        goal = np.clip(robot.home + rng.normal(0.0, 0.1, robot.nv), lo, hi)
+        yield (
+            robot.forward_kinematics(goal).copy(),
+            np.clip(goal + rng.normal(0.0, 0.05, robot.nv), lo, hi),
+        )
+
+
+@pytest.mark.parametrize("name", ["mtm", "kuka", "psm"])
+def test_inverse_kinematics_agrees_with_the_reference(name):
+    """The compiled IK (the simulator's servo_cp) lands on the reference's joints, and an
+    unreachable pose is refused by both with the same residual."""
+    robot = load(name)
+    compiled = CompiledInverseKinematics(robot)
+    for T, q0 in _ik_pairs(robot, 20):
+        q_ref = inverse_kinematics(robot, T, q0)
+        assert np.abs(compiled(robot, T, q0) - q_ref).max() <= 1e-12, (name, q0)
+        assert np.abs(robot.forward_kinematics(q_ref)[:3, 3] - T[:3, 3]).max() < 1e-5
+    T[:3, 3] += 1.0  # a metre beyond: out of every arm's reach
+    errors = []
+    for solve in (inverse_kinematics, compiled):
+        with pytest.raises(Unreachable) as caught:
+            solve(robot, T, q0)
+        errors.append(str(caught.value))
+    assert errors[0] == errors[1]
 
 
 LAWS = [

@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "dvrk/controller.hpp"
+#include "dvrk/kinematics.hpp"
 #include "dvrk/run.hpp"
 #include "dvrk/state_messages.hpp"
 #include "dvrk/timing.hpp"
@@ -143,6 +144,18 @@ PYBIND11_MODULE(_compiled, m) {
   });
   m.def("compute_gravity",
         [](const RobotModel& model, RobotData& data, VecRef q) { compute_gravity(model, data, q); });
+  m.def("compute_kinematics",
+        [](const RobotModel& model, RobotData& data, VecRef q) { compute_kinematics(model, data, q); });
+  m.def(
+      "inverse_kinematics",
+      [](const RobotModel& model, RobotData& data, const Mat4& T_d, VecRef q0, VecRef lower,
+         VecRef upper, int iterations, double damping, double tolerance_p, double tolerance_r,
+         double step) {
+        const IkResult r = inverse_kinematics(model, data, T_d, q0, lower, upper,
+                                              {iterations, damping, tolerance_p, tolerance_r, step});
+        return py::make_tuple(r.q, r.dp, r.dr);
+      },
+      "(q, position residual [m], rotation residual [rad]) of the damped least squares");
 
   py::class_<GainFilter>(m, "GainFilter")
       .def_readwrite("value", &GainFilter::value)

@@ -477,4 +477,28 @@ void compute_gravity(const RobotModel& model, RobotData& out, const VecIn& q) {
   if (m.springs) subtract_springs(m, out, projected, out.terms.g);
 }
 
+void compute_kinematics(const RobotModel& model, RobotData& out, const VecIn& q) {
+  check_size("q", q, model.nv);
+  const RobotModelImpl& m = *model.impl;
+  RobotDataImpl& d = *out.impl;
+  couple(m, out, q, nullptr);
+  pin::computeJointJacobians(m.model, d.data, out.q_full);  // the forward kinematics too
+  out.terms.oMee = pin::updateFramePlacement(m.model, d.data, m.ee).toHomogeneousMatrix();
+  d.Jframe.setZero();
+  pin::getFrameJacobian(m.model, d.data, m.ee, LWA, d.Jframe);
+  Mat& J = out.terms.J;
+  switch (m.coupling) {
+    case Coupling::serial:
+      J = d.Jframe;
+      break;
+    case Coupling::affine:
+      J.setZero(6, m.n);
+      times_coupling(m.P_nz, d.Jframe, J);
+      break;
+    case Coupling::solved:
+      J.noalias() = d.Jframe.lazyProduct(d.S);
+      break;
+  }
+}
+
 }  // namespace dvrk

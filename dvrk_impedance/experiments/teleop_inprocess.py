@@ -178,6 +178,7 @@ class TeleopRun:
             self.psm_robot.copy(),
             control_period=self.psm_world.control_period,
             start_enabled=True,
+            engine=self.controller.engine,
         )
         self.psm.reset(self.psm_world.initial_joint_positions)
         self.psm.use_gravity_compensation = True

@@ -101,4 +101,8 @@ void compute_terms(const RobotModel& model, RobotData& data, const VecIn& q, con
 // Gravity (and spring) torque at q into data.terms.g.
 void compute_gravity(const RobotModel& model, RobotData& data, const VecIn& q);
 
+// The tip's pose and Jacobian at q into data.terms.oMee and data.terms.J, nothing else (the
+// inverse kinematics' iterations: Robot.forward_kinematics and Robot.jacobian).
+void compute_kinematics(const RobotModel& model, RobotData& data, const VecIn& q);
+
 }  // namespace dvrk
