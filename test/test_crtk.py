@@ -197,7 +197,9 @@ def test_servo_jp_sine_follows_within_one_degree(start_node, arm_client):
     # Simulated time on the stamps and /clock: the sine is sent on the arm's clock, so a slow
     # simulator does not count against the arm; the commands' transport latency in wall time
     # still does (the arm runs in realtime), hence wall_clock.
-    sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True)
+    # The state topics at the real arm's 100 Hz (FACTS: the dVRK's default), as the stock
+    # example sees them: a 1 kHz stream decoded in this process only costs the test CPU.
+    sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True, state_rate=100.0)
     c.connect(sim)
     assert c.states[-1].state == "DISABLED" and not c.states[-1].is_homed
     q_start = c.q()

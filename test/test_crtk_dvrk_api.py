@@ -24,6 +24,10 @@ from sensor_msgs.msg import JointState, Joy
 from std_msgs.msg import Bool, Empty, Float64, Float64MultiArray, String
 from test_crtk import LATCHED, LATCHED_ALL, QOS, ArmClient, planned_duration, pose_of
 
+# The state topics at the real arm's rate (the dVRK's ROS bridge: 100 Hz by default), which
+# dvrk_python's clients are written for; every control period decoded here costs CPU only.
+STATE_RATE = 100.0
+
 # What each class of dvrk_python 2.4 connects to under /<arm>/: (topic, type) it publishes
 # (the arm must subscribe) and subscribes (the arm must publish), and its services.
 ARM_SENDS = [
@@ -205,7 +209,7 @@ def servo_ci(T, *, k=(0.0, 0.0, 0.0), k_neg=None, d=(0.0, 0.0, 0.0)) -> Cartesia
 
 @pytest.mark.wall_clock  # operating_state stamped on the node clock: the move times
 def test_mtm_connects_as_dvrk_arm_mtm_and_ecm_moves_relatively_ratio_and_servo_ci(start_node, peer):
-    sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True)
+    sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True, state_rate=STATE_RATE)
     for kind in ("arm", "ecm", "mtm"):
         assert check_connections(peer, "MTMR", kind) == [], kind
     c = DvrkClient(peer, "MTMR")
@@ -289,7 +293,7 @@ def test_mtm_connects_as_dvrk_arm_mtm_and_ecm_moves_relatively_ratio_and_servo_c
 
 
 def test_psm_connects_as_dvrk_psm_and_its_jaw_opens_and_closes(start_node, peer):
-    sim = start_node("dvrk-sim", robot="psm", arm="PSM1", use_sim_time=True)
+    sim = start_node("dvrk-sim", robot="psm", arm="PSM1", use_sim_time=True, state_rate=STATE_RATE)
     assert check_connections(peer, "PSM1", "psm") == []
     c = DvrkClient(peer, "PSM1")
     c.connect(sim)
@@ -345,7 +349,9 @@ def test_a_latched_state_command_sent_before_the_arm_is_there_is_taken(start_nod
     node.create_subscription(OperatingState, "/PSM1/operating_state", states.append, LATCHED_ALL)
     latched = node.create_publisher(StringStamped, "/PSM1/state_command", LATCHED)
     latched.publish(StringStamped(string="enable"))  # no arm yet
-    sim = start_node("dvrk-sim", robot="psm", arm="PSM1", use_sim_time=True)  # starts DISABLED
+    sim = start_node(
+        "dvrk-sim", robot="psm", arm="PSM1", use_sim_time=True, state_rate=STATE_RATE
+    )  # starts DISABLED
     peer.spin_until(
         lambda: states and states[-1].state == "ENABLED", 30.0, "ENABLED by the latched enable",
         (sim,),
