@@ -12,6 +12,11 @@
    ms) and what a run costs whatever its length (robot and scene loading, MuJoCo's compile,
    the bag's set-up and close): the target needs both small.
 
+3. The in-process teleoperation, `teleop_contact`'s run (two worlds, the PSM's servo_cp
+   through the simulator's arm, the teleop and its channel; the bag): real-time factor per
+   engine (what `dvrk-run --all` spends most of its runs on), and the PSM's servo_cp inverse
+   kinematics per call, the reference against the compiled core's.
+
 Prints each figure's median over the rounds with the load average beside it: run it on a
 quiet machine (uptime's load under 0.5, nothing else running), one core is enough.
 """
@@ -79,6 +84,34 @@ def inprocess_seconds(engine: str, duration: float) -> float:
         return time.perf_counter() - t0
 
 
+def teleop_seconds(engine: str) -> tuple[float, float]:
+    """(simulated, wall) [s] of one in-process run of teleop_contact (bag written)."""
+    from dvrk_impedance.experiments.teleop_inprocess import run_teleop
+
+    run = scenarios.plan("teleop_contact").runs[0]
+    run.controller = {**run.controller, "engine": engine}
+    with tempfile.TemporaryDirectory() as folder:
+        t0 = time.perf_counter()
+        run_teleop(run, Path(folder) / "run.mcap")
+        return run.duration, time.perf_counter() - t0
+
+
+def ik_us(engine: str, calls: int = 300) -> float:
+    """Median [us] of the PSM's servo_cp inverse kinematics, 1 mm steps of a line."""
+    from sim_bridge.motion import CompiledInverseKinematics, inverse_kinematics
+
+    robot = load("psm")
+    solve = CompiledInverseKinematics(robot) if engine == "compiled" else inverse_kinematics
+    q, T = robot.home.copy(), robot.forward_kinematics(robot.home).copy()
+    times = np.empty(calls)
+    for k in range(calls):
+        T[2, 3] -= 1e-3 * (1 if k % 40 < 20 else -1)
+        t0 = time.perf_counter_ns()
+        q = solve(robot, T, q)
+        times[k] = time.perf_counter_ns() - t0
+    return float(np.median(times)) * 1e-3
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5)
@@ -100,6 +133,9 @@ def main(argv=None) -> int:
                 figures.setdefault(("loop", engine), []).append(loop * 1e3)  # us per sim ms
                 fixed = wall - loop * args.duration
                 figures.setdefault(("fixed", engine), []).append(fixed * 1e3)  # ms per run
+            simulated, wall = teleop_seconds(engine)
+            figures.setdefault(("teleop", engine), []).append(simulated / wall)
+            figures.setdefault(("ik", engine), []).append(ik_us(engine))
         print(f"round {r + 1}/{args.rounds}: {load_average()}")
     med = {k: statistics.median(v) for k, v in figures.items()}
     py, cc = med[("period", "python")], med[("period", "compiled")]
@@ -116,6 +152,13 @@ def main(argv=None) -> int:
     loop, fixed = med[("loop", "compiled")], med[("fixed", "compiled")]
     print(f"  compiled: {loop:.1f} us per simulated ms (periods and bag chunks), {fixed:.0f} ms "
           f"per run whatever its length (50x: {1e3 / 50:.0f} us per simulated ms)")  # fmt: skip
+    py, cc = med[("teleop", "python")], med[("teleop", "compiled")]
+    print(f"in-process teleoperation with bags, teleop_contact, median of {args.rounds}:")
+    print(f"  python {py:.2f}x, compiled {cc:.2f}x real time, ratio {cc / py:.2f}x  "
+          f"[{load_average()}]")  # fmt: skip
+    py, cc = med[("ik", "python")], med[("ik", "compiled")]
+    print(f"  the PSM's servo_cp inverse kinematics: python {py:.1f} us, compiled {cc:.1f} us "
+          f"per call, ratio {py / cc:.1f}x")  # fmt: skip
     return 0
 
 

@@ -24,18 +24,10 @@ import math
 
 import numpy as np
 
-from dvrk_impedance.control.parameters import ENGINES
 from dvrk_impedance.servo_ci import ImpedanceGoal
 from sim_bridge.jaw import JawCommands, find_jaw
 from sim_bridge.joint_gains import default_gains
-from sim_bridge.motion import (
-    CompiledInverseKinematics,
-    JointMove,
-    Unreachable,
-    dls,
-    inverse_kinematics,
-    wrench_torque,
-)
+from sim_bridge.motion import JointMove, Unreachable, dls, inverse_kinematics_for, wrench_torque
 from sim_bridge.states import STATE_COMMANDS, Mode, Refused, State
 
 LIMIT_MARGIN = 0.02  # [rad or m] measured beyond a joint limit by this much: FAULT
@@ -50,7 +42,8 @@ HOME_SETTLE = 2.0  # [s]
 
 
 class Arm(JawCommands):
-    """robot: dvrk_impedance.model.robot.Robot (its own copy); q in its joint order."""
+    """robot: dvrk_impedance.model.robot.Robot (its own copy); q in its joint order; engine:
+    where servo_cp's and move_cp's inverse kinematics run (python, the reference, or compiled)."""
 
     def __init__(
         self,
@@ -66,13 +59,9 @@ class Arm(JawCommands):
         start_enabled: bool = False,
         engine: str = "python",
     ):
-        if engine not in ENGINES:
-            raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
         self.robot = robot
         # servo_cp's and move_cp's inverse kinematics: the reference, or the compiled core's
-        self._inverse_kinematics = (
-            CompiledInverseKinematics(robot) if engine == "compiled" else inverse_kinematics
-        )
+        self._inverse_kinematics = inverse_kinematics_for(robot, engine)
         self.n = len(robot.joint_names)
         self.dt = control_period
         self.home = np.array(robot.home if home is None else home, dtype=float)

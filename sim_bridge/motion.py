@@ -67,6 +67,16 @@ def _check_reached(dp: float, dr: float) -> None:
         )
 
 
+def inverse_kinematics_for(robot, engine: str):
+    """The inverse kinematics of `robot` as `inverse_kinematics`'s signature: engine
+    "python" the reference, "compiled" the compiled core's; ValueError naming a bad one."""
+    from dvrk_impedance.control.parameters import ENGINES
+
+    if engine not in ENGINES:
+        raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
+    return CompiledInverseKinematics(robot) if engine == "compiled" else inverse_kinematics
+
+
 class CompiledInverseKinematics:
     """`inverse_kinematics` for one robot in the compiled core (dvrk_impedance._compiled):
     the same iterations on its robot terms, the same Unreachable."""
