@@ -125,23 +125,28 @@ def test_a_reset_drops_the_ambf_commands(start_node, peer):
     t = AmbfTester(peer, sim)
     t.wait("the reset service", t.reset_client.service_is_ready)
 
-    def applied():  # joint_efforts and wrench are float32
+    def applied(effort=0.3, force=5.0):  # joint_efforts and wrench are float32
         return (
-            abs(t.states[ROOT][-1].joint_efforts[0] - 0.3) < 1e-6
-            and abs(t.states["forearm"][-1].wrench.force.z - 5.0) < 1e-6
+            abs(t.states[ROOT][-1].joint_efforts[0] - effort) < 1e-6
+            and abs(t.states["forearm"][-1].wrench.force.z - force) < 1e-6
         )
+
+    def command(effort, force):
+        t.body[ROOT].publish(body_cmd(types=[0], cmds=[effort]))  # on outer_yaw [N m]
+        t.body["forearm"].publish(body_cmd(force=(0.0, 0.0, force)))
 
     deadline = time.monotonic() + 20
     while not applied():  # repeated, as AMBF's client does, so its watchdog keeps quiet
         assert time.monotonic() < deadline, "the AMBF commands were never applied"
-        t.body[ROOT].publish(body_cmd(types=[0], cmds=[0.3]))  # +0.3 N m on outer_yaw
-        t.body["forearm"].publish(body_cmd(force=(0.0, 0.0, 5.0)))
+        command(0.3, 5.0)
         t.spin_for(0.05)
     # The last commands in before the reset: a topic and a service have no order between them,
-    # and a command still in flight when the reset runs is (rightly) applied after it. A
-    # quarter second of silence first (a CI run saw 0.05 s too short on a loaded machine),
-    # half the AMBF watchdog's 0.5 s (past it the simulator would zero them itself).
-    t.spin_for(0.25)
+    # and a command still in flight when the reset runs is (rightly) applied after it. So one
+    # last pair of its own values, seen applied: each publisher's earlier ones are in before it
+    # (a fixed silence of 0.25 s was too short once, in a CI run: its late pair came in after
+    # the reset and the watchdog zeroed it 0.5 s later).
+    command(0.31, 5.1)
+    t.wait("the last commands applied", lambda: applied(0.31, 5.1))
     future = t.reset_client.call_async(Trigger.Request())
     t.wait("the reset", future.done)
 
