@@ -149,14 +149,22 @@ def run_inprocess(run, bag_path: Path, *, typed=None) -> dict:
         return dict(bag.message_counts)
 
 
+def compiled_template(bag, topic: str, template: Template):
+    """The compiled core's `MessageTemplate` of a topic's CDR template, on its bag channel."""
+    from dvrk_impedance.model.robot_terms import _compiled
+
+    t = template
+    return _compiled.message_template(
+        t.layout, t.stamp_offset, t.run_offsets, bag.channel_id(topic), 0
+    )
+
+
 def _compiled_run(bag, world, controller, topics, template, pushes, run):
     """The compiled core's `Run`: the same templates, channels, pushes and waypoints."""
     from dvrk_impedance.model.robot_terms import _compiled
 
     def message(topic):
-        t = template[topic]
-        channel = bag.channel_id(topic)
-        return _compiled.message_template(t.layout, t.stamp_offset, t.run_offsets, channel, 0)
+        return compiled_template(bag, topic, template[topic])
 
     ns = f"/{run.arm}"
     compiled = _compiled.Run()

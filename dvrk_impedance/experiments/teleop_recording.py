@@ -14,7 +14,14 @@ from types import SimpleNamespace
 import numpy as np
 
 from dvrk_impedance.bags.cdr import Template, serialize
-from dvrk_impedance.experiments.inprocess import JOINT_STATE, POSE, TWIST, WRENCH, _shell
+from dvrk_impedance.experiments.inprocess import (
+    JOINT_STATE,
+    POSE,
+    TWIST,
+    WRENCH,
+    _shell,
+    compiled_template,
+)
 from dvrk_impedance.ros.conversions import pose_values
 
 STRING = "std_msgs/msg/String"
@@ -101,10 +108,7 @@ class CompiledTeleopBag(TeleopBag):
 
     def add(self, topic: str, kind: str, frame: str, names=(), efforts_only=False) -> None:
         super().add(topic, kind, frame, names, efforts_only)
-        t = self.template[topic]
-        self.compiled[topic] = self._c.message_template(
-            t.layout, t.stamp_offset, t.run_offsets, self.bag.channel_id(topic), 0
-        )
+        self.compiled[topic] = compiled_template(self.bag, topic, self.template[topic])
 
     def add_state(self, ns: str, frame: str, world) -> None:
         super().add_state(ns, frame, world)
