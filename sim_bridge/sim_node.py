@@ -68,6 +68,7 @@ class Simulator:
         )
         w = self.world
         self.mode = p["mode"]
+        self.engine = p["engine"]
         self.real_time_factor = p["real_time_factor"]
         self.watchdog_ns = round(p["watchdog_timeout"] * 1e9)
         self.lockstep_timeout = p["lockstep_timeout"]
@@ -284,35 +285,42 @@ class Simulator:
 
     # --- commands -----------------------------------------------------------------------
 
-    def servo_jf(self, names, effort, stamp: int) -> None:
+    def servo_jf(self, names, effort, stamp: int, *, checked: bool = False) -> bool:
         """An effort command (n,) by joint name (or in joint order when names are empty),
-        answering the state stamped `stamp` [ns] (lockstep)."""
+        answering the state stamped `stamp` [ns] (lockstep). checked: `effort` is in joint
+        order, finite and within the effort limits already (the compiled reader's). Returns
+        whether the names and values were valid (clamped ones are)."""
         self.received_jf += 1
         w = self.world
         lockstep = self.mode == "lockstep" and self.awaiting_ns is not None
-        try:
-            tau, clamped = w.check_effort(w.by_name(names, effort))
-        except CommandError as exc:
-            self.error(f"servo_jf refused: {exc}; the last valid command stays", f"jf:{exc.kind}")
-            if lockstep and stamp == self.awaiting_ns:
-                self.answered = True  # a (bad) answer: step on with the last valid command
-            return
-        if clamped:
-            over = {n: float(effort[k]) for k, n in enumerate(names or w.joint_names)}
-            limits = dict(zip(w.joint_names, w.effort_limits.tolist(), strict=True))
-            detail = ", ".join(f"{n} {over[n]:.4g} (limit {limits[n]:.4g})" for n in clamped)
-            self.warn(f"servo_jf clamped to the effort limits: {detail}", "jf:clamp")
+        if checked:
+            tau = effort
+        else:
+            try:
+                tau, clamped = w.check_effort(w.by_name(names, effort))
+            except CommandError as exc:
+                self.error(
+                    f"servo_jf refused: {exc}; the last valid command stays", f"jf:{exc.kind}"
+                )
+                if lockstep and stamp == self.awaiting_ns:
+                    self.answered = True  # a (bad) answer: step on with the last valid command
+                return False
+            if clamped:
+                over = {n: float(effort[k]) for k, n in enumerate(names or w.joint_names)}
+                limits = dict(zip(w.joint_names, w.effort_limits.tolist(), strict=True))
+                detail = ", ".join(f"{n} {over[n]:.4g} (limit {limits[n]:.4g})" for n in clamped)
+                self.warn(f"servo_jf clamped to the effort limits: {detail}", "jf:clamp")
         if lockstep and stamp != self.awaiting_ns:
             self.warn(
                 f"servo_jf stamped {stamp * 1e-9:.4f} s does not answer the latest state "
                 f"({(self.awaiting_ns or 0) * 1e-9:.4f} s); ignored in lockstep",
                 "jf:stale",
             )
-            return
+            return True
         if not self.command("servo_jf", self.core.servo_jf, tau):
             if lockstep and stamp == self.awaiting_ns:
                 self.answered = True
-            return
+            return True
         with self.lock:
             self.answered = True  # (only read in lockstep)
             self.last_command_ns = w.time_ns
@@ -320,6 +328,7 @@ class Simulator:
             if self.tripped:
                 self.tripped = False
                 self.log.info("servo_jf resumed: watchdog cleared")
+        return True
 
     def reset_locked(self) -> None:
         """Back to the initial state: the world, the arm and every interface's commands."""

@@ -204,13 +204,20 @@ class World:
             v = np.array(values, dtype=float).reshape(-1)
         except (TypeError, ValueError) as exc:
             raise CommandError(f"{what}: not a vector of numbers ({exc})", "type") from None
+        order = self.joint_order(names, v.size, what)
+        return v if order is None else v[order]
+
+    def joint_order(self, names: Sequence[str], count: int, what: str = "efforts"):
+        """Indices (n,) int32 taking `count` values given per name to `joint_names` order;
+        None when they are in it already (no names, or ours). Raises CommandError as
+        `by_name` does."""
         names = list(names)
         if not names:
-            return v
-        if len(names) != v.size:
-            raise CommandError(f"{len(names)} joint names but {v.size} {what}", "length")
+            return None
+        if len(names) != count:
+            raise CommandError(f"{len(names)} joint names but {count} {what}", "length")
         if names == self.joint_names:
-            return v  # the usual case: measured_js order
+            return None  # the usual case: measured_js order
         unknown = [n for n in names if n not in self.joint_names]
         if unknown:
             raise CommandError(
@@ -222,7 +229,7 @@ class World:
         missing = [n for n in self.joint_names if n not in names]
         if missing:
             raise CommandError(f"missing joints {missing}", "missing joint")
-        return v[[names.index(n) for n in self.joint_names]]
+        return np.array([names.index(n) for n in self.joint_names], dtype=np.int32)
 
     def check_effort(self, tau) -> tuple[np.ndarray, tuple[str, ...]]:
         """Validated, clamped copy of tau (n,) [N m or N] and the names of the clamped joints.

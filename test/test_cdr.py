@@ -121,3 +121,65 @@ def test_read_joint_state_gives_the_message_rclpy_sent():
             assert effort.tolist() == list(m.effort)
     with pytest.raises(BagError, match="not a sensor_msgs/JointState"):
         cdr.read_joint_state(serialize_message(String(data="x" * 40)))
+
+
+def test_the_compiled_joint_state_reader_reads_what_the_reference_reads_or_nothing():
+    """The nodes' compiled reader (measured_js, servo_jf) against `cdr.read_joint_state`: a
+    message of the stream it learnt comes out in the receiver's order exactly as the
+    reference reads it; anything else (new names, another length, a missing field, a
+    non-finite value, an effort beyond its limit, cut bytes) is left to the reference path."""
+    import numpy as np
+
+    from dvrk_impedance.model.robot_terms import _compiled
+
+    ours = [f"joint_{k}" for k in range(7)]
+    sent = [ours[k] for k in (3, 0, 6, 1, 5, 2, 4)]  # the publisher's order
+    order = np.array([sent.index(n) for n in ours], dtype=np.int32)
+    limit = np.full(7, 5.0)
+
+    def message(names=sent, position=None, velocity=None, effort=None, frame_id="MTMR_base"):
+        m = JointState(name=list(names))
+        m.header.frame_id = frame_id
+        m.header.stamp.sec, m.header.stamp.nanosec = rng.randint(0, 99), rng.randint(0, 10**9 - 1)
+        m.position = [rng.uniform(-3, 3) for _ in names] if position is None else position
+        m.velocity = [rng.uniform(-3, 3) for _ in names] if velocity is None else velocity
+        m.effort = [rng.uniform(-4.9, 4.9) for _ in names] if effort is None else effort
+        return cdr.serialize(m, "sensor_msgs/msg/JointState")
+
+    reader = _compiled.JointStateReader(7, "pv", limit)
+    first = message()
+    assert reader.read(first) is None  # nothing learnt yet
+    assert reader.learn(first, order)
+    for _ in range(50):
+        data = message()
+        stamp, names, *fields = cdr.read_joint_state(data)
+        got = reader.read(data)
+        assert got is not None and got[0] == stamp
+        for mine, theirs in zip(got[1:], fields, strict=True):
+            assert np.array_equal(mine, theirs[order])  # bit for bit, in our order
+
+    nan, big = [float("nan")] + [0.0] * 6, [0.0] * 6 + [5.5]
+    refused = {
+        "other names": message(names=ours),
+        "another frame_id": message(frame_id="MTML_base"),
+        "six positions": message(position=[0.0] * 6),
+        "no velocity (required)": message(velocity=[]),
+        "a NaN position": message(position=nan),
+        "an infinite velocity": message(velocity=[float("inf")] * 7),
+        "an effort beyond its limit": message(effort=big),
+    }
+    for what, data in refused.items():
+        assert reader.read(data) is None, what
+    data = message()
+    for cut in range(len(data)):
+        assert reader.read(data[:cut]) is None, f"cut at {cut} of {len(data)} bytes"
+    # No effort is fine when only positions and velocities are required; the empty field
+    # stays empty. Learnt in the sender's own order (no names), read as sent.
+    got = reader.read(message(effort=[]))
+    assert got is not None and got[3].size == 0
+    plain = _compiled.JointStateReader(7, "e")
+    unnamed = message(names=[], position=[], velocity=[], effort=[1.0] * 7)
+    assert plain.learn(unnamed, np.arange(0, dtype=np.int32))
+    assert np.array_equal(plain.read(unnamed)[3], np.ones(7))
+    with pytest.raises(ValueError, match="letters of 'pve'"):
+        _compiled.JointStateReader(7, "px")

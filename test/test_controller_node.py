@@ -539,3 +539,61 @@ def test_a_state_sent_again_gets_the_same_answer(start_node, peer):
     # The target turned once, after the first period: the next state's answer pulls along +x.
     J = mtm.jacobian(mtm.home)
     assert (np.linalg.pinv(J.T) @ (next_ - first))[0] > 1.0, next_ - first
+
+
+def test_a_measured_js_it_cannot_use_is_ignored_with_the_reason_and_any_order_is_answered(
+    start_node, peer
+):
+    """measured_js as a driver may send it, over DDS: in our joint order, then in another
+    (answered in ours: gravity mode, so each answer is g(q) of that state alone), with a
+    NaN, a joint missing or too few positions (each ignored, the reason on /<arm>/warning,
+    nothing answered), and again in order. The compiled engine reads the usual stream in
+    C++: each of these must leave it, and come back to it, as the reference path decides."""
+    mtm = load("mtm")
+    node = peer.node
+    answers, warnings = {}, []
+    sub = node.create_subscription(
+        JointState, "/MTMR/servo_jf",
+        lambda m: answers.setdefault(round(stamp_seconds(m) * 1e3), np.array(m.effort)), QOS,
+    )  # fmt: skip
+    node.create_subscription(String, "/MTMR/warning", lambda m: warnings.append(m.data), QOS)
+    js_pub = node.create_publisher(JointState, "/MTMR/measured_js", QOS)
+    ctl = start_node("dvrk-controller", robot="mtm", mode="gravity", crtk_handshake=False)
+    peer.spin_until(
+        lambda: js_pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0,
+        60.0, "the controller matched both ways", (ctl,),
+    )  # fmt: skip
+    names = list(mtm.joint_names)
+    rng = np.random.default_rng(5)
+    poses = {k: mtm.home + rng.uniform(-0.3, 0.3, mtm.nv) for k in range(12)}
+    shuffled = [names.index(n) for n in (names[3:] + names[:3])]
+    bad = {
+        5: ("non-finite position or velocity", names, np.r_[np.nan, poses[5][1:]]),
+        6: ("lacks joints ['wrist_roll']", names[:-1], poses[6][:-1]),
+        7: ("expected 7 positions", names, poses[7][:6]),
+    }
+
+    def state(k):
+        if k in bad:
+            _, n, q = bad[k]
+        elif 3 <= k <= 4 or 8 <= k <= 9:
+            n, q = [names[i] for i in shuffled], poses[k][shuffled]
+        else:
+            n, q = names, poses[k]
+        msg = JointState(name=n, position=list(q), velocity=[0.0] * len(q))
+        msg.header.stamp.nanosec = k * 1_000_000
+        return msg
+
+    for k in range(12):
+        js_pub.publish(state(k))
+        if k in bad:
+            reason = bad[k][0]
+            peer.spin_until(
+                lambda r=reason: any(r in w for w in warnings), 30.0, f"'{reason}'", (ctl,)
+            )
+        else:
+            peer.spin_until(lambda k=k: k in answers, 30.0, f"the answer to state {k}", (ctl,))
+    assert all("measured_js ignored" in w for w in warnings), warnings
+    assert sorted(answers) == [k for k in range(12) if k not in bad], sorted(answers)
+    for k, tau in answers.items():  # in our order whatever the state's
+        np.testing.assert_allclose(tau, mtm.gravity(poses[k]), rtol=1e-9, atol=1e-12)

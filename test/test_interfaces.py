@@ -10,6 +10,7 @@ the bags module finds for the type.
 from __future__ import annotations
 
 import base64
+import contextlib
 import importlib
 import os
 import random
@@ -293,8 +294,8 @@ class _Running:
     def running(self):
         return self.proc.poll() is None
 
-    def output(self):
-        return self.proc.log.read_text()
+    def output(self, tail: int = 1500):
+        return self.proc.log.read_text()[-tail:]
 
 
 def test_one_message_of_each_package_crosses_dds_from_a_bare_process(peer, relay):
@@ -339,11 +340,23 @@ def test_crtk_services_answer_over_dds(peer, relay):
     peer.spin_until(
         lambda: trigger.service_is_ready() and query.service_is_ready(), 30, "services", [proc]
     )
-    answer = trigger.call_async(TriggerOperatingState.Request())
     cp = Pose()
     cp.position.x, cp.orientation.w = 0.25, 1.0
-    fk = query.call_async(QueryForwardKinematics.Request(jp=[0.5, -0.125, 1.0], cp=cp))
-    peer.spin_until(lambda: answer.done() and fk.done(), 30, "service answers", [proc])
+    # A service is "ready" once its request reader matched ours; its response writer may
+    # match our reader later, and a response sent before that is lost: ask again until
+    # both have answered (the services have no state).
+    asked = {}
+    for _ in range(15):
+        if "trigger" not in asked or not asked["trigger"].done():
+            asked["trigger"] = trigger.call_async(TriggerOperatingState.Request())
+        if "fk" not in asked or not asked["fk"].done():
+            request = QueryForwardKinematics.Request(jp=[0.5, -0.125, 1.0], cp=cp)
+            asked["fk"] = query.call_async(request)
+        with contextlib.suppress(AssertionError):
+            peer.spin_until(lambda: all(f.done() for f in asked.values()), 2.0, "answers")
+            break
+    peer.spin_until(lambda: all(f.done() for f in asked.values()), 1.0, "answers", [proc])
+    answer, fk = asked["trigger"], asked["fk"]
     assert answer.result().operating_state == state
     result = fk.result()
     assert (result.cp.position.x, result.cp.orientation.w) == (0.25 + 1.375, 1.0)

@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "dvrk/controller.hpp"
+#include "dvrk/joint_state.hpp"
 #include "dvrk/kinematics.hpp"
 #include "dvrk/run.hpp"
 #include "dvrk/state_messages.hpp"
@@ -95,6 +96,16 @@ py::tuple take_records(Recording& rec) {
   auto out = py::make_tuple(blob, array(rec.channel), array(rec.log_time), array(rec.offset));
   rec.clear();
   return out;
+}
+
+// A bytes object's buffer, not copied (a raw subscription's message).
+std::pair<const std::uint8_t*, std::size_t> buffer_of(const py::bytes& data) {
+  char* buf = nullptr;
+  Py_ssize_t size = 0;
+  if (PyBytes_AsStringAndSize(data.ptr(), &buf, &size) != 0) {
+    throw py::error_already_set();
+  }
+  return {reinterpret_cast<const std::uint8_t*>(buf), static_cast<std::size_t>(size)};
 }
 
 MessageTemplate message_template(py::bytes bytes, int stamp_offset,
@@ -343,6 +354,34 @@ PYBIND11_MODULE(_compiled, m) {
       .def_property_readonly("q", [](const MeasuredState& x) -> Vec { return x.q; })
       .def_property_readonly("v", [](const MeasuredState& x) -> Vec { return x.v; });
   m.def("record_state", &record_state);
+  py::class_<JointStateReader>(m, "JointStateReader")
+      .def(py::init([](int n, const std::string& required, const Vec& effort_limit) {
+             JointStateReader r;
+             r.n = n;
+             for (const char c : required) {
+               const auto at = std::string("pve").find(c);
+               if (at == std::string::npos) {
+                 throw std::invalid_argument("required: letters of 'pve', got " + required);
+               }
+               r.required[at] = true;
+             }
+             r.effort_limit = effort_limit;
+             return r;
+           }),
+           py::arg("n"), py::arg("required"), py::arg("effort_limit") = Vec())
+      .def("learn",
+           [](JointStateReader& r, const py::bytes& data, const Eigen::VectorXi& order) {
+             const auto [buf, size] = buffer_of(data);
+             return learn_joint_state(r, buf, size, order);
+           })
+      .def("read", [](const JointStateReader& r, const py::bytes& data) -> py::object {
+        const auto [buf, size] = buffer_of(data);
+        JointStateRead out;
+        if (!read_joint_state(r, buf, size, out)) {
+          return py::none();
+        }
+        return py::make_tuple(out.stamp_ns, out.position, out.velocity, out.effort);
+      });
   m.def("record_message",
         [](Recording& out, MessageTemplate& t, long long log_ns, long long stamp_ns,
            VecRef values) {

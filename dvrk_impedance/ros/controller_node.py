@@ -79,6 +79,13 @@ class ControllerNode(Node):
         self.joint_names = self.robot.joint_names
         self._index = None  # measured_js order -> ours
         self._index_names = None
+        # The compiled engine reads the usual measured_js in C++ (the names it learnt, n
+        # finite positions and velocities); the rest takes the reference path below.
+        self._reader = None
+        if self.controller.engine == "compiled":
+            from dvrk_impedance.model.robot_terms import _compiled
+
+            self._reader = _compiled.JointStateReader(self.robot.nv, "pv")
         self._last_stamp_ns = None
         self._last_answer = None  # (servo_jf, setpoint_cp) bytes of the last state answered
         self._last_state_ns = None  # [ns, node clock] a state is fresh from
@@ -295,31 +302,22 @@ class ControllerNode(Node):
 
     def _on_measured_js(self, data: bytes):
         """The arm's state as it came off the wire (a raw subscription: our CDR reader, no
-        rclpy message built), answered with servo_jf stamped alike."""
+        rclpy message built), answered with servo_jf stamped alike. The answer goes out
+        first: in lockstep the arm waits for it; the setpoint and the freshness after."""
         if not self._ready:
             return  # the arm is not ENABLED and homed: nothing is commanded
-        try:
-            stamp_ns, names, q, v, _effort = read_joint_state(data)
-        except BagError as exc:
-            self.report_warning(f"measured_js ignored: {exc}")
-            return
+        read = self._reader.read(data) if self._reader is not None else None
+        if read is not None:
+            stamp_ns, q, v, _effort = read
+        else:
+            read = self._read_measured_js(data)
+            if read is None:
+                return
+            stamp_ns, q, v = read
         if self._ready_since_ns is not None:
             if stamp_ns < self._ready_since_ns:
                 return  # sampled before the arm was ready
             self._ready_since_ns = None  # then every state (a reset's clock may go back)
-        try:
-            index = self._order(names)
-            if index is not None:
-                q, v = q[index], v[index]
-            if q.shape != (self.robot.nv,) or v.shape != q.shape:
-                raise ValueError(
-                    f"expected {self.robot.nv} positions and velocities, got {q.shape}, {v.shape}"
-                )
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-                raise ValueError("non-finite position or velocity")
-        except ValueError as exc:
-            self.report_warning(f"measured_js ignored: {exc}")
-            return
         if stamp_ns == self._last_stamp_ns and self._last_answer is not None:
             # The same state again (a lockstep simulator re-sends its first one until an answer
             # arrives: the first may have gone out before the match): the same answer, the
@@ -335,6 +333,44 @@ class ControllerNode(Node):
         if self._last_stamp_ns is not None and stamp_ns > self._last_stamp_ns:
             dt = (stamp_ns - self._last_stamp_ns) * 1e-9
         self._last_stamp_ns = stamp_ns
+        try:
+            tau = self.controller.update(stamp_ns * 1e-9, q, v, dt=min(dt, 0.1))
+            command = self._command.fill(stamp_ns, tau)
+            self.servo_jf.publish(command)
+        finally:
+            self._note_fresh(stamp_ns)
+        setpoint = self._setpoint.fill(stamp_ns, cv.pose_values(self.controller.target_pose))
+        self.setpoint_cp.publish(setpoint)
+        self._last_answer = (command, setpoint)
+
+    def _read_measured_js(self, data: bytes):
+        """The reference reading: (stamp [ns], q, v) in our joint order, or None with the
+        reason reported. A stream it accepts is read by the compiled reader from then on."""
+        try:
+            stamp_ns, names, q, v, _effort = read_joint_state(data)
+        except BagError as exc:
+            self.report_warning(f"measured_js ignored: {exc}")
+            return None
+        try:
+            index = self._order(names)
+            if index is not None:
+                q, v = q[index], v[index]
+            if q.shape != (self.robot.nv,) or v.shape != q.shape:
+                raise ValueError(
+                    f"expected {self.robot.nv} positions and velocities, got {q.shape}, {v.shape}"
+                )
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                raise ValueError("non-finite position or velocity")
+        except ValueError as exc:
+            self.report_warning(f"measured_js ignored: {exc}")
+            return None
+        if self._reader is not None:
+            order = np.arange(0) if index is None else index
+            self._reader.learn(data, order.astype(np.int32))
+        return stamp_ns, q, v
+
+    def _note_fresh(self, stamp_ns: int) -> None:
+        """A state was answered: fresh for the stale check."""
         # On simulated time the state's stamp is on the node's clock too, and the clock (its own
         # /clock subscription) can trail the states on a loaded machine, then catch up at once:
         # a state is fresh from the later of its arrival and its stamp.
@@ -345,12 +381,6 @@ class ControllerNode(Node):
         if self._stale:
             self._stale = False
             self.get_logger().info("measured_js is back: commanding again")
-        tau = self.controller.update(stamp_ns * 1e-9, q, v, dt=min(dt, 0.1))
-        command = self._command.fill(stamp_ns, tau)
-        self.servo_jf.publish(command)
-        setpoint = self._setpoint.fill(stamp_ns, cv.pose_values(self.controller.target_pose))
-        self.setpoint_cp.publish(setpoint)
-        self._last_answer = (command, setpoint)
 
     def _check_stale(self):
         if self._last_state_wall is None or self._stale:

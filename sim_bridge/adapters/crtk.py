@@ -55,6 +55,14 @@ class CrtkAdapter(StatePublisher):
             JointState, f"{ns}/servo_jf", self._on_servo_jf, qos, raw=True
         )
         sim.recorded(f"{ns}/servo_jf", "sensor_msgs/msg/JointState")
+        # The compiled engine reads the usual servo_jf in C++ (the names it learnt, n finite
+        # efforts within the limits); the rest takes the reference path (errors, clamps).
+        self._jf_reader = None
+        if sim.engine == "compiled":
+            from dvrk_impedance.model.robot_terms import _compiled
+
+            w = sim.world
+            self._jf_reader = _compiled.JointStateReader(w.n, "e", w.effort_limits)
         handlers = [
             (JointState, "servo_jp", self._on_servo_jp),
             (JointState, "servo_jr", lambda m: self._positions("servo_jr", core.servo_jr, m)),
@@ -142,13 +150,21 @@ class CrtkAdapter(StatePublisher):
     # --- commands -----------------------------------------------------------------------
 
     def _on_servo_jf(self, data: bytes) -> None:
+        sim, reader = self.sim, self._jf_reader
+        read = reader.read(data) if reader is not None else None
+        if read is not None:
+            sim.record(self.sub_jf.topic_name, data)
+            sim.servo_jf((), read[3], read[0], checked=True)
+            return
         try:
             stamp, names, _q, _v, effort = read_joint_state(data)
         except BagError as exc:
-            self.sim.error(f"servo_jf refused: {exc}; the last valid command stays", "jf:cdr")
+            sim.error(f"servo_jf refused: {exc}; the last valid command stays", "jf:cdr")
             return
-        self.sim.record(self.sub_jf.topic_name, data)
-        self.sim.servo_jf(names, effort, stamp)
+        sim.record(self.sub_jf.topic_name, data)
+        if sim.servo_jf(names, effort, stamp) and reader is not None:
+            order = sim.world.joint_order(names, len(effort))
+            reader.learn(data, np.arange(0, dtype=np.int32) if order is None else order)
 
     def _joints(self, verb: str, msg, values):
         """(n,) values of a JointState field in the arm's joint order; None (reported) if
