@@ -7,7 +7,8 @@
 
 (a) lockstep: `dvrk-sim` (MTM, lockstep) and `dvrk-controller` (impedance, the MTM's shipped
 gains) as separate processes: simulated seconds per wall second, from the simulator's own rate
-lines (target >= 2.5x).
+lines (target >= 3x), in rounds of the compiled engine and the Python reference (`engine:=python`
+in both nodes), the median of each and their ratio.
 (b) realtime at 1 kHz: simulator, controller and `dvrk-record` all running, `--seconds` long
 (the issue's figure is 60 s). From the bag: the rate the controller answers at (servo_jf per
 second of the recorder's clock, target >= 995 Hz), the simulator's watchdog trips (its
@@ -72,16 +73,20 @@ def start(name: str, argv: list[str], env: dict, log_dir: Path):
 
 
 def nodes(
-    mode: str, rate: float = 1000.0, record: Path | None = None, priority: int = 0
+    mode: str,
+    rate: float = 1000.0,
+    record: Path | None = None,
+    priority: int = 0,
+    engine: str = "compiled",
 ) -> dict[str, list[str]]:
     sim = [*executable("dvrk-sim"), "--ros-args", "-p", "robot:=mtm", "-p", f"mode:={mode}"]
-    sim += ["-p", "start_enabled:=true"]
+    sim += ["-p", "start_enabled:=true", "-p", f"engine:={engine}"]
     if rate != 1000.0:  # the dVRK's own loop runs at 1.5 kHz
         sim += ["-p", f"control_period:={1.0 / rate!r}", "-p", f"physics_dt:={1.0 / rate!r}"]
     if record is not None:  # the simulator's own recording: no recorder process on the cores
         sim += ["-p", f"record:={record}"]
     controller = [*executable("dvrk-controller"), "--ros-args", "-p", "robot:=mtm"]
-    controller += ["-p", "mode:=impedance"]
+    controller += ["-p", "mode:=impedance", "-p", f"engine:={engine}"]
     if priority:  # SCHED_FIFO, as the dVRK runs its loop
         sim += ["-p", f"realtime_priority:={priority}"]
         controller += ["-p", f"realtime_priority:={priority}"]
@@ -93,10 +98,13 @@ def sim_rates(text: str) -> list[float]:
     return [float(x) for x in re.findall(r"\(([\d.]+)x real time\)", text)]
 
 
-def bench_lockstep(seconds: float, domain: int, rate: float = 1000.0) -> float:
+def bench_lockstep(
+    seconds: float, domain: int, rate: float = 1000.0, engine: str = "compiled"
+) -> float:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     with tempfile.TemporaryDirectory() as tmp:
-        procs = [start(n, a, env, Path(tmp)) for n, a in nodes("lockstep", rate).items()]
+        loop = nodes("lockstep", rate, engine=engine)
+        procs = [start(n, a, env, Path(tmp)) for n, a in loop.items()]
         try:
             time.sleep(seconds + 6.0)  # start-up, then the 5 s log periods
         finally:
@@ -222,13 +230,25 @@ def main() -> int:
     parser.add_argument(
         "--burn", type=int, default=0, help="CPU-bound processes beside the realtime run"
     )
+    parser.add_argument(
+        "--rounds", type=int, default=5, help="lockstep: rounds of both engines (median)"
+    )
     args = parser.parse_args()
     domain = os.getpid() % 100  # this and the next: valid Fast DDS ids (0..101)
     print(f"dds loop, MTM impedance, load average {os.getloadavg()[0]:.2f} at start")
     if args.only in (None, "lockstep"):
-        print("(a) lockstep: dvrk-sim + dvrk-controller")
-        factor = bench_lockstep(args.seconds, domain, args.rate)
-        line("simulated s per wall s", factor, LOCKSTEP_TARGET, "x")
+        print(
+            f"(a) lockstep: dvrk-sim + dvrk-controller, {args.rounds} rounds, each the "
+            "compiled engine then the Python reference (engine:=python in both nodes)"
+        )
+        factors = {"compiled": [], "python": []}
+        for k in range(args.rounds):
+            for engine, got in factors.items():
+                got.append(bench_lockstep(args.seconds, domain, args.rate, engine))
+                print(f"  round {k + 1} {engine:<8} {got[-1]:.2f}x  load {os.getloadavg()[0]:.2f}")
+        compiled, python = (float(np.median(f)) for f in factors.values())
+        line("simulated s per wall s (median)", compiled, LOCKSTEP_TARGET, "x")
+        print(f"  the Python reference {python:.2f}x; compiled / reference {compiled / python:.2f}")
     if args.only in (None, "realtime"):
         how = (
             "the simulator's recording" if args.record == "sim" else f"dvrk-record ({args.record})"

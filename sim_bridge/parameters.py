@@ -52,8 +52,9 @@ PARAMETERS = (
     _ro("ambf_namespace", Type.STRING, "/ambf/env/",
         "AMBF interface: topic namespace of the bodies and the World"),
     _ro("engine", Type.STRING, "compiled",
-        "where the arm's inverse kinematics (servo_cp, move_cp) runs: compiled (the C++ "
-        "core) or python (the reference)", choices=ENGINES),
+        "where the world's step, the servo_jf reading and the arm's inverse kinematics "
+        "(servo_cp, move_cp) run: compiled (the C++ core) or python (the reference)",
+        choices=ENGINES),
     _ro("start_enabled", Type.BOOL, False,
         "start (and reset) ENABLED, homed and effort-driven (scenarios); else DISABLED"),
     _ro("home_joint_positions", Type.DOUBLE_ARRAY, [],

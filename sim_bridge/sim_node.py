@@ -34,6 +34,7 @@ from sim_bridge import loops, parameters
 from sim_bridge.adapters import adapter_class
 from sim_bridge.adapters.sim_control import SimControl
 from sim_bridge.arm import Arm, Mode, Refused
+from sim_bridge.compiled_world import CompiledWorld
 from sim_bridge.reports import ReportFilter
 from sim_bridge.world import CommandError, World
 
@@ -59,7 +60,7 @@ class Simulator:
         robot = calibration.load(p["robot"], p["overlay"])
         self.arm = p["arm"] or default_arm(p["robot"], robot)
         initial = p["initial_joint_positions"]
-        self.world = World(
+        self.world = (CompiledWorld if p["engine"] == "compiled" else World)(
             robot,
             scene=load_scene(p["scene"]),
             physics_dt=p["physics_dt"],

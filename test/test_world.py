@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dvrk_impedance.model.robot import load
+from sim_bridge.compiled_world import CompiledWorld
 from sim_bridge.world import CommandError, World
 
 DT = 0.001
@@ -293,3 +294,42 @@ def test_instability_resets_and_reports(mtm):
     w.data.qvel[0] = np.nan
     assert not w.step() and np.isfinite(w.data.qvel).all()
     assert w.step()
+
+
+def test_the_compiled_world_steps_as_the_reference(kuka):
+    """The simulator's `engine: compiled` world against `World.step`, step for step: a push
+    down onto a block (contact from about step 100), the push changed and cleared, a reset, an
+    absurd push that blows the state up (reset and said), and steps after it."""
+    tip = kuka.forward_kinematics(KUKA_BENT)[:3, 3]
+    block = {"name": "block", "type": "box", "size": [0.3, 0.3, 0.1], "mass": 0.0}
+    block["position"] = [tip[0], tip[1], tip[2] - 0.12]
+    worlds = [
+        cls(kuka, scene=[block], initial_joint_positions=KUKA_BENT)
+        for cls in (World, CompiledWorld)
+    ]
+    pushes = {0: [0, 0, -20.0, 0, 0, 0], 300: [5.0, 0, -10.0, 0, 0.5, 0], 500: [0.0] * 6}
+    touched = 0
+    for k in range(700):
+        if k == 600:
+            for w in worlds:
+                w.reset()
+        for w in worlds:
+            if k in pushes:
+                w.set_applied_wrench(pushes[k])
+            q, v, _ = w.measured_js()
+            w.set_effort(kuka.gravity(q) - 2.0 * v)
+            assert w.step()
+        ref, compiled = (w.measured_js() + (w.measured_cf(), w.measured_cp()) for w in worlds)
+        for a, b in zip(ref, compiled, strict=True):
+            np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-15, err_msg=f"step {k}")
+        assert worlds[0].time_ns == worlds[1].time_ns
+        touched += bool(np.abs(ref[3]).max() > 1.0)
+    assert touched > 200, touched  # the contact was there, not only free motion
+    for w in worlds:
+        w.set_applied_wrench([1e30, 0, 0, 0, 0, 0])
+        assert not w.step()
+    assert worlds[1].instability == worlds[0].instability
+    assert worlds[1].time_ns == 0 and not worlds[1].applied_wrench.any()
+    for w in worlds:
+        assert w.step()
+    np.testing.assert_array_equal(worlds[1].measured_js()[0], worlds[0].measured_js()[0])

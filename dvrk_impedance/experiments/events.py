@@ -152,8 +152,11 @@ def ramp_events(tr: Trace, p: dict) -> list[dict]:
     t, target = tr.time[finite], tr.target[finite]
     if len(t) < 3:
         return []
-    speed = np.linalg.norm(np.diff(target, axis=0), axis=1) / np.diff(t)
-    jump = np.linalg.norm(np.diff(target, axis=0), axis=1) >= p["step_min"]
+    moved, dt = np.linalg.norm(np.diff(target, axis=0), axis=1), np.diff(t)
+    # A state recorded twice (a lockstep simulator's first, sent again until answered) is
+    # no motion, not 0 / 0.
+    speed = np.divide(moved, dt, out=np.zeros_like(moved), where=dt > 0)
+    jump = moved >= p["step_min"]
     moving = np.flatnonzero((speed > RAMP_MIN) & ~jump)
     if len(moving) < 2:
         return []
