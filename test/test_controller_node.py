@@ -57,9 +57,15 @@ class Watch:
         return min(self.states[-1][0], self.tip[-1][0])
 
     def until(self, t, processes, timeout=120.0):
-        self.peer.spin_until(
-            lambda: self.t >= t, timeout, f"/{self.arm} simulated time {t} s", processes
-        )
+        try:
+            self.peer.spin_until(
+                lambda: self.t >= t, timeout, f"/{self.arm} simulated time {t} s", processes
+            )
+        except AssertionError as exc:  # which stream this peer missed, if one
+            streams = {"measured_js": self.states, "measured_cp": self.tip}
+            seen = {k: (len(v), v[-1][0] if v else None) for k, v in streams.items()}
+            seen["servo_jf"] = (len(self.commands), self.commands[-1] if self.commands else None)
+            raise AssertionError(f"{exc}\nthis peer received (count, last stamp): {seen}") from None
 
     def tip_mean(self, t0, t1, processes, n=50):
         """The tip's mean position over [t0, t1] of simulated time, once the stream is past t1.
