@@ -179,7 +179,7 @@ def test_the_compiled_joint_state_reader_reads_what_the_reference_reads_or_nothi
     assert got is not None and got[3].size == 0
     plain = _compiled.JointStateReader(7, "e")
     unnamed = message(names=[], position=[], velocity=[], effort=[1.0] * 7)
-    assert plain.learn(unnamed, np.arange(0, dtype=np.int32))
+    assert plain.learn(unnamed)  # no order: the values are in ours
     assert np.array_equal(plain.read(unnamed)[3], np.ones(7))
     with pytest.raises(ValueError, match="letters of 'pve'"):
         _compiled.JointStateReader(7, "px")

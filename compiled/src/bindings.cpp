@@ -5,6 +5,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <optional>
 #include <stdexcept>
 
 #include "dvrk/controller.hpp"
@@ -369,11 +370,14 @@ PYBIND11_MODULE(_compiled, m) {
              return r;
            }),
            py::arg("n"), py::arg("required"), py::arg("effort_limit") = Vec())
-      .def("learn",
-           [](JointStateReader& r, const py::bytes& data, const Eigen::VectorXi& order) {
-             const auto [buf, size] = buffer_of(data);
-             return learn_joint_state(r, buf, size, order);
-           })
+      .def(
+          "learn",
+          [](JointStateReader& r, const py::bytes& data,
+             const std::optional<Eigen::VectorXi>& order) {
+            const auto [buf, size] = buffer_of(data);
+            return learn_joint_state(r, buf, size, order.value_or(Eigen::VectorXi()));
+          },
+          py::arg("data"), py::arg("order") = py::none())
       .def("read", [](const JointStateReader& r, const py::bytes& data) -> py::object {
         const auto [buf, size] = buffer_of(data);
         JointStateRead out;

@@ -365,8 +365,7 @@ class ControllerNode(Node):
             self.report_warning(f"measured_js ignored: {exc}")
             return None
         if self._reader is not None:
-            order = np.arange(0) if index is None else index
-            self._reader.learn(data, order.astype(np.int32))
+            self._reader.learn(data, index)
         return stamp_ns, q, v
 
     def _note_fresh(self, stamp_ns: int) -> None:

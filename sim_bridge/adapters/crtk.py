@@ -163,8 +163,7 @@ class CrtkAdapter(StatePublisher):
             return
         sim.record(self.sub_jf.topic_name, data)
         if sim.servo_jf(names, effort, stamp) and reader is not None:
-            order = sim.world.joint_order(names, len(effort))
-            reader.learn(data, np.arange(0, dtype=np.int32) if order is None else order)
+            reader.learn(data, sim.world.joint_order(names, len(effort)))
 
     def _joints(self, verb: str, msg, values):
         """(n,) values of a JointState field in the arm's joint order; None (reported) if

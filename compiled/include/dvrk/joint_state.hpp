@@ -30,7 +30,8 @@ struct JointStateRead {
   Vec position, velocity, effort;
 };
 
-// Learn the prefix of `data` (a message the caller has accepted) with its order.
+// Learn the prefix of `data` (a message the caller has accepted) with its order (empty: the
+// message's values are in the receiver's order already).
 // False if the bytes end before the names do.
 bool learn_joint_state(JointStateReader& r, const std::uint8_t* data, std::size_t size,
                        const Eigen::VectorXi& order);
