@@ -135,8 +135,15 @@ def test_a_reset_drops_the_ambf_commands(start_node, peer):
         t.body[ROOT].publish(body_cmd(types=[0], cmds=[effort]))  # on outer_yaw [N m]
         t.body["forearm"].publish(body_cmd(force=(0.0, 0.0, force)))
 
+    def clock_ran():
+        """Both bodies' streams past step 100: a reset's step back to 1 shows in each (a reset
+        a few steps after the start could leave a stream's last state below its first one
+        after it, as once in a CI run)."""
+        return all(t.states[b] and t.states[b][-1].sim_step > 100 for b in (ROOT, "forearm"))
+
     deadline = time.monotonic() + 20
-    while not applied():  # repeated, as AMBF's client does, so its watchdog keeps quiet
+    # Repeated, as AMBF's client does, so its watchdog keeps quiet.
+    while not (applied() and clock_ran()):
         assert time.monotonic() < deadline, "the AMBF commands were never applied"
         command(0.3, 5.0)
         t.spin_for(0.05)
