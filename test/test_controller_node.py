@@ -7,7 +7,6 @@ dvrk-gains, the way a user would.
 import bisect
 import os
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -18,6 +17,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from ros_testing import Peer, console_script, run_at_once, stamp_seconds
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from wall_clock import fifo_granted
 
 from dvrk_impedance.control.parameters import PARAMETERS
 from dvrk_impedance.model.robot import load
@@ -258,8 +258,7 @@ def test_realtime_priority_runs_every_thread_of_both_nodes_under_sched_fifo(star
     """realtime_priority: each node's threads (the middleware's included) under SCHED_FIFO at
     that priority while the loop runs; where this machine refuses SCHED_FIFO (no root, no
     rtprio limit), each node says so naming the parameter and runs on normally."""
-    fifo = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(7))"
-    allowed = subprocess.run([sys.executable, "-c", fifo], capture_output=True).returncode == 0
+    allowed = fifo_granted()
     watch = Watch(peer, "MTMR")
     sim = start_node("dvrk-sim", robot="mtm", mode="lockstep", start_enabled=True,
                      realtime_priority=7)  # fmt: skip

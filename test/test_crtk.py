@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+import wall_clock
 from crtk_msgs.msg import OperatingState, StringStamped
 from crtk_msgs.srv import QueryInverseKinematics
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
@@ -191,15 +192,19 @@ def planned_duration(distance: float) -> float:
 SINE_ATTEMPTS = 2
 
 
-@pytest.mark.wall_clock
+@pytest.mark.realtime
 def test_servo_jp_sine_follows_within_one_degree(start_node, arm_client):
     c = arm_client
     # Simulated time on the stamps and /clock: the sine is sent on the arm's clock, so a slow
     # simulator does not count against the arm; the commands' transport latency in wall time
-    # still does (the arm runs in realtime), hence wall_clock.
+    # still does (the arm runs in realtime), hence the simulator under SCHED_FIFO, as the
+    # dVRK's loop (beside two busy loops: rms 0.38 / 0.22 deg against 0.37 / 0.22 alone).
     # The state topics at the real arm's 100 Hz (FACTS: the dVRK's default), as the stock
     # example sees them: a 1 kHz stream decoded in this process only costs the test CPU.
-    sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True, state_rate=100.0)
+    sim = start_node(
+        "dvrk-sim", robot="mtm", use_sim_time=True, state_rate=100.0,
+        realtime_priority=wall_clock.REALTIME_PRIORITY,
+    )  # fmt: skip
     c.connect(sim)
     assert c.states[-1].state == "DISABLED" and not c.states[-1].is_homed
     q_start = c.q()

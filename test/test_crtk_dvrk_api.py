@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import pytest
+import wall_clock
 from crtk_msgs.msg import CartesianImpedance, OperatingState, StringStamped
 from crtk_msgs.srv import QueryForwardKinematics, QueryInverseKinematics
 from geometry_msgs.msg import PoseStamped, Quaternion, TwistStamped, WrenchStamped
@@ -207,9 +208,15 @@ def servo_ci(T, *, k=(0.0, 0.0, 0.0), k_neg=None, d=(0.0, 0.0, 0.0)) -> Cartesia
     return msg
 
 
-@pytest.mark.wall_clock  # operating_state stamped on the node clock: the move times
+# operating_state stamped on the node clock (the /clock the simulator received): the move times,
+# hence the simulator under SCHED_FIFO, as the dVRK's loop (beside two busy loops: 0.99-1.01x
+# the planned time, 0.05 allowed)
+@pytest.mark.realtime
 def test_mtm_connects_as_dvrk_arm_mtm_and_ecm_moves_relatively_ratio_and_servo_ci(start_node, peer):
-    sim = start_node("dvrk-sim", robot="mtm", use_sim_time=True, state_rate=STATE_RATE)
+    sim = start_node(
+        "dvrk-sim", robot="mtm", use_sim_time=True, state_rate=STATE_RATE,
+        realtime_priority=wall_clock.REALTIME_PRIORITY,
+    )  # fmt: skip
     for kind in ("arm", "ecm", "mtm"):
         assert check_connections(peer, "MTMR", kind) == [], kind
     c = DvrkClient(peer, "MTMR")

@@ -15,6 +15,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Empty, String
 from std_srvs.srv import Trigger
 
+from sim_bridge.multibody import WATCHDOG_TIMEOUT
+
 QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -141,30 +143,39 @@ def test_a_reset_drops_the_ambf_commands(start_node, peer):
         after it, as once in a CI run)."""
         return all(t.states[b] and t.states[b][-1].sim_step > 100 for b in (ROOT, "forearm"))
 
-    deadline = time.monotonic() + 20
-    # Repeated, as AMBF's client does, so its watchdog keeps quiet.
-    while not (applied() and clock_ran()):
-        assert time.monotonic() < deadline, "the AMBF commands were never applied"
-        command(0.3, 5.0)
-        t.spin_for(0.05)
     # The last commands in before the reset: a topic and a service have no order between them,
     # and a command still in flight when the reset runs is (rightly) applied after it. So one
     # last pair of its own values, seen applied: each publisher's earlier ones are in before it
     # (a fixed silence of 0.25 s was too short once, in a CI run: its late pair came in after
-    # the reset and the watchdog zeroed it 0.5 s later).
-    command(0.31, 5.1)
-    t.wait("the last commands applied", lambda: applied(0.31, 5.1))
-    future = t.reset_client.call_async(Trigger.Request())
-    t.wait("the reset", future.done)
+    # the reset and the watchdog zeroed it 0.5 s later). The reset's answer must come within
+    # the watchdog's 0.5 s of that pair's sending, or the watchdog may have zeroed them before
+    # the reset (this process was slow once in a suite run): then the attempt shows nothing,
+    # and the commands go in again.
+    for _attempt in range(3):
+        deadline = time.monotonic() + 20
+        # Repeated, as AMBF's client does, so its watchdog keeps quiet.
+        while not (applied() and clock_ran()):
+            assert time.monotonic() < deadline, "the AMBF commands were never applied"
+            command(0.3, 5.0)
+            t.spin_for(0.05)
+        command(0.31, 5.1)
+        sent = time.monotonic()
+        t.wait("the last commands applied", lambda: applied(0.31, 5.1))
+        n_errors = len(t.errors)
+        future = t.reset_client.call_async(Trigger.Request())
+        t.wait("the reset", future.done)
+        if time.monotonic() - sent < WATCHDOG_TIMEOUT:
+            break
+    else:
+        raise AssertionError(f"no reset answered within {WATCHDOG_TIMEOUT} s of the commands")
 
     def after(body):
-        """A body's states from the reset on: from where its clock went back (a body's stream
-        can lag another's by many states here, so no count or step taken at the call tells
-        the two apart)."""
+        """A body's states from the last reset on: from where its clock last went back (a
+        body's stream can lag another's by many states here, so no count or step taken at the
+        call tells the two apart)."""
         states = t.states[body]
-        back = next(
-            (k for k in range(1, len(states)) if states[k].sim_step < states[k - 1].sim_step), None
-        )
+        steps = [s.sim_step for s in states]
+        back = next((k for k in range(len(steps) - 1, 0, -1) if steps[k] < steps[k - 1]), None)
         return [] if back is None else states[back:]
 
     t.wait("states after the reset", lambda: after(ROOT) and after("forearm"))
@@ -172,7 +183,7 @@ def test_a_reset_drops_the_ambf_commands(start_node, peer):
     assert after("forearm")[0].wrench.force.z == 0.0
     # Dropped by the reset, not by AMBF's 0.5 s watchdog later.
     t.spin_for(0.8)
-    assert not any("watchdog" in e for e in t.errors), t.errors
+    assert not any("watchdog" in e for e in t.errors[n_errors:]), t.errors
     assert not np.any(t.states[ROOT][-1].joint_efforts)
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import pytest
 from ros_testing import said
 
 from dvrk_impedance.ros import conversions as cv
@@ -184,7 +183,9 @@ def start_rig(
     return Rig(peer, [mtm, psm, tele]), (mtm, psm, tele)
 
 
-@pytest.mark.wall_clock
+# Realtime, yet not judged on the wall clock: positions once settled, states, and a stale
+# timeout of 3 s asked for within 5 s; it runs beside the other worker's tests (stalls of a
+# loaded machine are what stale_timeout's 3 s keeps apart from a lost stream, above).
 def test_teleop_waits_follows_at_scale_clutch_freezes_stale_stops(start_node, peer):
     rig, (mtm, psm, tele) = start_rig(start_node, peer, force_feedback=False)
     # Both arms start DISABLED: the teleop waits and says why.

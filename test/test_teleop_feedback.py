@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import wall_clock
 from ros_testing import NodeProcess, console_script
 from test_teleop import Rig, start_rig
 
@@ -271,14 +272,27 @@ def channel_energy(bag, t_start: float) -> tuple[np.ndarray, np.ndarray]:
 # the OS refuses, they run as before; DVRK_TELEOP_PRIORITY=0: normal scheduling). In suite
 # runs under normal scheduling 150 ms once did not settle (late kinetic energy 6.1e-4 against
 # 3.1e-4 J/kg) while the other worker's processes wound down.
-REALTIME_PRIORITY = int(os.environ.get("DVRK_TELEOP_PRIORITY", "50"))
+REALTIME_PRIORITY = int(os.environ.get("DVRK_TELEOP_PRIORITY", wall_clock.REALTIME_PRIORITY))
 
 
-@pytest.mark.wall_clock
 @pytest.mark.parametrize(
     "delay, loaded, layer",
-    CASES,
-    ids=[f"{d}s{'-loaded' * b}{'-off' * (not on)}" for d, b, on in CASES],
+    [
+        # With the layer, judged on what a realtime run does: beside other tests with the loop
+        # under SCHED_FIFO (beside two busy loops, 3 runs of each case: peak 0.84-1.01x the
+        # lockstep one's, MTM at most 0.056 m/s of the 0.075 allowed, channel 0 J), else
+        # alone. Without it the run must fail, and fails by 1.9-290x on all four criteria
+        # (peak 20 N, MTM 0.14 m/s, channel -0.29 J, late energy 1.6e-3 J/kg): load only
+        # adds delay.
+        pytest.param(
+            d,
+            b,
+            on,
+            marks=[pytest.mark.realtime if REALTIME_PRIORITY else pytest.mark.wall_clock] * on,
+            id=f"{d}s{'-loaded' * b}{'-off' * (not on)}",
+        )
+        for d, b, on in CASES
+    ],
 )
 def test_force_feedback_contact_is_felt_and_stable(
     start_node, peer, recorder, held_mtm, lockstep, delay, loaded, layer
