@@ -87,8 +87,9 @@ def test_inprocess_bag_equals_dds_bag(family, tmp_path):
 
 
 def test_a_verdict_sees_the_simulated_span_only(tmp_path):
-    """The DDS engine's simulator records until it is stopped (17 states past a 1.6 s run
-    here): a run's trace, what its checks judge, ends at the run's duration."""
+    """The DDS engine's simulator records until it is stopped (conductor.TAIL past the run's
+    end, and what it steps meanwhile): a run's trace, what its checks judge, ends at the run's
+    duration."""
     path = tmp_path / "longer.mcap"
     record(path, load("mtm"), arm="MTMR", duration=1.2, move_until=0.5)
     run = _short_disturbance(duration=1.0).runs[0]

@@ -16,6 +16,13 @@ def typed(name: str, value):
     return convert(name, SPECS[name].type, value)
 
 
+# [s, simulated] run past the run's end before the nodes are stopped: the controller sends a
+# state's setpoint_cp after its servo_jf, on which the simulator steps on, so a stop at the end
+# itself could take the last states' setpoint_cp down with the controller (once, in a suite
+# run). What the bag holds past the end is not judged (checks.trace_run).
+TAIL = 0.01
+
+
 class Conductor:
     """This process's node on the run's domain: follows /clock, fires the gain changes (the
     pushes are the simulator's, laid out in its wrench_schedule)."""
@@ -61,10 +68,11 @@ class Conductor:
             )
 
     def conduct(self, processes, timeout: float) -> None:
-        """Spin until the run's duration of simulated time, firing events as it passes."""
+        """Spin until the run's duration (and TAIL) of simulated time, firing events as it
+        passes."""
         events = [e for e in self.run.events if "set" in e]  # pushes: the sim's wrench_schedule
         deadline = time.monotonic() + timeout
-        while self.t < self.run.duration:
+        while self.t < self.run.duration + TAIL:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"run {self.run.label}: simulated time stuck at {self.t:.3f} s")
             for p in processes:
