@@ -116,7 +116,7 @@ def _wait_for_peers(sim, executor) -> None:
     said = False
     while not sim.stop.is_set():
         if sim.crtk.peers_ready():
-            sim._listeners_at = -1e9  # whoever is already listening gets every state
+            sim.audience.refresh()  # whoever is already listening gets every state
             return
         if not said:
             sim.log.info(

@@ -34,17 +34,16 @@ from sim_bridge import loops, parameters
 from sim_bridge.adapters import adapter_class
 from sim_bridge.adapters.sim_control import SimControl
 from sim_bridge.arm import Arm, Mode, Refused
+from sim_bridge.audience import Audience
 from sim_bridge.compiled_world import CompiledWorld
 from sim_bridge.reports import ReportFilter
 from sim_bridge.world import CommandError, World
 
-LISTENERS_PERIOD = 0.1  # [s, wall]
-
 
 class Simulator:
     """The ROS shell around the World and the arm (`core`). Adapters use `node`, `ns`, `qos`,
-    `frame_id`, `world`, `core`, `lock`, `listening`/`listened`/`watch`,
-    `record`/`recorded`, `warn`/`error`, `stamp_ns`, `command` and `servo_jf`."""
+    `frame_id`, `world`, `core`, `lock`, `audience` (who reads what), `record`/`recorded`,
+    `warn`/`error`, `stamp_ns`, `command` and `servo_jf`."""
 
     def __init__(self, node, stop: threading.Event):
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -99,14 +98,7 @@ class Simulator:
         self._reports = ReportFilter()  # what reaches error / warning (both share it)
         self.published_js = 0  # states published, servo_jf received (for the record)
         self.received_jf = 0
-        # Publishers nobody listens to are skipped (serialising for no reader costs ~10-40 us
-        # each); who listens is re-read every LISTENERS_PERIOD.
-        self._watched: list = []
-        self._listened: set[int] = set()
-        self._unheard: set[int] = set()  # watched publishers without subscribers
-        self._listeners_at = -1e9
-        self.listened_generation = 0
-        self._recorded: set[int] = set()
+        self.audience = Audience()  # publishers nobody reads are skipped
         self.recording = None
         if p["record"]:
             from sim_bridge.recording import Recording
@@ -175,47 +167,19 @@ class Simulator:
 
     # --- services for the adapters ------------------------------------------------------
 
-    def watch(self, publisher) -> None:
-        """Publish on `publisher` only while somebody subscribes (or while recording)."""
-        self._watched.append(publisher)
-
-    def listening(self, publisher) -> bool:
-        """Whether a watched publisher has subscribers (re-read every LISTENERS_PERIOD), or
-        is part of the recording."""
-        return id(publisher) in self.listened()
-
-    def listened(self) -> set[int]:
-        """ids of the watched publishers to publish on; `listened_generation` counts the
-        re-reads (an adapter may cache what it derives from the set until it changes)."""
-        now = time.perf_counter()
-        if now - self._listeners_at >= LISTENERS_PERIOD:
-            subscribed = {id(p) for p in self._watched if p.get_subscription_count()}
-            self._unheard = {id(p) for p in self._watched} - subscribed
-            listened = subscribed | self._recorded
-            if listened != self._listened:
-                self._listened = listened
-                self.listened_generation += 1
-            self._listeners_at = now
-        return self._listened
-
-    def heard(self, publisher) -> bool:
-        """Whether to publish on `publisher`: not watched, or subscribed to (a recorded topic
-        nobody subscribes to is recorded, not published: each publish costs ~40-80 us)."""
-        return id(publisher) not in self._unheard
-
     def recorded(self, topic: str, msg_type: str, publisher=None) -> None:
         """`topic` is part of the record (when recording): published every state."""
         if self.recording is not None:
             self.recording.add(topic, msg_type, publisher)
             if publisher is not None:
-                self._recorded.add(id(publisher))
+                self.audience.record(publisher)
 
     def record(self, publisher_or_topic, msg, t_ns: int | None = None) -> None:
         """Write msg if its topic is part of the record: a topic named, or a publisher the
         record has (`recorded`); the others are published only (e.g. setpoint_js). Logged at
         t_ns [ns] of simulated time (the time its content was sampled; default: now)."""
         if self.recording is not None and (
-            isinstance(publisher_or_topic, str) or id(publisher_or_topic) in self._recorded
+            isinstance(publisher_or_topic, str) or self.audience.is_recorded(publisher_or_topic)
         ):
             at = self.world.time_ns if t_ns is None else t_ns
             self.recording.write(publisher_or_topic, msg, at)

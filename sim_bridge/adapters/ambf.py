@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from sim_bridge.audience import PERIOD as LISTENERS_PERIOD
 from sim_bridge.multibody import (
     WATCHDOG_TIMEOUT,
     JointServo,
@@ -48,7 +49,6 @@ __all__ = ["AmbfAdapter", "DEFAULT_NAMESPACE", "IDLE_PERIOD"]
 
 DEFAULT_NAMESPACE = "/ambf/env/"
 IDLE_PERIOD = 0.02  # [s, wall] AMBF's 50 Hz state rate when nothing is commanded
-LISTENERS_PERIOD = 0.1  # [s, wall] how often who-subscribes-to-what is re-read
 # [s, wall] a gap this long between two turns of the physics loop (which turns at least every
 # IDLE_PERIOD) means the process was not running: that time does not count toward the
 # watchdogs, since the client's commands may be waiting, unread, in the queue.

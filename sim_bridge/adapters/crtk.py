@@ -2,7 +2,7 @@
 the simulator's core (`sim_bridge.arm.Arm` under `sim.lock`). Topic table: README.
 
 Measurements are stamped as `sim.stamp_ns` says; topics nobody listens to are skipped
-(`sim.listening`); measured_js is always published, and last, so the rest of a state precedes
+(`sim.audience`); measured_js is always published, and last, so the rest of a state precedes
 it (in lockstep it is the state a controller answers). setpoint_js / setpoint_cp are the
 arm's own setpoint, published while the arm tracks one (not while effort-driven: then the
 controller owns the setpoint). trajectory_j/ratio is latched, published at start and on every

@@ -93,7 +93,7 @@ class StatePublisher:
         self._generation, self._topics = -1, set()
         for topic, pub in self.pubs.items():
             if topic not in ("measured_js", "goal_reached"):
-                sim.watch(pub)
+                sim.audience.watch(pub)
             if topic in RECORDED:
                 sim.recorded(f"{ns}/{topic}", _type_name(topics[topic]), pub)
 
@@ -124,9 +124,10 @@ class StatePublisher:
         return s
 
     def _listened(self) -> set[str]:
-        ids, sim = self.sim.listened(), self.sim
-        if sim.listened_generation != self._generation:
-            self._generation = sim.listened_generation
+        audience = self.sim.audience
+        ids = audience.listened()
+        if audience.generation != self._generation:
+            self._generation = audience.generation
             self._topics = {t for t, pub in self.pubs.items() if id(pub) in ids}
         return self._topics
 
@@ -196,14 +197,14 @@ class StatePublisher:
 
     def _publish(self, topic: str) -> None:
         pub, msg = self.pubs[topic], self.msgs[topic]
-        if self.sim.heard(pub):
+        if self.sim.audience.heard(pub):
             pub.publish(msg)
         self.sim.record(pub, msg)
 
     def _publish_values(self, topic: str, stamp: int, *runs) -> None:
         """A templated topic: its bytes at `stamp` [ns] with these float64 runs."""
         pub, data = self.pubs[topic], self.templates[topic].fill(stamp, *runs)
-        if self.sim.heard(pub):
+        if self.sim.audience.heard(pub):
             pub.publish(data)
         self.sim.record(pub, data)
 

@@ -34,9 +34,9 @@ class SimControl:
             WrenchStamped, f"{ns}/sim/applied_wrench", self._on_wrench, qos
         )
         self.srv_reset = node.create_service(Trigger, f"{ns}/sim/reset", self._on_reset)
-        sim.watch(self.pub_clock)
+        sim.audience.watch(self.pub_clock)
         for pub in self.pub_objects.values():
-            sim.watch(pub)
+            sim.audience.watch(pub)
         sim.recorded(f"{ns}/sim/applied_wrench", "geometry_msgs/msg/WrenchStamped")
         for name, pub in self.pub_objects.items():
             sim.recorded(f"/sim/{name}/measured_cp", "geometry_msgs/msg/PoseStamped", pub)
@@ -48,9 +48,9 @@ class SimControl:
 
     def publish_state(self, t_ns: int) -> None:
         sim = self.sim
-        if sim.listening(self.pub_clock):
+        if sim.audience.listening(self.pub_clock):
             self.pub_clock.publish(self.clock.fill(t_ns))
-        objects = [n for n, pub in self.pub_objects.items() if sim.listening(pub)]
+        objects = [n for n, pub in self.pub_objects.items() if sim.audience.listening(pub)]
         if not objects:
             return
         with sim.lock:
@@ -60,7 +60,7 @@ class SimControl:
             msg, pub = self.msg_objects[name], self.pub_objects[name]
             cv.set_stamp(msg.header, stamp)
             cv.fill_pose(msg.pose, poses[name])
-            if sim.heard(pub):
+            if sim.audience.heard(pub):
                 pub.publish(msg)
             sim.record(pub, msg)
 
