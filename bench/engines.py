@@ -82,7 +82,7 @@ def main() -> int:
     line("sweep speed-up, 2 workers / 1", one / two, 1.7, "x")
     if args.all:
         line("dvrk-run --all, in-process", run_all("inprocess"), 60.0, "s", higher_is_better=False)
-        line("dvrk-run --all, in-process, 2 Dask workers", run_all("inprocess", 2), 60.0, "s",
+        line("dvrk-run --all, in-process, 2 Dask workers", run_all("inprocess", 2), 20.0, "s",
              higher_is_better=False)  # fmt: skip
         line("dvrk-run --all, DDS", run_all("dds"), 340.0, "s", higher_is_better=False)
     return 0
