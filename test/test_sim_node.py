@@ -409,7 +409,12 @@ def test_applied_wrench_pushes_tip_and_reset(robots, start_sim, controller, tmp_
     c.steps(50)
     c.spin_until(lambda: c.poses["/MTMR/measured_cp"], what="measured_cp")
     p0 = c.poses["/MTMR/measured_cp"][0].pose.position
-    assert (p0.x, p0.y, p0.z) == pytest.approx(robot.forward_kinematics(robot.home)[:3, 3])
+    # At home: the first pose this subscription got, a few periods after t = 0 when it matched
+    # after measured_js (once in a CI run: x 5.3e-12 m, z 1.3e-9 m off, the gravity hold's
+    # drift in its first 5 ms), so to 1 um, not to approx's default of 1e-12 m for x (home's
+    # x is 1.6e-17 m).
+    home = robot.forward_kinematics(robot.home)[:3, 3]
+    assert (p0.x, p0.y, p0.z) == pytest.approx(home, abs=1e-6)
     assert c.poses["/MTMR/measured_cp"][0].header.frame_id == "MTMR_base"
     table = c.poses["/sim/table/measured_cp"][-1].pose.position
     assert (table.x, table.y, table.z) == pytest.approx((0.0, -0.4, -0.6))
