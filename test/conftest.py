@@ -7,9 +7,8 @@ import pytest
 import skip_gate
 import wall_clock
 
-# The files longest first, CI's skip gate (--allowed-skips) and the --durations default, and
-# the wall-clock tests run alone under xdist: hooks pytest finds by name here.
-from file_order import pytest_collection_modifyitems  # noqa: F401
+# CI's skip gate (--allowed-skips) and the --durations default, and the wall-clock tests run
+# alone under xdist: hooks pytest finds by name here.
 from skip_gate import (  # noqa: F401
     pytest_addoption,
     pytest_make_collect_report,
