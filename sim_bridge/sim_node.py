@@ -42,7 +42,7 @@ from sim_bridge.world import CommandError, World
 
 class Simulator:
     """The ROS shell around the World and the arm (`core`). Adapters use `node`, `ns`, `qos`,
-    `frame_id`, `world`, `core`, `lock`, `audience` (who reads what), `record`/`recorded`,
+    `frame_id`, `world`, `core`, `lock`, `audience` (who reads what), `send`, `record`/`recorded`,
     `warn`/`error`, `stamp_ns`, `command` and `servo_jf`."""
 
     def __init__(self, node, stop: threading.Event):
@@ -166,6 +166,13 @@ class Simulator:
         return SetParametersResult(successful=True)
 
     # --- services for the adapters ------------------------------------------------------
+
+    def send(self, publisher, msg) -> None:
+        """Publish msg if somebody reads `publisher` (`audience.heard`), and write it if the
+        record has it."""
+        if self.audience.heard(publisher):
+            publisher.publish(msg)
+        self.record(publisher, msg)
 
     def recorded(self, topic: str, msg_type: str, publisher=None) -> None:
         """`topic` is part of the record (when recording): published every state."""

@@ -32,7 +32,6 @@ import time
 
 import numpy as np
 
-from sim_bridge.audience import PERIOD as LISTENERS_PERIOD
 from sim_bridge.multibody import (
     WATCHDOG_TIMEOUT,
     JointServo,
@@ -92,7 +91,7 @@ class AmbfAdapter:
         self.wrenches: dict[int, np.ndarray] = {}  # body id -> (6,) applied wrench
         self.commanded_at = {name: -np.inf for name in self.body_names}
         self._published_at = -np.inf
-        self._listeners_at = -np.inf
+        self._generation = -1  # of the audience the two below were derived from
         self._listened: list[int] = []
         self._world_listened = False
         self._throttled = False
@@ -115,6 +114,8 @@ class AmbfAdapter:
             for name in self.body_names
         ]
         self.pub_world = node.create_publisher(WorldState, ns + "World/State", qos)
+        for pub in [*self.pub_bodies, self.pub_world]:  # states only for their readers
+            sim.audience.watch(pub)
         self.subs.append(
             node.create_subscription(WorldCmd, ns + "World/Command", self._on_world_command, qos)
         )
@@ -300,12 +301,15 @@ class AmbfAdapter:
 
     # --- states (physics thread) ----------------------------------------------------------
 
-    def _listeners(self, now: float) -> None:
-        if now - self._listeners_at >= LISTENERS_PERIOD:
-            pubs = enumerate(self.pub_bodies)
-            self._listened = [k for k, p in pubs if p.get_subscription_count()]
-            self._world_listened = bool(self.pub_world.get_subscription_count())
-            self._listeners_at = now
+    def _listeners(self) -> None:
+        """Which bodies' states and whether the world's somebody reads (the simulator's
+        audience, re-derived when it changes)."""
+        audience = self.sim.audience
+        ids = audience.listened()
+        if audience.generation != self._generation:
+            self._generation = audience.generation
+            self._listened = [k for k, p in enumerate(self.pub_bodies) if id(p) in ids]
+            self._world_listened = id(self.pub_world) in ids
 
     def publish_state(self, t_ns: int | None = None) -> None:
         """States of the world and the bodies, at the physics rate while something is
@@ -316,7 +320,7 @@ class AmbfAdapter:
         if not busy and now - self._published_at < IDLE_PERIOD:
             return
         self._published_at = now
-        self._listeners(now)
+        self._listeners()
         if not (self._listened or self._world_listened):
             return
         w = self.world
@@ -326,7 +330,7 @@ class AmbfAdapter:
             ids = [self.body_ids[k] for k in self._listened]
             states = body_states(w.model, w.data, ids)
             wrenches = [self.wrenches.get(b) for b in ids]
-        stamp = self.sim.stamp_ns(t_ns) if hasattr(self.sim, "stamp_ns") else t_ns
+        stamp = self.sim.stamp_ns(t_ns)
         sec, nanosec = divmod(stamp, 1_000_000_000)
         wall = now - self.start
         if self._world_listened:

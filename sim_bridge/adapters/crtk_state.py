@@ -196,17 +196,11 @@ class StatePublisher:
             self._publish("body/jacobian")
 
     def _publish(self, topic: str) -> None:
-        pub, msg = self.pubs[topic], self.msgs[topic]
-        if self.sim.audience.heard(pub):
-            pub.publish(msg)
-        self.sim.record(pub, msg)
+        self.sim.send(self.pubs[topic], self.msgs[topic])
 
     def _publish_values(self, topic: str, stamp: int, *runs) -> None:
         """A templated topic: its bytes at `stamp` [ns] with these float64 runs."""
-        pub, data = self.pubs[topic], self.templates[topic].fill(stamp, *runs)
-        if self.sim.audience.heard(pub):
-            pub.publish(data)
-        self.sim.record(pub, data)
+        self.sim.send(self.pubs[topic], self.templates[topic].fill(stamp, *runs))
 
     # --- events -------------------------------------------------------------------------
 

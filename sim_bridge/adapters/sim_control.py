@@ -60,9 +60,7 @@ class SimControl:
             msg, pub = self.msg_objects[name], self.pub_objects[name]
             cv.set_stamp(msg.header, stamp)
             cv.fill_pose(msg.pose, poses[name])
-            if sim.audience.heard(pub):
-                pub.publish(msg)
-            sim.record(pub, msg)
+            sim.send(pub, msg)
 
     def publish_rate(self, rate: float) -> None:
         """Control steps per wall second."""
