@@ -435,16 +435,16 @@ class Arm(JawCommands):
         if self.jaw is not None:  # a closed jaw squeezes against its stop: no tracking error
             k = self.jaw.k
             error[k] = abs(self.jaw.tracked(self.q_d[k]) - q[k])
-        worst = int(np.argmax(error))
         lo, hi = self.limits.T
-        outside = np.flatnonzero((q < lo - LIMIT_MARGIN) | (q > hi + LIMIT_MARGIN))
+        outside = (q < lo - LIMIT_MARGIN) | (q > hi + LIMIT_MARGIN)
         jaw = self.jaw  # a jaw/servo_jf, or a squeeze, holds on at its stop (effort modes do)
         if jaw is not None and (jaw.effort is not None or self.q_d[jaw.k] < jaw.lo):
-            outside = outside[outside != jaw.k]
-        if outside.size:
-            k = int(outside[0])
+            outside[jaw.k] = False
+        if outside.any():
+            k = int(np.flatnonzero(outside)[0])
             self._fault(f"joint {self.robot.joint_names[k]} at {q[k]:.4g} beyond its limits")
-        elif error[worst] > self.tracking_limit:
+        elif error.max() > self.tracking_limit:
+            worst = int(np.argmax(error))
             self._fault(
                 f"tracking error of {self.robot.joint_names[worst]}: {error[worst]:.3g} "
                 f"(limit {self.tracking_limit:g})"

@@ -181,6 +181,38 @@ def test_inertia_from_mesh_with_low_resolution_fallback(tmp_path):
     np.testing.assert_allclose(arm.inertia, box, atol=1e-12)
 
 
+def test_a_file_loaded_again_is_read_again_only_when_it_or_its_mesh_changed(tmp_path):
+    """The same file loaded twice shares its parsed description, not its robot's state (the
+    loop closure's warm start and Pinocchio data); a new text or a new mesh is read anew."""
+    import os
+
+    (tmp_path / "low").mkdir()
+    mesh = tmp_path / "low" / "arm.STL"
+    box_stl(mesh, (0.4, 0.1, 0.2))
+    top = four_bar(crank=0.1, rod=0.2995)  # its loop solved each call, from the last solution
+    top["low resolution path"] = "low/"
+    top["BODY arm"] = {"name": "arm", "mass": 2.0, "mesh": "arm.STL"}
+    path = write(tmp_path, top)
+    a, b = load(path), load(path)
+    assert a.description is b.description and a.closure is not b.closure
+    g_b = b.gravity([0.1, 0.2])
+    a.gravity([0.9, -0.7])  # a far-away solution in a's closure only
+    np.testing.assert_array_equal(b.gravity([0.1, 0.2]), g_b)
+
+    top["BODY forearm"]["mass"] = 0.75
+    write(tmp_path, top)
+    c = load(path)
+    assert c.description is not a.description and c.description.bodies["forearm"].mass == 0.75
+
+    box_stl(mesh, (0.2, 0.1, 0.2))  # the same text, another mesh: another inertia
+    os.utime(mesh, ns=(mesh.stat().st_atime_ns, mesh.stat().st_mtime_ns + 1_000_000))
+    np.testing.assert_allclose(load(path).description.bodies["arm"].com, [0.1, 0.05, 0.1])
+    assert np.allclose(c.description.bodies["arm"].com, [0.2, 0.05, 0.1])  # c's unchanged
+    mesh.unlink()
+    with pytest.raises(DescriptionError, match="arm.STL"):
+        load(path)
+
+
 def test_inertia_from_shape_about_the_given_centre_of_mass(tmp_path):
     top = four_bar()
     top["BODY arm"] = {

@@ -123,6 +123,37 @@ def _push_bag(path, mtm, t_on=0.4, t_off=0.6, force=(0.0, 3.0, 0.0)):
     return path
 
 
+def test_drawings_in_turn_and_in_another_thread_draw_the_same(gl, moving_bag):
+    """Every renderer of a thread draws on one GL context that none of them frees (with Mesa's
+    software GL a new context cost each drawing 80-100 ms of shader compiling): a drawing made
+    after another was closed draws on, and so does one in a second thread while the first
+    thread's drawing is open (its own context: EGL makes one current in one thread only)."""
+    import threading
+
+    run = playback.open_run(moving_bag)
+
+    def draw() -> np.ndarray:
+        drawing = render.Drawing(run, width=SIZE[0], height=SIZE[1])
+        try:
+            return drawing.frame(run.start + MOVE_UNTIL / 2)
+        finally:
+            drawing.close()
+
+    first = draw()
+    open_here = render.Drawing(run, width=SIZE[0], height=SIZE[1])
+    try:
+        open_here.frame(run.start)
+        elsewhere = []
+        thread = threading.Thread(target=lambda: elsewhere.append(draw()))
+        thread.start()
+        thread.join()
+        assert len(elsewhere) == 1, "the drawing in another thread failed"
+    finally:
+        open_here.close()
+    assert np.array_equal(draw(), first) and np.array_equal(elsewhere[0], first)
+    assert first[render.LABEL_HEIGHT :].std() > 5.0  # a picture, not a blank frame
+
+
 def test_keyframes_are_the_run_s_events(mtm, tmp_path):
     run = playback.open_run(_push_bag(tmp_path / "push.mcap", mtm))
     frames = keyframes(run, 6)

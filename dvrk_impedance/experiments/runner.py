@@ -286,19 +286,23 @@ def run_parallel(
     verdict are logged as they come."""
     from dask.distributed import as_completed
 
-    env, finishes, labels = simulation_environment(), [], {}
-    for scenario in plans:
+    def cost(run) -> float:  # a teleoperation run steps two arms and its teleop in Python
+        return run.duration * (10.0 if run.teleop is not None else 1.0)
+
+    env, finishes, labels = simulation_environment(), [None] * len(plans), {}
+    # The longest runs first, and the scenarios that take longest submitted first (idle
+    # workers take the first tasks submitted before the others are queued): no long run
+    # or evaluation is left alone at the end while the other workers idle.
+    for s in sorted(range(len(plans)), key=lambda s: -sum(map(cost, plans[s].runs))):
+        scenario = plans[s]
         work, bags, run_domains = plan_runs(scenario, out, bags_dir, engine, domains)
         if run_domains:
             log(f"  {scenario.name}: ROS domains: {describe_domains(run_domains)}")
         recorded = []
         for k, (run, bag) in enumerate(zip(scenario.runs, bags, strict=True)):
             domain = run_domains[k] if run_domains else None
-            # The longest runs first (a teleoperation run steps two arms): no long run is
-            # left alone at the end while the other workers idle.
-            cost = run.duration * (2.0 if run.teleop is not None else 1.0)
             future = client.submit(
-                record_run, run, bag, engine, work, env, domain, pure=False, priority=cost
+                record_run, run, bag, engine, work, env, domain, pure=False, priority=cost(run)
             )
             labels[future] = f"{scenario.name} {run.label}"
             recorded.append(future)
@@ -307,7 +311,7 @@ def run_parallel(
             priority=-1,
         )  # fmt: skip
         labels[finish] = f"{scenario.name}: evaluated"
-        finishes.append(finish)
+        finishes[s] = finish
     for done, future in enumerate(as_completed(list(labels)), 1):
         result = future.result()  # a run's error stops here, with its own type
         log(f"  [{done}/{len(labels)}] {labels[future]}")

@@ -344,7 +344,7 @@ class TeleopRun:
                 at, wrench = pushes.pop(0)
                 topics.set_applied_wrench(mtm_w, wrench)
                 topics.message(f"{m}/sim/applied_wrench", t_ns, wrench, stamp_ns=at)
-            mtm_w.set_effort(mtm_w.check_effort(mtm_w.by_name(mtm_w.joint_names, tau))[0])
+            mtm_w.set_effort(tau)  # in its joint order, clamped to its effort limits
             # The PSM simulator's period: its arm's servo loop on its measured state.
             psm_w.set_effort(self.psm.update(q_p, v_p))
             setpoint = self.psm.setpoint_js()

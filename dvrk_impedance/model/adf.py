@@ -323,11 +323,11 @@ def _assign_roles(path, bodies, tree, loops):
         raise DescriptionError(path, "joints", None, "no actuated (non-passive, movable) joint")
 
 
-def _read_top(path: Path) -> dict:
-    if not path.is_file():
+def _read_top(path: Path, text: str | None) -> dict:
+    if text is None and not path.is_file():
         raise DescriptionError(path, "file", None, "no such file")
     try:
-        top = yaml.load(path.read_text(), Loader=UniqueKeyLoader)
+        top = yaml.load(path.read_text() if text is None else text, Loader=UniqueKeyLoader)
     except yaml.YAMLError as exc:
         raise DescriptionError(path, "YAML", None, str(exc).replace("\n", " ")) from None
     if not isinstance(top, dict):
@@ -352,10 +352,11 @@ def _unique(path, items, what):
     return seen
 
 
-def parse(path, *, gravity=None) -> Description:
-    """Read and validate an ADF file. gravity: (3,) [m/s^2] overrides the file's `gravity`."""
+def parse(path, *, gravity=None, text: str | None = None) -> Description:
+    """Read and validate an ADF file. gravity: (3,) [m/s^2] overrides the file's `gravity`;
+    text: the file's text when the caller has read it already."""
     path = Path(path)
-    top = _read_top(path)
+    top = _read_top(path, text)
     reader = Reader(path, "top level", top)
     bodies_by_key = {k: _read_body(path, top, k, top[k]) for k in _listed(path, top, "BODY")}
     bodies = _unique(path, bodies_by_key.values(), "body")

@@ -119,7 +119,8 @@ class Robot:
         self.damping = np.array([j.damping for j in actuated], dtype=float)
         self.home = np.array([j.home for j in actuated], dtype=float)
         self.nv = len(actuated)
-        self.closure = loops.closure(d)
+        closure = loops.closure(d)  # the description's, kept as parsed (`_parsed`)
+        self.closure = None if closure is None else closure.copy()
         self.model, support = loops.tree_model(d)
         ee_joint, T = support[d.ee_body]
         self.ee_frame = self.model.addFrame(
@@ -321,7 +322,47 @@ def load(path, *, gravity=None, overlay=None) -> Robot:
     mass) applied on top of the file; None or "" for none.
     Raises DescriptionError naming the file, block and key of anything wrong.
     """
-    description = adf.parse(robot_path(path), gravity=gravity)
+    description = _parsed(robot_path(path), gravity)
     if overlay:
         description = inertial_overlay.apply(description, overlay)
     return Robot(description)
+
+
+PARSED_KEPT = 16  # descriptions kept for the next load of the same file
+_kept: dict[tuple, tuple[Description, tuple | None]] = {}
+
+
+def _parsed(path: Path, gravity) -> Description:
+    """adf.parse(path, gravity), the same Description (which nobody changes) for the same
+    file again, its text and its meshes unchanged: every run, check and drawing of an
+    experiment loads its robot, and the MTM's file took 15 ms to parse, half of it its loop
+    closure's solves."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+        override = None if gravity is None else tuple(np.asarray(gravity, dtype=float).flat)
+    except (OSError, TypeError, ValueError):
+        return adf.parse(path, gravity=gravity)  # its error names what is wrong
+    key = (str(path.resolve()), text, override)
+    kept = _kept.get(key)
+    if kept is not None and kept[1] is not None and kept[1] == _mesh_stamps(kept[0]):
+        return kept[0]
+    description = adf.parse(path, gravity=gravity, text=text)
+    if len(_kept) >= PARSED_KEPT:
+        _kept.pop(next(iter(_kept)))
+    _kept[key] = (description, _mesh_stamps(description))
+    return description
+
+
+def _mesh_stamps(description: Description) -> tuple | None:
+    """(mesh, mtime, size) of every mesh the bodies were read with (inertias may come from
+    them); None when one is gone (parsed again, the error says which)."""
+    stamps = []
+    for body in description.bodies.values():
+        if body.mesh is not None:
+            try:
+                stat = body.mesh.stat()
+            except OSError:
+                return None
+            stamps.append((body.mesh, stat.st_mtime_ns, stat.st_size))
+    return tuple(stamps)

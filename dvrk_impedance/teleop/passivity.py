@@ -140,25 +140,27 @@ class MasterPassivity:
         vv = v * v
         W = self.axes - np.maximum(power, 0.0) * dt  # what W would be after this period
         act = (W < 0.0) & (vv > 0.0) & (power > 0.0)
-        alpha, lam = np.zeros(3), np.ones(3)
-        p = power[act]
-        lam[act] = np.maximum(
-            np.maximum(self.axes[act], 0.0) / (p * dt), 1.0 - self.max_damping * vv[act] / p
-        )
-        alpha[act] = (1.0 - lam[act]) * p / vv[act]
-        f *= lam
-        self.damping, self.scale = float(alpha.max()), float(lam.min())
-        d = np.zeros(3)
+        self.damping, self.scale = 0.0, 1.0
+        if act.any():  # an axis would put out more than came in: damp it
+            alpha, lam = np.zeros(3), np.ones(3)
+            p = power[act]
+            lam[act] = np.maximum(
+                np.maximum(self.axes[act], 0.0) / (p * dt), 1.0 - self.max_damping * vv[act] / p
+            )
+            alpha[act] = (1.0 - lam[act]) * p / vv[act]
+            f *= lam
+            self.damping, self.scale = float(alpha.max()), float(lam.min())
+        total = f.copy()
         if self.contact_damping > 0.0 and v_age <= self.MAX_VELOCITY_AGE:
-            on = min(float(np.linalg.norm(f_fb)) / self.CONTACT_ON, 1.0)
-            d = -on * self.contact_damping * v
+            cap = float(np.linalg.norm(f_fb))
+            d = -min(cap / self.CONTACT_ON, 1.0) * self.contact_damping * v
             # Never more than the channel's own force: held by a stall (the MTM keeps its last
             # servo_cf until the next, 1 N at 5 cm/s unbounded) it gives no more than the
             # feedback could.
-            cap, norm = float(np.linalg.norm(f_fb)), float(np.linalg.norm(d))
+            norm = float(np.linalg.norm(d))
             if norm > cap:
                 d *= cap / norm
-        total = f + d
+            total = f + d
         norm = float(np.linalg.norm(total))
         if norm > self.max_force:  # scaling down never raises the output
             total *= self.max_force / norm
@@ -219,18 +221,21 @@ class SlavePassivity:
         v_cmd = np.zeros(3) if self.previous is None else (p - self.previous) / dt
         self.previous = p.copy()
         v = v_cmd.copy()
-        gap = float(np.linalg.norm(self.offset))
-        if float(f @ f) < self.free_force**2 and gap > 0.0:  # free: give the position back
+        if float(f @ f) < self.free_force**2 and self.offset.any():  # free: give it back
+            gap = float(np.linalg.norm(self.offset))
             v -= min(self.drift_rate, gap / dt) * self.offset / gap
         fm, vm = self.R.T @ f, self.R.T @ v  # MTM axes
         ff = fm * fm
         W = self.axes - np.maximum(-self.k * fm * vm, 0.0) * dt
         act = (W < 0.0) & (ff > 0.0)
-        beta = np.zeros(3)
-        # Moved back along f_e, at most as fast as the command moves (never a jump).
-        beta[act] = np.minimum(-W[act] / (self.k * ff[act] * dt), np.abs(vm[act] / fm[act]))
-        self.damping = float(beta.max())
-        v = self.R @ (vm + beta * fm)
+        self.damping = 0.0
+        if act.any():  # an axis would put out more than came in
+            beta = np.zeros(3)
+            # Moved back along f_e, at most as fast as the command moves (never a jump).
+            beta[act] = np.minimum(-W[act] / (self.k * ff[act] * dt), np.abs(vm[act] / fm[act]))
+            self.damping = float(beta.max())
+            vm = vm + beta * fm
+        v = self.R @ vm
         self.offset += (v - v_cmd) * dt
         return p + self.offset
 

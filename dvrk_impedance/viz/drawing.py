@@ -9,6 +9,7 @@ push red and the contact force orange, both from the tip where they act.
 from __future__ import annotations
 
 import os
+import threading
 
 import mujoco
 import numpy as np
@@ -33,19 +34,48 @@ class RenderUnavailable(RuntimeError):
     """No offscreen GL context here; the message says what to install."""
 
 
+class _KeptGLContext:
+    """A GL context class as `mujoco.Renderer` calls it, giving every renderer of a thread
+    one context that none of them frees: with Mesa's software GL the first MuJoCo render
+    context made in a GL context costs 80-100 ms (its shaders compiled), each further one
+    4-9 ms, and every keyframe strip makes a renderer (27 in `dvrk-run --all`)."""
+
+    def __init__(self, cls):
+        self.cls, self._local = cls, threading.local()
+
+    def __call__(self, width: int, height: int) -> _KeptGLContext:
+        if getattr(self._local, "context", None) is None:
+            self._local.context = self.cls(width, height)
+        return self
+
+    def make_current(self) -> None:
+        self._local.context.make_current()
+
+    def as_current(self):
+        return self._local.context.as_current()
+
+    def free(self) -> None:
+        """Kept for the thread's next renderer (freed with the process)."""
+
+
 def _use_egl_unless_chosen() -> None:
     """Headless by default: without a display only EGL (or OSMesa) gives a GL context. Set
     here, not through MUJOCO_GL before `import mujoco`: where EGL is missing that import
-    itself would fail, and with it everything that simulates."""
-    if os.environ.get("MUJOCO_GL"):
-        return  # the user's choice
+    itself would fail, and with it everything that simulates. Either way the context is
+    kept for the next renderer (`_KeptGLContext`)."""
     from mujoco.rendering.classic import gl_context
 
-    try:
-        from mujoco.egl import GLContext
-    except Exception as exc:  # noqa: BLE001 - PyOpenGL fails in several ways without libEGL
-        raise RenderUnavailable(_missing_gl(exc)) from None
-    gl_context.GLContext = GLContext
+    chosen = gl_context.GLContext  # MUJOCO_GL's class (the user's choice), or none
+    if not os.environ.get("MUJOCO_GL"):
+        try:
+            from mujoco.egl import GLContext as chosen
+        except Exception as exc:  # noqa: BLE001 - PyOpenGL fails in several ways without libEGL
+            raise RenderUnavailable(_missing_gl(exc)) from None
+    if chosen is None or isinstance(chosen, _KeptGLContext):
+        return  # MUJOCO_GL chose none, or its class is kept already
+    current = gl_context.GLContext
+    if not (isinstance(current, _KeptGLContext) and current.cls is chosen):
+        gl_context.GLContext = _KeptGLContext(chosen)
 
 
 def check_gl() -> None:
