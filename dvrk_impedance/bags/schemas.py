@@ -108,6 +108,7 @@ def _msg_dependencies(package: str, text: str) -> list[str]:
     return deps
 
 
+@functools.lru_cache(maxsize=256)  # every bag writes the schemas of its topics' types
 def message_definition(msg_type: str) -> str:
     """Full ``ros2msg`` schema text for ``msg_type`` ('pkg/msg/Type'), as rosbag2 writes it.
 
