@@ -4,18 +4,22 @@ and a sweep's speed-up on 2 Dask workers against 1. Prints each figure with its 
     python bench/engines.py              # in-process factor and the sweep speed-up
     python bench/engines.py --all        # also dvrk-run --all with each engine, and in-process
                                          # on 2 Dask workers (minutes)
+    python bench/engines.py --parallel 5 # only dvrk-run --all in-process on 2 Dask workers, 5
+                                         # runs, each once the load average is under 0.5
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from dvrk_impedance.executables import executable
 from dvrk_impedance.ros.common import simulation_environment
 
 os.environ.update(simulation_environment())
@@ -65,17 +69,38 @@ def run_all(engine: str, workers: int = 1) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         subprocess.run(
-            ["dvrk-run", "--all", "--engine", engine, "--workers", str(workers), "--out", tmp,
-             "--bags", f"{tmp}/bags"],
+            [*executable("dvrk-run"), "--all", "--engine", engine, "--workers", str(workers),
+             "--out", tmp, "--bags", f"{tmp}/bags"],
             check=True, stdout=subprocess.DEVNULL,
         )  # fmt: skip
         return time.perf_counter() - t0
 
 
+def parallel_runs(rounds: int, quiet: float = 0.5) -> None:
+    """`dvrk-run --all --engine inprocess --workers 2` `rounds` times, each started once the
+    1-minute load average is under `quiet` (the runs before it leave their own), with the load
+    beside each and the median against its target."""
+    walls = []
+    for k in range(rounds):
+        while os.getloadavg()[0] >= quiet:
+            time.sleep(5.0)
+        load = "load {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
+        walls.append(run_all("inprocess", 2))
+        print(f"  round {k + 1}/{rounds}: {walls[-1]:.2f} s  [{load}]", flush=True)
+    line("dvrk-run --all, in-process, 2 Dask workers", statistics.median(walls), 20.0, "s",
+         higher_is_better=False)  # fmt: skip
+    print(f"  median of {rounds}, {min(walls):.2f}-{max(walls):.2f} s")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--all", action="store_true", help="also time dvrk-run --all per engine")
+    parser.add_argument("--parallel", type=int, metavar="N", default=0,
+                        help="only dvrk-run --all in-process on 2 workers, N runs")  # fmt: skip
     args = parser.parse_args()
+    if args.parallel:
+        parallel_runs(args.parallel)
+        return 0
     line("in-process real-time factor (disturbance)", inprocess_factor(), 20.0, "x")
     one, two = sweep_speedup()
     print(f"sweep of 6 points: 1 worker {one:.1f} s, 2 workers {two:.1f} s")
