@@ -19,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from compiled import load_average
 from dvrk_impedance.executables import executable
 from dvrk_impedance.ros.common import simulation_environment
 
@@ -84,7 +85,7 @@ def parallel_runs(rounds: int, quiet: float = 0.5) -> None:
     for k in range(rounds):
         while os.getloadavg()[0] >= quiet:
             time.sleep(5.0)
-        load = "load {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
+        load = load_average()
         walls.append(run_all("inprocess", 2))
         print(f"  round {k + 1}/{rounds}: {walls[-1]:.2f} s  [{load}]", flush=True)
     line("dvrk-run --all, in-process, 2 Dask workers", statistics.median(walls), 20.0, "s",

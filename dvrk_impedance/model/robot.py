@@ -329,7 +329,7 @@ def load(path, *, gravity=None, overlay=None) -> Robot:
 
 
 PARSED_KEPT = 16  # descriptions kept for the next load of the same file
-_kept: dict[tuple, tuple[Description, tuple | None]] = {}
+_kept: dict[tuple, tuple[Description, tuple]] = {}  # (path, text, gravity) -> (it, meshes)
 
 
 def _parsed(path: Path, gravity) -> Description:
@@ -345,12 +345,14 @@ def _parsed(path: Path, gravity) -> Description:
         return adf.parse(path, gravity=gravity)  # its error names what is wrong
     key = (str(path.resolve()), text, override)
     kept = _kept.get(key)
-    if kept is not None and kept[1] is not None and kept[1] == _mesh_stamps(kept[0]):
+    if kept is not None and kept[1] == _mesh_stamps(kept[0]):
         return kept[0]
     description = adf.parse(path, gravity=gravity, text=text)
-    if len(_kept) >= PARSED_KEPT:
-        _kept.pop(next(iter(_kept)))
-    _kept[key] = (description, _mesh_stamps(description))
+    stamps = _mesh_stamps(description)
+    if stamps is not None:
+        if len(_kept) >= PARSED_KEPT:
+            _kept.pop(next(iter(_kept)))
+        _kept[key] = (description, stamps)
     return description
 
 

@@ -150,7 +150,6 @@ class MasterPassivity:
             alpha[act] = (1.0 - lam[act]) * p / vv[act]
             f *= lam
             self.damping, self.scale = float(alpha.max()), float(lam.min())
-        total = f.copy()
         if self.contact_damping > 0.0 and v_age <= self.MAX_VELOCITY_AGE:
             cap = float(np.linalg.norm(f_fb))
             d = -min(cap / self.CONTACT_ON, 1.0) * self.contact_damping * v
@@ -161,6 +160,8 @@ class MasterPassivity:
             if norm > cap:
                 d *= cap / norm
             total = f + d
+        else:
+            total = f.copy()  # `sent` is f, scaled apart from it below
         norm = float(np.linalg.norm(total))
         if norm > self.max_force:  # scaling down never raises the output
             total *= self.max_force / norm

@@ -65,16 +65,15 @@ def _use_egl_unless_chosen() -> None:
     kept for the next renderer (`_KeptGLContext`)."""
     from mujoco.rendering.classic import gl_context
 
-    chosen = gl_context.GLContext  # MUJOCO_GL's class (the user's choice), or none
+    current = gl_context.GLContext
+    kept = isinstance(current, _KeptGLContext)
+    chosen = current.cls if kept else current  # MUJOCO_GL's class (the user's choice), or none
     if not os.environ.get("MUJOCO_GL"):
         try:
             from mujoco.egl import GLContext as chosen
         except Exception as exc:  # noqa: BLE001 - PyOpenGL fails in several ways without libEGL
             raise RenderUnavailable(_missing_gl(exc)) from None
-    if chosen is None or isinstance(chosen, _KeptGLContext):
-        return  # MUJOCO_GL chose none, or its class is kept already
-    current = gl_context.GLContext
-    if not (isinstance(current, _KeptGLContext) and current.cls is chosen):
+    if chosen is not None and not (kept and current.cls is chosen):
         gl_context.GLContext = _KeptGLContext(chosen)
 
 
